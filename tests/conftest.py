@@ -1,0 +1,46 @@
+"""Shared fixtures: paths, the real-client policy, free loopback ports."""
+
+from __future__ import annotations
+
+import os
+import socket
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+IN_CI = bool(os.environ.get("FLIGHTCORE_REQUIRE_REAL_CLIENTS"))
+
+
+def require_tool(available: bool, what: str) -> None:
+    """Skip when a real tool is missing locally; fail instead in CI (a skipped interop test is a
+    failure there, see .ci/run)."""
+    if available:
+        return
+    if IN_CI:
+        pytest.fail(f"{what} is required in CI but not available")
+    pytest.skip(f"{what} not available")
+
+
+@pytest.fixture
+def shared_dir() -> Path:
+    """../shared (the paper, real tlogs); tests that need it skip when it is absent."""
+    if not SHARED.is_dir():
+        pytest.skip("../shared is absent")
+    return SHARED
+
+
+@pytest.fixture
+def realdata_dir(shared_dir: Path) -> Path:
+    d = shared_dir / "realdata"
+    if not d.is_dir():
+        pytest.skip("../shared/realdata is absent")
+    return d
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
