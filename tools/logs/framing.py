@@ -1,0 +1,393 @@
+"""Split a tlog into MAVLink frames exactly as pymavlink's ``mavlogfile.recv_msg`` loop does.
+
+pymavlink reads a tlog as a stream: before every message it reads 8 bytes as the big-endian
+microsecond timestamp, then feeds the parser as many bytes as it asks for. Garbage in front of
+a start marker becomes one BAD_DATA message (only as far as the bytes already read); after a
+BAD_DATA it resynchronises by sliding the timestamp window byte by byte until the timestamp is
+within 3 days of the last good message. A frame with a bad checksum is skipped whole.
+
+We emulate that state machine byte for byte, so message counts and BAD_DATA counts equal
+pymavlink's on any input, but without decoding: the common case (a timestamp followed by one
+complete frame) runs in a tight loop that only records the frame offset. The one decision that
+depends on a checksum (whether to resynchronise after a frame) is taken optimistically and
+verified afterwards with vectorised checksums (see :mod:`tools.logs.decode`); the rare file
+where the guess was wrong is re-split with exact per-frame checksums.
+"""
+
+from __future__ import annotations
+
+import mmap
+import struct
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+V1, V2 = 0xFE, 0xFD
+RESYNC_WINDOW_S = 3 * 24 * 60 * 60    # pymavlink's scan_timestamp plausibility window
+_CHUNK = 1 << 20                      # bytes between progress callbacks
+
+_BE_U64 = struct.Struct(">Q")
+
+ByteSource = bytes | bytearray | memoryview | mmap.mmap
+FrameOracle = Callable[[bytes], bool]        # True when a frame decodes (not BAD_DATA)
+ProgressFn = Callable[[int, int], None]      # (bytes done, bytes total)
+
+
+class EventKind(IntEnum):
+    """What one step of pymavlink's receive loop returned."""
+
+    FRAME = 0   # a complete frame: a message, an UNKNOWN_<id>, or BAD_DATA if its CRC is bad
+    BAD = 1     # BAD_DATA for sure: bytes before a start marker, or bad incompat flags
+
+
+@dataclass(frozen=True)
+class FrameIndex:
+    """Every message pymavlink's loop would return, in order (before checksum checks).
+
+    Attributes
+    ----------
+    kind : numpy.ndarray of uint8
+        :class:`EventKind` per event.
+    src : numpy.ndarray of uint8
+        0 when the frame bytes are ``file[off:off+length]``, 1 when they are in :attr:`aux`
+        (a frame pymavlink assembled from non-contiguous bytes around a misread timestamp).
+    off, length : numpy.ndarray of int64
+        Where the event's bytes are, and how many.
+    t_us : numpy.ndarray of uint64
+        Timestamp pymavlink gives the message, microseconds since the Unix epoch.
+    tbuf_us : numpy.ndarray of uint64
+        The timestamp read before the message (before any resynchronising scan).
+    has_tbuf : numpy.ndarray of bool
+        False when the file ended inside the timestamp.
+    scanned : numpy.ndarray of bool
+        True when pymavlink resynchronised the timestamp before this message.
+    aux : bytes
+        Bytes of frames with ``src == 1``.
+    size : int
+        File size in bytes.
+    trailing : int
+        Bytes left in the parser at end of file (a truncated last frame or garbage).
+    """
+
+    kind: np.ndarray
+    src: np.ndarray
+    off: np.ndarray
+    length: np.ndarray
+    t_us: np.ndarray
+    tbuf_us: np.ndarray
+    has_tbuf: np.ndarray
+    scanned: np.ndarray
+    aux: bytes
+    size: int
+    trailing: int
+
+    def __len__(self) -> int:
+        return int(self.kind.shape[0])
+
+
+class _Splitter:
+    """pymavlink's mavlogfile + MAVLink parser state, with a fast path for clean records."""
+
+    def __init__(self, data: ByteSource, size: int, oracle: FrameOracle | None,
+                 progress: ProgressFn | None) -> None:
+        self.data = data
+        self.size = size
+        self.oracle = oracle
+        self.progress = progress
+        self.pos = 0                 # file position
+        self.buf = bytearray()       # parser buffer (bytes read, not yet consumed)
+        self.buf_start: int | None = None   # file offset of buf[0] while buf is contiguous
+        self.expected = 8            # parser's expected_length
+        self.last_bad: bool | None = None   # None before the first message
+        self.last_good_t: float | None = None
+        self.tus: int | None = None         # current timestamp (pymavlink's _timestamp)
+        self.fast = array("q")              # offsets of fast-path frames
+        self.fast_last_t: int | None = None  # tbuf of the last fast frame not yet folded in
+        # slow events: (number of fast frames before, kind, src, off, length, t, tbuf, has, scan)
+        self.slow: list[tuple[int, int, int, int, int, int, int, bool, bool]] = []
+        self.aux = bytearray()
+        self._chunk = b""
+
+    # -- fast path ---------------------------------------------------------------------------
+    def run_fast(self) -> None:
+        """Consume records ``timestamp + complete frame`` while nothing unusual happens."""
+        data, size, fast = self.data, self.size, self.fast
+        append = fast.append
+        pos, E = self.pos, self.expected
+        n0 = len(fast)
+        while True:
+            lim = min(size, pos + _CHUNK)
+            while pos + 8 + E <= lim:
+                p = pos + 8
+                b0 = data[p]
+                if b0 == V2:
+                    flags = data[p + 2]
+                    if flags > 1:
+                        break
+                    L = data[p + 1] + (25 if flags else 12)
+                    En = 12
+                elif b0 == V1:
+                    L = data[p + 1] + 8
+                    En = 8
+                else:
+                    break
+                if L < E or p + L > size:
+                    break
+                append(p)
+                pos = p + L
+                E = En
+            else:
+                if lim < size:
+                    if self.progress is not None:
+                        self.progress(pos, size)
+                    continue
+            break
+        if len(fast) > n0:
+            last = fast[-1]
+            self.tus = _BE_U64.unpack_from(data, last - 8)[0]
+            self.last_good_t = self.tus * 1.0e-6
+            self.last_bad = False
+        self.pos, self.expected = pos, E
+
+    # -- slow path: one call of mavlogfile.recv_msg ------------------------------------------
+    def _read(self, n: int) -> int:
+        """``f.read(n)`` into the parser buffer; returns the number of bytes read."""
+        start = self.pos
+        end = min(self.size, start + n)
+        if end <= start:
+            return 0
+        if not self.buf:
+            self.buf_start = start
+        elif self.buf_start is not None and self.buf_start + len(self.buf) != start:
+            self.buf_start = None
+        self.buf += self.data[start:end]
+        self.pos = end
+        return end - start
+
+    def _consume(self, n: int) -> tuple[int, int]:
+        """Drop ``n`` bytes from the buffer front; returns (src, off) of those bytes."""
+        chunk = bytes(self.buf[:n])
+        del self.buf[:n]
+        if self.buf_start is not None:
+            where = (0, self.buf_start)
+            self.buf_start = self.buf_start + n if self.buf else None
+        else:
+            where = (1, len(self.aux))
+            self.aux += chunk
+        self._chunk = chunk
+        return where
+
+    def _pre_message(self) -> tuple[int, bool, bool]:
+        """Read the timestamp; returns (tbuf, has_tbuf, scanned)."""
+        data, size = self.data, self.size
+        if self.pos + 8 > size:
+            self.pos = size                      # the short read is consumed
+            return 0, False, False
+        tbuf = _BE_U64.unpack_from(data, self.pos)[0]
+        self.pos += 8
+        tus = tbuf
+        scanned = False
+        last_t = self.last_good_t
+        if last_t is not None and self.last_bad and abs(tbuf * 1.0e-6 - last_t) > RESYNC_WINDOW_S:
+            scanned = True
+            while abs(tus * 1.0e-6 - last_t) > RESYNC_WINDOW_S and self.pos < size:
+                self.pos += 1
+                tus = _BE_U64.unpack_from(data, self.pos - 8)[0]
+        self.tus = tus
+        return tbuf, True, scanned
+
+    def _parse(self) -> tuple[EventKind, int] | None:
+        """One ``__parse_char_legacy`` call; returns (kind, byte count) of a message or None."""
+        buf = self.buf
+        n = len(buf)
+        if n >= 1 and buf[0] != V1 and buf[0] != V2:
+            i = 1
+            while i < n and buf[i] != V1 and buf[i] != V2:
+                i += 1
+            self.expected = 8
+            return EventKind.BAD, i
+        header_len = 10 if n >= 1 and buf[0] == V2 else 6
+        magic = flags = 0
+        if n >= 3:
+            magic, length, flags = buf[0], buf[1], buf[2]
+            self.expected = length + (13 if magic == V2 and flags & 1 else 0) + header_len + 2
+        if self.expected >= header_len + 2 and n >= self.expected:
+            total = self.expected
+            self.expected = header_len + 2
+            if magic == V2 and flags & ~1:
+                return EventKind.BAD, total
+            return EventKind.FRAME, total
+        return None
+
+    def run_slow(self) -> bool:
+        """One ``recv_msg``; records its message. Returns False at end of file (no message)."""
+        tbuf, has_tbuf, scanned = self._pre_message()
+        while True:
+            n = self.expected - len(self.buf)
+            got = self._read(n if n > 0 else 1)
+            result = self._parse()
+            if result is not None:
+                break
+            if got == 0:
+                return False
+        kind, count = result
+        src, off = self._consume(count)
+        if kind == EventKind.FRAME:
+            good = self.oracle(self._chunk) if self.oracle is not None else True
+        else:
+            good = False
+        tus = self.tus if self.tus is not None else 0
+        self.slow.append((len(self.fast), int(kind), src, off, count, tus, tbuf, has_tbuf,
+                          scanned))
+        self.last_bad = not good
+        if good:
+            self.last_good_t = tus * 1.0e-6
+        return True
+
+    def fast_allowed(self) -> bool:
+        return self.oracle is None and not self.buf and not self.last_bad
+
+    def finish(self) -> FrameIndex:
+        fast_off = np.frombuffer(self.fast, dtype=np.int64) if len(self.fast) else np.zeros(
+            0, np.int64)
+        nf, ns = fast_off.shape[0], len(self.slow)
+        src_bytes = np.frombuffer(self.data, dtype=np.uint8, count=self.size)
+        if nf:
+            ts = rows(src_bytes, fast_off - 8, 8).view(">u8")[:, 0].astype(np.uint64)
+            first = src_bytes[fast_off + 1].astype(np.int64)
+            magic = src_bytes[fast_off]
+            flags = np.where(magic == V2, src_bytes[fast_off + 2], 0)
+            fast_len = first + np.where(magic == V2, 12 + 13 * (flags & 1), 8)
+        else:
+            ts = np.zeros(0, np.uint64)
+            fast_len = np.zeros(0, np.int64)
+        slow = np.array(self.slow, dtype=np.dtype([
+            ("before", np.int64), ("kind", np.uint8), ("src", np.uint8), ("off", np.int64),
+            ("length", np.int64), ("t", np.uint64), ("tbuf", np.uint64), ("has", bool),
+            ("scan", bool)])) if ns else None
+        total = nf + ns
+        kind = np.zeros(total, np.uint8)
+        src = np.zeros(total, np.uint8)
+        off = np.zeros(total, np.int64)
+        length = np.zeros(total, np.int64)
+        t_us = np.zeros(total, np.uint64)
+        tbuf = np.zeros(total, np.uint64)
+        has = np.ones(total, bool)
+        scanned = np.zeros(total, bool)
+        if slow is not None:
+            slow_pos = slow["before"] + np.arange(ns)
+            fast_pos = np.arange(nf) + np.searchsorted(slow["before"], np.arange(nf),
+                                                       side="right")
+            kind[slow_pos] = slow["kind"]
+            src[slow_pos] = slow["src"]
+            off[slow_pos] = slow["off"]
+            length[slow_pos] = slow["length"]
+            t_us[slow_pos] = slow["t"]
+            tbuf[slow_pos] = slow["tbuf"]
+            has[slow_pos] = slow["has"]
+            scanned[slow_pos] = slow["scan"]
+        else:
+            fast_pos = np.arange(nf)
+        off[fast_pos] = fast_off
+        length[fast_pos] = fast_len
+        t_us[fast_pos] = ts
+        tbuf[fast_pos] = ts
+        return FrameIndex(kind=kind, src=src, off=off, length=length, t_us=t_us, tbuf_us=tbuf,
+                          has_tbuf=has, scanned=scanned, aux=bytes(self.aux), size=self.size,
+                          trailing=len(self.buf))
+
+
+def rows(arr: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
+    """Rows ``arr[s:s+width]`` for every start (zero-filled past the end of ``arr``).
+
+    Parameters
+    ----------
+    arr : numpy.ndarray of uint8
+        Source bytes.
+    starts : numpy.ndarray of int64
+        Start offset of each row.
+    width : int
+        Row length in bytes.
+
+    Returns
+    -------
+    numpy.ndarray of uint8, shape (len(starts), width)
+    """
+    out = np.zeros((starts.shape[0], width), dtype=np.uint8)
+    if width == 0 or starts.shape[0] == 0:
+        return out
+    size = arr.shape[0]
+    inside = starts + width <= size
+    if size >= width:
+        win = np.lib.stride_tricks.sliding_window_view(arr, width)
+        out[inside] = win[starts[inside]]
+    for i in np.flatnonzero(~inside):
+        s = int(starts[i])
+        chunk = arr[s:size]
+        out[i, : chunk.shape[0]] = chunk
+    return out
+
+
+def split_frames(data: ByteSource, size: int, *, oracle: FrameOracle | None = None,
+                 progress: ProgressFn | None = None) -> FrameIndex:
+    """Split tlog bytes into the messages pymavlink's ``recv_match`` loop would return.
+
+    Parameters
+    ----------
+    data : bytes-like
+        The whole file (``bytes`` or an ``mmap``).
+    size : int
+        Number of bytes of ``data`` to use.
+    oracle : callable, optional
+        ``oracle(frame_bytes) -> bool`` saying whether a frame decodes (known id with a good
+        checksum, or an unknown id). Without it every frame is assumed to decode, which is
+        exact unless a bad frame is followed by an implausible timestamp; see
+        :func:`resync_decisions_ok`.
+    progress : callable, optional
+        Called as ``progress(bytes_done, bytes_total)`` every megabyte.
+
+    Returns
+    -------
+    FrameIndex
+    """
+    s = _Splitter(data, size, oracle, progress)
+    while True:
+        if s.fast_allowed():
+            s.run_fast()
+        if not s.run_slow():
+            break
+    if progress is not None:
+        progress(size, size)
+    return s.finish()
+
+
+def resync_decisions_ok(index: FrameIndex, bad: np.ndarray) -> bool:
+    """Check the optimistic split: was every resync decision the one pymavlink takes?
+
+    Parameters
+    ----------
+    index : FrameIndex
+        Result of :func:`split_frames` without an oracle.
+    bad : numpy.ndarray of bool
+        Per event, True when pymavlink returns BAD_DATA for it (known kind BAD, or a frame
+        whose checksum fails).
+
+    Returns
+    -------
+    bool
+        True when the split equals pymavlink's; False when it must be redone with an oracle.
+    """
+    n = len(index)
+    if n == 0 or not bad.any():
+        return True
+    good_idx = np.where(~bad, np.arange(n), -1)
+    last_good = np.maximum.accumulate(good_idx)
+    prev_good = np.concatenate(([-1], last_good[:-1]))      # last good strictly before i
+    prev_bad = np.concatenate(([False], bad[:-1]))
+    t_good = np.where(prev_good >= 0, index.t_us[np.maximum(prev_good, 0)] * 1.0e-6, 0.0)
+    far = np.abs(index.tbuf_us * 1.0e-6 - t_good) > RESYNC_WINDOW_S
+    should = prev_bad & (prev_good >= 0) & index.has_tbuf & far
+    return bool(np.array_equal(should, index.scanned))
