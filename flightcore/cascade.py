@@ -1,0 +1,96 @@
+"""The multirate cascade: a thin stateful shell around the pure stage functions.
+
+Loop order on each plant tick k (see ``sitl.runner``): sense -> position stage when due ->
+attitude stage when due -> mixer -> plant step. Rates are integers dividing the plant rate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from flightcore.config import ControllerConfig
+from flightcore.design import Gains, design
+from flightcore.errors import ConfigError
+from flightcore.mixer import mix
+from flightcore.params import VehicleParams
+from flightcore.stages import (
+    AttitudeTarget,
+    Estimate,
+    PositionMemory,
+    PositionTarget,
+    attitude_stage,
+    position_stage,
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Rates:
+    """Loop rates [Hz]; position and attitude must divide the plant rate."""
+
+    plant_hz: int
+    position_hz: int
+    attitude_hz: int
+
+    def __post_init__(self) -> None:
+        for name in ("position_hz", "attitude_hz"):
+            hz = getattr(self, name)
+            if hz > self.plant_hz or self.plant_hz % hz:
+                raise ConfigError(f"{name}={hz} must divide plant_hz={self.plant_hz}")
+        if self.attitude_hz < self.position_hz:
+            raise ConfigError("attitude_hz must be >= position_hz")
+
+    @property
+    def position_every(self) -> int:
+        return self.plant_hz // self.position_hz
+
+    @property
+    def attitude_every(self) -> int:
+        return self.plant_hz // self.attitude_hz
+
+
+class Cascade:
+    """Position + attitude loops and mixer for one vehicle.
+
+    Parameters
+    ----------
+    config : ControllerConfig
+        Which cascade and its weights; gains are designed here (python-control).
+    model : VehicleParams
+        The controller's vehicle model (nominal; the plant may differ).
+    """
+
+    def __init__(self, config: ControllerConfig, model: VehicleParams) -> None:
+        self.model = model
+        self.gains: Gains = design(config, model)
+        self.memory = PositionMemory()
+        self.att_target = AttitudeTarget(None, (0.0, 0.0, 0.0), 0.0)
+        self.rotor_cmd: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self.saturated = False
+
+    @property
+    def config(self) -> ControllerConfig:
+        return self.gains.config
+
+    def redesign(self, config: ControllerConfig) -> None:
+        """Swap in new weights/gains (raises ConfigError and keeps the old ones if invalid)."""
+        self.gains = design(config, self.model)
+
+    def reset(self) -> None:
+        """Forget integrators and estimates (e.g. on arming)."""
+        self.memory = PositionMemory()
+
+    def position_step(self, target: PositionTarget, est: Estimate, t: float) -> AttitudeTarget:
+        out = position_stage(target, est, self.memory, self.gains, self.model,
+                             1.0 / self.config.position_hz, t)
+        self.memory = out.memory
+        self.att_target = out.target
+        return out.target
+
+    def set_attitude_target(self, att: AttitudeTarget) -> None:
+        """Bypass the position loop (offboard attitude / rate setpoints)."""
+        self.att_target = att
+
+    def attitude_step(self, est: Estimate, t: float) -> tuple[float, float, float, float]:
+        torque = attitude_stage(self.att_target, est, self.gains, self.model, t)
+        self.rotor_cmd, self.saturated = mix(self.att_target.thrust_n, torque, self.model)
+        return self.rotor_cmd

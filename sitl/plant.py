@@ -1,0 +1,112 @@
+"""The simulated vehicle: dynamics + integrator + ground contact + failure detection."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from flightcore.params import VehicleParams
+from sitl.dynamics import NO_EXO, Rotors, State, f, rest_state
+from sitl.integrators import STEPPERS, Integrator
+from sitl.motors import motor_step
+
+
+class ExitStatus(Enum):
+    """Why a run ended (``OK`` = it ran to its end)."""
+
+    OK = "ok"
+    NAN = "nan"                    # state became NaN/inf
+    OVER_TILT = "over-tilt"        # tilt beyond the safety limit (flipped)
+    FLY_AWAY = "fly-away"          # too far from the reference
+    GROUND_CRASH = "ground-crash"  # hit the ground too fast or too tilted
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyLimits:
+    """Thresholds that end a run with a failure status."""
+
+    max_tilt_deg: float = 85.0
+    max_error_m: float = 100.0
+    crash_speed_m_s: float = 3.0
+    crash_tilt_deg: float = 30.0
+
+
+class Plant:
+    """Motors + ``sitl.dynamics.f`` integrated at a fixed step, with ground contact at down = 0.
+
+    The ground is the plane down = 0. On contact the vehicle rests (no velocity, level, no body
+    rates, yaw kept) while the rotors cannot lift it; hitting it faster than
+    ``limits.crash_speed_m_s`` or more tilted than ``limits.crash_tilt_deg`` is a crash.
+    """
+
+    def __init__(self, params: VehicleParams, x0: State | None = None,
+                 omega0: Rotors = (0.0, 0.0, 0.0, 0.0), *,
+                 integrator: Integrator = Integrator.RK4,
+                 limits: SafetyLimits | None = None) -> None:
+        self.params = params
+        self.x: State = x0 if x0 is not None else rest_state()
+        self.omega: Rotors = omega0
+        self.step_fn = STEPPERS[integrator]
+        self.limits = limits or SafetyLimits()
+        self.landed = self.x[4] >= 0.0
+        self.status = ExitStatus.OK
+
+    def step(self, cmd: Rotors, w: tuple[float, ...], dt: float) -> ExitStatus:
+        """Advance ``dt`` [s] with rotor speed commands ``cmd`` [rad/s] and exogenous ``w``."""
+        P = self.params
+        w0 = self.omega
+        wm = motor_step(w0, cmd, 0.5 * dt, P)
+        w1 = motor_step(w0, cmd, dt, P)
+        du = ((w1[0] - w0[0]) / dt, (w1[1] - w0[1]) / dt, (w1[2] - w0[2]) / dt,
+              (w1[3] - w0[3]) / dt)
+        x = self.step_fn(f, self.x, w0, wm, w1, du, w, dt, P)
+        self.omega = w1
+        if not math.isfinite(sum(x)):             # NaN/inf anywhere propagates
+            self.status = ExitStatus.NAN
+            return self.status
+        tilt = _tilt(x[6], x[8])
+        if tilt > math.radians(self.limits.max_tilt_deg):
+            self.status = ExitStatus.OVER_TILT
+        if x[4] >= 0.0:                          # at or below the ground plane
+            if not self.landed and (x[5] > self.limits.crash_speed_m_s
+                                    or tilt > math.radians(self.limits.crash_tilt_deg)):
+                self.status = ExitStatus.GROUND_CRASH
+            az = f(x, w1, w, params=P, du=du)[5]
+            if az >= 0.0:                         # pushed into the ground: rest on it
+                x = (x[0], 0.0, x[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, x[10], 0.0)
+            else:                                 # lifting off
+                x = (*x[:4], 0.0, min(x[5], 0.0), *x[6:])
+            self.landed = az >= 0.0
+        else:
+            self.landed = False
+        self.x = x
+        return self.status
+
+    def specific_force_frd(self, w: tuple[float, ...] = NO_EXO) -> tuple[float, float, float]:
+        """What an ideal accelerometer reads now: R^T (a - g z_NED) [m/s^2], FRD."""
+        x = self.x
+        P = self.params
+        if self.landed:                            # the ground carries the weight
+            return (0.0, 0.0, -P.gravity_m_s2)
+        b, m, c = P.thrust_coeff_n_s2, P.mass_kg, P.linear_drag_n_s_m
+        o = self.omega
+        thrust = b * (w[9] * o[0] ** 2 + w[10] * o[1] ** 2 + w[11] * o[2] ** 2
+                      + w[12] * o[3] ** 2)
+        # Non-gravitational force in NED: drag and external force (thrust is along -z_FRD).
+        fx = (-c * (x[1] - w[6]) + w[0]) / m
+        fy = (-c * (x[3] - w[7]) + w[1]) / m
+        fz = (-c * (x[5] - w[8]) + w[2]) / m
+        cf, sf = math.cos(x[6]), math.sin(x[6])
+        ct, st = math.cos(x[8]), math.sin(x[8])
+        cp, sp = math.cos(x[10]), math.sin(x[10])
+        # R^T rows are R's columns (R = Rz Ry Rx, body to NED).
+        return (ct * cp * fx + ct * sp * fy - st * fz,
+                (sf * st * cp - cf * sp) * fx + (sf * st * sp + cf * cp) * fy + sf * ct * fz,
+                (cf * st * cp + sf * sp) * fx + (cf * st * sp - sf * cp) * fy + cf * ct * fz
+                - thrust / m)
+
+
+def _tilt(roll: float, pitch: float) -> float:
+    """Angle between body z and NED down [rad]."""
+    return math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch))))

@@ -1,0 +1,173 @@
+"""Lockstep runner: plant and cascade at their fixed rates, as fast as the CPU allows.
+
+Loop order on plant tick k (time t = k / plant_hz):
+  1. sense: estimate from the plant state (ideal sensors)
+  2. position stage, when k is a multiple of plant_hz / position_hz
+  3. attitude stage + mixer, when k is a multiple of plant_hz / attitude_hz
+  4. exogenous input (disturbances, wind, failures) at t
+  5. plant step t -> t + dt; stop on a failure ExitStatus
+  (the log is written at the position rate)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightcore.cascade import Cascade, Rates
+from flightcore.config import ControllerConfig
+from flightcore.params import VehicleParams
+from flightcore.stages import Estimate, PositionTarget
+from flightcore.trajectory import Trajectory
+from sitl.disturbances import Shape, Turbulence, Wind, exogenous
+from sitl.dynamics import Rotors, State, hover_rotors, hover_state
+from sitl.plant import ExitStatus, Plant, SafetyLimits
+from sitl.scenario import Scenario
+
+DEFAULT_LIMITS = SafetyLimits()
+LOG_COLUMNS = ("t", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "p", "q", "r",
+               "x_ref", "y_ref", "z_ref", "yaw_ref", "roll_cmd", "pitch_cmd", "yaw_cmd",
+               "thrust_cmd", "w1", "w2", "w3", "w4", "saturated")
+
+
+@dataclass(frozen=True, slots=True)
+class Metrics:
+    """Summary numbers of one run (3-D position error against the reference at the same t)."""
+
+    rmse_m: float              # over t >= metrics_from_s
+    max_error_m: float         # over t >= metrics_from_s
+    rmse_all_m: float          # whole run
+    max_tilt_deg: float
+    saturation_s: float        # time the mixer had to saturate
+    sim_time_s: float
+    wall_time_s: float
+    realtime_factor: float
+    exit_status: str
+    pulses: tuple[tuple[float, float, float], ...]   # (start_s, peak_error_m, recovery_s)
+
+
+@dataclass(frozen=True, slots=True)
+class RunResult:
+    scenario: str
+    controller: str
+    log: np.ndarray            # shape (n, len(LOG_COLUMNS)), columns as LOG_COLUMNS
+    metrics: Metrics
+
+    def column(self, name: str) -> np.ndarray:
+        return self.log[:, LOG_COLUMNS.index(name)]
+
+    def to_json(self) -> dict[str, object]:
+        m = self.metrics
+        return {
+            "scenario": self.scenario, "controller": self.controller,
+            "rmse_m": m.rmse_m, "max_error_m": m.max_error_m, "rmse_all_m": m.rmse_all_m,
+            "max_tilt_deg": m.max_tilt_deg, "saturation_s": m.saturation_s,
+            "sim_time_s": m.sim_time_s, "wall_time_s": m.wall_time_s,
+            "realtime_factor": m.realtime_factor, "exit_status": m.exit_status,
+            "pulses": [{"start_s": a, "peak_error_m": b, "recovery_s": c}
+                       for a, b, c in m.pulses],
+        }
+
+
+def estimate(x: State, omega: Rotors, sf: tuple[float, float, float]) -> Estimate:
+    """Ideal sensing of the plant state, rotor speeds (ESC telemetry) and accelerometer."""
+    return Estimate((x[0], x[2], x[4]), (x[1], x[3], x[5]), (x[6], x[8], x[10]),
+                    (x[7], x[9], x[11]), sf, omega)
+
+
+def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
+        controller_name: str | None = None, limits: SafetyLimits = DEFAULT_LIMITS,
+        trajectory: Trajectory | None = None) -> RunResult:
+    """Fly ``scenario`` with ``config`` in lockstep and return the log and metrics."""
+    rates = Rates(scenario.plant_hz, config.position_hz, config.attitude_hz)
+    traj = trajectory or scenario.trajectory()
+    cascade = Cascade(config, vehicle)
+    plant_params = scenario.plant_params(vehicle)
+    x0 = hover_state(plant_params, pos_ned_m=scenario.initial_pos_ned_m)
+    plant = Plant(plant_params, x0, hover_rotors(plant_params), limits=limits)
+    wind = Wind(scenario.wind_mean_ned_m_s, scenario.turbulence,
+                np.random.default_rng(scenario.seed))
+    dt = 1.0 / rates.plant_hz
+    n_steps = round(scenario.duration_s * rates.plant_hz)
+    pos_every, att_every = rates.position_every, rates.attitude_every
+    profiles, failures = scenario.disturbances, scenario.rotor_failures
+    rows: list[tuple[float, ...]] = []
+    u = cascade.rotor_cmd
+    w_exo = exogenous(0.0, profiles, wind.sample(dt), failures)
+    ref = traj(0.0)
+    max_error = limits.max_error_m
+    status = ExitStatus.OK
+    wall0 = time.perf_counter()
+    sat_ticks = 0
+    disturbed = bool(profiles or failures or wind.turbulence is not Turbulence.NONE
+                     or any(wind.mean_ned_m_s))
+    for k in range(n_steps):
+        t = k * dt
+        if k % att_every == 0:
+            x = plant.x
+            est = estimate(x, plant.omega, plant.specific_force_frd(w_exo))
+            if k % pos_every == 0:
+                ref = traj(t)
+                cascade.position_step(PositionTarget.from_ref(ref), est, t)
+                a = cascade.att_target
+                rp = ref.pos_ned_m
+                rows.append((t, x[0], x[2], x[4], x[1], x[3], x[5], x[6], x[8], x[10], x[7],
+                             x[9], x[11], rp[0], rp[1], rp[2], ref.yaw_rad, *_euler(a.q_ned_frd),
+                             a.thrust_n, *plant.omega, float(cascade.saturated)))
+                if math.dist((x[0], x[2], x[4]), rp) > max_error:
+                    status = ExitStatus.FLY_AWAY
+                    break
+            u = cascade.attitude_step(est, t)
+            sat_ticks += cascade.saturated
+        if disturbed:
+            w_exo = exogenous(t, profiles, wind.sample(dt), failures)
+        status = plant.step(u, w_exo, dt)
+        if status is not ExitStatus.OK:
+            break
+    wall = time.perf_counter() - wall0
+    log = np.array(rows, dtype=float).reshape(-1, len(LOG_COLUMNS))
+    sim_time = (k + 1) * dt if n_steps else 0.0
+    return RunResult(scenario.name, controller_name or config.kind.value, log,
+                     _metrics(log, scenario, status, sim_time, wall, pos_every * dt,
+                              sat_ticks * att_every * dt))
+
+
+def _euler(q: tuple[float, float, float, float] | None) -> tuple[float, float, float]:
+    if q is None:
+        return (math.nan, math.nan, math.nan)
+    from flightcore.frames import quat_to_euler
+    return quat_to_euler(q)
+
+
+def _metrics(log: np.ndarray, sc: Scenario, status: ExitStatus, sim_time: float, wall: float,
+             log_dt: float, saturation_s: float) -> Metrics:
+    t = log[:, 0]
+    err = np.linalg.norm(log[:, 1:4] - log[:, 13:16], axis=1)
+    tilt = np.degrees(np.arccos(np.clip(np.cos(log[:, 7]) * np.cos(log[:, 8]), -1, 1)))
+    sel = t >= sc.metrics_from_s
+    nan = float("nan")
+    pulses = []
+    for p in sc.disturbances:
+        if p.shape is not Shape.PULSE:
+            continue
+        nxt = min([q.start_s for q in sc.disturbances if q.start_s > p.start_s] + [t[-1] + 1])
+        win = (t >= p.start_s) & (t < nxt)
+        if not win.any():
+            continue
+        peak = float(err[win].max())
+        above = np.nonzero(win & (err >= 0.01))[0]
+        recovery = float(t[above[-1]] + log_dt - p.start_s) if above.size else 0.0
+        pulses.append((p.start_s, peak, recovery))
+    return Metrics(
+        rmse_m=float(np.sqrt(np.mean(err[sel] ** 2))) if sel.any() else nan,
+        max_error_m=float(err[sel].max()) if sel.any() else nan,
+        rmse_all_m=float(np.sqrt(np.mean(err ** 2))) if err.size else nan,
+        max_tilt_deg=float(tilt.max()) if tilt.size else nan,
+        saturation_s=saturation_s,
+        sim_time_s=sim_time, wall_time_s=wall,
+        realtime_factor=sim_time / wall if wall > 0 else nan,
+        exit_status=status.value, pulses=tuple(pulses),
+    )

@@ -1,0 +1,177 @@
+"""Scenarios: TOML files describing a flight (trajectory, plant changes, disturbances, wind)."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from flightcore.errors import ConfigError
+from flightcore.params import VehicleParams, read_toml
+from flightcore.trajectory import Trajectory, builtin
+from sitl.disturbances import Profile, RotorFailure, Turbulence
+
+_TABLES = {"scenario", "plant", "uncertainty", "disturbance", "wind", "rotor_failure"}
+_SCENARIO_KEYS = {"description", "duration_s", "trajectory", "metrics_from_s", "plant_hz",
+                  "initial_pos_ned_m"}
+_UNCERTAINTY_KEYS = {"mass", "inertia", "thrust_coeff", "drag_coeff"}
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """One flight to simulate.
+
+    Attributes
+    ----------
+    uncertainty : dict-like tuple of (name, factor)
+        Plant-only scale factors on mass, inertia, thrust_coeff (b), drag_coeff (d).
+    linear_drag_n_s_m : float or None
+        Plant airframe drag override (None keeps the vehicle file's value).
+    """
+
+    name: str
+    description: str
+    duration_s: float
+    trajectory_name: str
+    metrics_from_s: float
+    plant_hz: int
+    initial_pos_ned_m: tuple[float, float, float]
+    uncertainty: tuple[tuple[str, float], ...]
+    linear_drag_n_s_m: float | None
+    disturbances: tuple[Profile, ...]
+    wind_mean_ned_m_s: tuple[float, float, float]
+    turbulence: Turbulence
+    seed: int
+    rotor_failures: tuple[RotorFailure, ...]
+
+    def trajectory(self) -> Trajectory:
+        return builtin(self.trajectory_name, duration_s=self.duration_s)
+
+    def plant_params(self, nominal: VehicleParams) -> VehicleParams:
+        """The plant's (perturbed) parameters; the controller keeps ``nominal``."""
+        p = nominal.scaled(**dict(self.uncertainty))
+        if self.linear_drag_n_s_m is not None:
+            from dataclasses import replace
+            p = replace(p, linear_drag_n_s_m=self.linear_drag_n_s_m)
+        return p
+
+
+def shipped_names() -> list[str]:
+    """Names of the scenarios shipped in the package."""
+    folder = resources.files("sitl").joinpath("scenarios")
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """Load a shipped scenario by name, or a user's TOML file by path."""
+    path = Path(name_or_path)
+    if name_or_path.endswith(".toml") or path.exists():
+        data, name = read_toml(path), path.stem
+    else:
+        res = resources.files("sitl").joinpath(f"scenarios/{name_or_path}.toml")
+        if not res.is_file():
+            raise ConfigError(f"unknown scenario {name_or_path!r} "
+                              f"(have: {', '.join(shipped_names())}, or a path to a .toml file)")
+        data, name = tomllib.loads(res.read_text()), name_or_path
+    try:
+        return parse_scenario(name, data)
+    except ConfigError as exc:
+        raise ConfigError(f"scenario {name}: {exc}") from None
+
+
+def parse_scenario(name: str, data: dict[str, Any]) -> Scenario:
+    _no_unknown("top level", data, _TABLES)
+    sc = data.get("scenario")
+    if not isinstance(sc, dict):
+        raise ConfigError("missing [scenario] table")
+    _no_unknown("[scenario]", sc, _SCENARIO_KEYS)
+    duration = _num(sc, "duration_s", "[scenario]", required=True)
+    if duration <= 0:
+        raise ConfigError("[scenario] duration_s must be > 0")
+    traj = sc.get("trajectory", "paper-helix")
+    builtin(traj)                                   # validates the name
+    plant_hz = sc.get("plant_hz", 1000)
+    if isinstance(plant_hz, bool) or not isinstance(plant_hz, int) or plant_hz <= 0:
+        raise ConfigError("[scenario] plant_hz must be a positive integer")
+    pos0 = _vec3(sc.get("initial_pos_ned_m", [0.0, 0.0, 0.0]), "[scenario] initial_pos_ned_m")
+    if pos0[2] > 0:
+        raise ConfigError("[scenario] initial_pos_ned_m: down must be <= 0 (above ground)")
+
+    unc = data.get("uncertainty", {})
+    _no_unknown("[uncertainty]", unc, _UNCERTAINTY_KEYS)
+    factors = []
+    for key in sorted(unc):
+        v = _num(unc, key, "[uncertainty]", required=True)
+        if v <= 0:
+            raise ConfigError(f"[uncertainty] {key} must be > 0")
+        factors.append((key, v))
+
+    plant = data.get("plant", {})
+    _no_unknown("[plant]", plant, {"linear_drag_n_s_m"})
+    drag = _num(plant, "linear_drag_n_s_m", "[plant]") if "linear_drag_n_s_m" in plant else None
+
+    dists = data.get("disturbance", [])
+    if not isinstance(dists, list):
+        raise ConfigError("[[disturbance]] must be an array of tables")
+    profiles = tuple(Profile.from_mapping(d, f"[[disturbance]] #{i + 1}")
+                     for i, d in enumerate(dists))
+
+    wind = data.get("wind", {})
+    _no_unknown("[wind]", wind, {"mean_ned_m_s", "turbulence", "seed"})
+    mean = _vec3(wind.get("mean_ned_m_s", [0.0, 0.0, 0.0]), "[wind] mean_ned_m_s")
+    try:
+        turb = Turbulence(wind.get("turbulence", "none"))
+    except ValueError:
+        raise ConfigError(f"[wind] turbulence must be one of "
+                          f"{[t.value for t in Turbulence]}") from None
+    seed = wind.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ConfigError("[wind] seed must be an integer")
+
+    fails = []
+    for i, rf in enumerate(data.get("rotor_failure", [])):
+        _no_unknown(f"[[rotor_failure]] #{i + 1}", rf, {"rotor", "t_s"})
+        rotor = rf.get("rotor")
+        if rotor not in (1, 2, 3, 4):
+            raise ConfigError(f"[[rotor_failure]] #{i + 1}: rotor must be 1..4")
+        fails.append(RotorFailure(rotor, _num(rf, "t_s", "[[rotor_failure]]", required=True)))
+
+    return Scenario(
+        name=name, description=str(sc.get("description", "")), duration_s=duration,
+        trajectory_name=traj,
+        metrics_from_s=_num(sc, "metrics_from_s", "[scenario]") if "metrics_from_s" in sc
+        else 0.0,
+        plant_hz=plant_hz, initial_pos_ned_m=pos0, uncertainty=tuple(factors),
+        linear_drag_n_s_m=drag, disturbances=profiles, wind_mean_ned_m_s=mean,
+        turbulence=turb, seed=seed, rotor_failures=tuple(fails),
+    )
+
+
+def _no_unknown(where: str, table: Any, allowed: set[str]) -> None:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where} must be a table")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s): {', '.join(unknown)}")
+
+
+def _num(table: dict[str, Any], key: str, where: str, *, required: bool = False) -> float:
+    if key not in table:
+        if required:
+            raise ConfigError(f"{where} missing key {key}")
+        return 0.0
+    v = table[key]
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ConfigError(f"{where} {key} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _vec3(v: Any, where: str) -> tuple[float, float, float]:
+    if not isinstance(v, list) or len(v) != 3 or not all(
+            isinstance(c, int | float) and not isinstance(c, bool) and math.isfinite(c)
+            for c in v):
+        raise ConfigError(f"{where} must be a list of 3 finite numbers")
+    return (float(v[0]), float(v[1]), float(v[2]))
