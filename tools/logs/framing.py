@@ -12,6 +12,11 @@ complete frame) runs in a tight loop that only records the frame offset. The one
 depends on a checksum (whether to resynchronise after a frame) is taken optimistically and
 verified afterwards with vectorised checksums (see :mod:`tools.logs.decode`); the rare file
 where the guess was wrong is re-split with exact per-frame checksums.
+
+``mavutil.mavlink_connection(file)`` returns a ``mavmmaplog``, whose constructor first indexes
+the file and calls ``recv_msg`` once at the first message of every type it finds; the parser
+state those calls leave (buffer, expected length, last message) carries into the real loop,
+which then starts again at offset 0. We emulate that too (:func:`mmap_index_calls`).
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import mmap
 import struct
 from array import array
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
@@ -69,7 +74,13 @@ class FrameIndex:
     size : int
         File size in bytes.
     trailing : int
-        Bytes left in the parser at end of file (a truncated last frame or garbage).
+        Bytes at the end of the file that made no message (a truncated last record).
+    initial_bad, initial_good_t : bool, float or None
+        Parser state before the first event (left by ``mavmmaplog``'s indexing reads): was the
+        last message BAD_DATA, and the time of the last good one.
+    index_calls : numpy.ndarray of int64
+        Offsets where ``mavmmaplog`` read a message while indexing (see
+        :func:`tools.logs.mmapindex.mmap_index_calls`).
     """
 
     kind: np.ndarray
@@ -83,6 +94,9 @@ class FrameIndex:
     aux: bytes
     size: int
     trailing: int
+    initial_bad: bool = False
+    initial_good_t: float | None = None
+    index_calls: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     def __len__(self) -> int:
         return int(self.kind.shape[0])
@@ -110,6 +124,9 @@ class _Splitter:
         self.slow: list[tuple[int, int, int, int, int, int, int, bool, bool]] = []
         self.aux = bytearray()
         self._chunk = b""
+        self.short_ts = 0
+        self.initial_bad: bool | None = None     # state left by mavmmaplog's indexing
+        self.initial_good_t: float | None = None
 
     # -- fast path ---------------------------------------------------------------------------
     def run_fast(self) -> None:
@@ -184,7 +201,8 @@ class _Splitter:
         """Read the timestamp; returns (tbuf, has_tbuf, scanned)."""
         data, size = self.data, self.size
         if self.pos + 8 > size:
-            self.pos = size                      # the short read is consumed
+            self.short_ts += size - self.pos     # the short read is consumed
+            self.pos = size
             return 0, False, False
         tbuf = _BE_U64.unpack_from(data, self.pos)[0]
         self.pos += 8
@@ -247,10 +265,20 @@ class _Splitter:
             self.last_good_t = tus * 1.0e-6
         return True
 
+    def fast_frames(self) -> np.ndarray:
+        """Offsets of the frames taken by the fast path (each right after its timestamp)."""
+        return np.frombuffer(self.fast, dtype=np.int64).copy() if len(self.fast) else np.zeros(
+            0, np.int64)
+
+    def first_is_fast(self) -> bool:
+        """True when the first message was a fast-path frame right after offset 0's timestamp."""
+        return len(self.fast) > 0 and self.fast[0] == 8 and (
+            not self.slow or self.slow[0][0] > 0)
+
     def fast_allowed(self) -> bool:
         return self.oracle is None and not self.buf and not self.last_bad
 
-    def finish(self) -> FrameIndex:
+    def finish(self, index_calls: np.ndarray) -> FrameIndex:
         fast_off = np.frombuffer(self.fast, dtype=np.int64) if len(self.fast) else np.zeros(
             0, np.int64)
         nf, ns = fast_off.shape[0], len(self.slow)
@@ -297,7 +325,9 @@ class _Splitter:
         tbuf[fast_pos] = ts
         return FrameIndex(kind=kind, src=src, off=off, length=length, t_us=t_us, tbuf_us=tbuf,
                           has_tbuf=has, scanned=scanned, aux=bytes(self.aux), size=self.size,
-                          trailing=len(self.buf))
+                          trailing=len(self.buf) + self.short_ts,
+                          initial_bad=bool(self.initial_bad),
+                          initial_good_t=self.initial_good_t, index_calls=index_calls)
 
 
 def rows(arr: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
@@ -331,8 +361,30 @@ def rows(arr: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
     return out
 
 
-def split_frames(data: ByteSource, size: int, *, oracle: FrameOracle | None = None,
-                 progress: ProgressFn | None = None) -> FrameIndex:
+def _run(data: ByteSource, size: int, init: _Splitter | None, oracle: FrameOracle | None,
+         progress: ProgressFn | None) -> _Splitter:
+    """The main ``recv_match`` loop from offset 0, starting from ``init``'s parser state."""
+    s = _Splitter(data, size, oracle, progress)
+    if init is not None:
+        s.buf, s.buf_start, s.expected = bytearray(init.buf), init.buf_start, init.expected
+        s.last_bad, s.last_good_t, s.tus = init.last_bad, init.last_good_t, init.tus
+    else:
+        s.expected = 12     # the usual state after mavmmaplog's reads (checked by the caller)
+    s.initial_bad, s.initial_good_t = s.last_bad, s.last_good_t
+    while True:
+        if s.fast_allowed():
+            s.run_fast()
+        if not s.run_slow():
+            break
+    if progress is not None:
+        progress(size, size)
+    return s
+
+
+def split_frames(data: ByteSource, size: int, *, decodes: FrameOracle,
+                 known: Callable[[np.ndarray], np.ndarray], exact: bool = False,
+                 progress: ProgressFn | None = None,
+                 index_calls: np.ndarray | None = None) -> FrameIndex:
     """Split tlog bytes into the messages pymavlink's ``recv_match`` loop would return.
 
     Parameters
@@ -341,27 +393,44 @@ def split_frames(data: ByteSource, size: int, *, oracle: FrameOracle | None = No
         The whole file (``bytes`` or an ``mmap``).
     size : int
         Number of bytes of ``data`` to use.
-    oracle : callable, optional
-        ``oracle(frame_bytes) -> bool`` saying whether a frame decodes (known id with a good
-        checksum, or an unknown id). Without it every frame is assumed to decode, which is
-        exact unless a bad frame is followed by an implausible timestamp; see
+    decodes : callable
+        ``decodes(frame_bytes) -> bool``: does a frame decode (known id with a good checksum,
+        or an unknown id)? Used for ``mavmmaplog``'s indexing reads, and for every frame when
+        ``exact``.
+    known : callable
+        Vectorised ``known(msgids) -> bool array``: ids the dialect defines.
+    exact : bool
+        Check every frame with ``decodes`` (slow). Otherwise every frame is assumed to decode,
+        which is exact unless a bad frame is followed by an implausible timestamp; see
         :func:`resync_decisions_ok`.
     progress : callable, optional
         Called as ``progress(bytes_done, bytes_total)`` every megabyte.
+    index_calls : numpy.ndarray, optional
+        Offsets of ``mavmmaplog``'s indexing reads if already known (see
+        :attr:`FrameIndex.index_calls`).
 
     Returns
     -------
     FrameIndex
     """
-    s = _Splitter(data, size, oracle, progress)
-    while True:
-        if s.fast_allowed():
-            s.run_fast()
-        if not s.run_slow():
-            break
-    if progress is not None:
-        progress(size, size)
-    return s.finish()
+    from tools.logs.mmapindex import mmap_index_calls
+
+    oracle = decodes if exact else None
+    guess: _Splitter | None = None
+    if index_calls is None:
+        guess = _run(data, size, None, oracle, progress)
+        index_calls = mmap_index_calls(data, size, guess.fast_frames(), known)
+    init = _Splitter(data, size, decodes, None)
+    for ofs in index_calls.tolist():
+        init.pos = int(ofs)
+        init.run_slow()
+    clean = not init.buf and not init.last_bad
+    if guess is not None and clean and guess.first_is_fast():
+        guess.initial_bad, guess.initial_good_t = init.last_bad, init.last_good_t
+        main = guess
+    else:
+        main = _run(data, size, init, oracle, progress)
+    return main.finish(index_calls)
 
 
 def resync_decisions_ok(index: FrameIndex, bad: np.ndarray) -> bool:
@@ -381,13 +450,16 @@ def resync_decisions_ok(index: FrameIndex, bad: np.ndarray) -> bool:
         True when the split equals pymavlink's; False when it must be redone with an oracle.
     """
     n = len(index)
-    if n == 0 or not bad.any():
+    if n == 0 or not (bad.any() or index.initial_bad):
         return True
     good_idx = np.where(~bad, np.arange(n), -1)
     last_good = np.maximum.accumulate(good_idx)
     prev_good = np.concatenate(([-1], last_good[:-1]))      # last good strictly before i
-    prev_bad = np.concatenate(([False], bad[:-1]))
-    t_good = np.where(prev_good >= 0, index.t_us[np.maximum(prev_good, 0)] * 1.0e-6, 0.0)
+    prev_bad = np.concatenate(([index.initial_bad], bad[:-1]))
+    init_t = index.initial_good_t
+    t_good = np.where(prev_good >= 0, index.t_us[np.maximum(prev_good, 0)] * 1.0e-6,
+                      0.0 if init_t is None else init_t)
+    has_good = (prev_good >= 0) | (init_t is not None)
     far = np.abs(index.tbuf_us * 1.0e-6 - t_good) > RESYNC_WINDOW_S
-    should = prev_bad & (prev_good >= 0) & index.has_tbuf & far
+    should = prev_bad & has_good & index.has_tbuf & far
     return bool(np.array_equal(should, index.scanned))

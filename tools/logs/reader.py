@@ -26,7 +26,12 @@ from tools.logs.decode import (
 )
 from tools.logs.dialect import DEFAULT_DIALECT, Dialect, load_dialect
 from tools.logs.errors import TlogError
-from tools.logs.framing import FrameIndex, ProgressFn, resync_decisions_ok, split_frames
+from tools.logs.framing import (
+    FrameIndex,
+    ProgressFn,
+    resync_decisions_ok,
+    split_frames,
+)
 from tools.logs.table import MessageTable
 
 _PLAUSIBLE_US = (631_152_000_000_000, 4_102_444_800_000_000)   # 1990-01-01 .. 2100-01-01
@@ -233,8 +238,14 @@ def read_tlog(path: str | Path, *, dialect: str = DEFAULT_DIALECT,
                             f"{', '.join(unknown_names)}")
     size, data = _open_bytes(path)
     try:
-        index = split_frames(data, size, progress=progress)
         file_bytes = np.frombuffer(data, dtype=np.uint8, count=size)
+        known_ids = np.fromiter(dia.by_id, dtype=np.int64)
+
+        def known(ids: np.ndarray) -> np.ndarray:
+            return np.isin(ids, known_ids)
+
+        decodes = frame_decodes(dia)
+        index = split_frames(data, size, decodes=decodes, known=known, progress=progress)
         sources = Sources(file_bytes, index.aux)
         hdr = parse_headers(index, sources)
         extra = crc_extra_of(hdr.msgid, dia)
@@ -243,7 +254,8 @@ def read_tlog(path: str | Path, *, dialect: str = DEFAULT_DIALECT,
         resplit = False
         if not resync_decisions_ok(index, status >= Status.BAD_CRC):
             resplit = True
-            index = split_frames(data, size, oracle=frame_decodes(dia), progress=progress)
+            index = split_frames(data, size, decodes=decodes, known=known, exact=True,
+                                 progress=progress, index_calls=index.index_calls)
             sources = Sources(file_bytes, index.aux)
             hdr = parse_headers(index, sources)
             extra = crc_extra_of(hdr.msgid, dia)

@@ -1,0 +1,110 @@
+"""Flight-mode names from HEARTBEAT (PX4 and ArduPilot), plus autopilot/vehicle type names."""
+
+from __future__ import annotations
+
+from types import MappingProxyType
+
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_INVALID = 8
+MAV_AUTOPILOT_PX4 = 12
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+# PX4 custom_mode = main << 16 | sub << 24 (px4_custom_mode.h); names as PX4's commander.
+PX4_MAIN: MappingProxyType[int, str] = MappingProxyType({
+    1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
+    7: "STABILIZED", 8: "RATTITUDE", 9: "AUTO.PRECLAND",
+})
+PX4_AUTO_SUB: MappingProxyType[int, str] = MappingProxyType({
+    1: "AUTO.READY", 2: "AUTO.TAKEOFF", 3: "AUTO.LOITER", 4: "AUTO.MISSION", 5: "AUTO.RTL",
+    6: "AUTO.LAND", 7: "AUTO.RTGS", 8: "AUTO.FOLLOW_TARGET", 9: "AUTO.PRECLAND",
+    10: "AUTO.VTOL_TAKEOFF",
+})
+
+_COPTER = MappingProxyType({
+    0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL",
+    7: "CIRCLE", 8: "POSITION", 9: "LAND", 10: "OF_LOITER", 11: "DRIFT", 13: "SPORT",
+    14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB",
+    20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG",
+    25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL", 28: "TURTLE", 29: "RATE_ACRO",
+})
+_PLANE = MappingProxyType({
+    0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO", 5: "FBWA", 6: "FBWB",
+    7: "CRUISE", 8: "AUTOTUNE", 10: "AUTO", 11: "RTL", 12: "LOITER", 13: "TAKEOFF",
+    14: "AVOID_ADSB", 15: "GUIDED", 16: "INITIALISING", 17: "QSTABILIZE", 18: "QHOVER",
+    19: "QLOITER", 20: "QLAND", 21: "QRTL", 22: "QAUTOTUNE", 23: "QACRO", 24: "THERMAL",
+    25: "LOITERALTQLAND", 26: "AUTOLAND",
+})
+_ROVER = MappingProxyType({
+    0: "MANUAL", 1: "ACRO", 2: "LEARNING", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: "FOLLOW",
+    7: "SIMPLE", 8: "DOCK", 9: "CIRCLE", 10: "AUTO", 11: "RTL", 12: "SMART_RTL", 15: "GUIDED",
+    16: "INITIALISING",
+})
+_TRACKER = MappingProxyType({0: "MANUAL", 1: "STOP", 2: "SCAN", 4: "GUIDED", 10: "AUTO",
+                             16: "INITIALISING"})
+_SUB = MappingProxyType({0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED",
+                         7: "CIRCLE", 9: "SURFACE", 16: "POSHOLD", 19: "MANUAL"})
+_BLIMP = MappingProxyType({0: "LAND", 1: "MANUAL", 2: "VELOCITY", 3: "LOITER", 4: "RTL",
+                           5: "AUTO", 6: "HOLD"})
+
+# MAV_TYPE -> ArduPilot mode table (as pymavlink's AP_MAV_TYPE_MODE_MAP)
+ARDUPILOT_MODES: MappingProxyType[int, MappingProxyType[int, str]] = MappingProxyType({
+    **dict.fromkeys((2, 3, 4, 13, 14, 15, 24, 29), _COPTER),   # heli, quad, coax, hexa, ...
+    **dict.fromkeys((1, 16, 19, 20, 21, 22), _PLANE),            # fixed wing, VTOLs
+    10: _ROVER, 11: _ROVER, 5: _TRACKER, 12: _SUB, 7: _BLIMP,
+})
+
+AUTOPILOT_NAMES: MappingProxyType[int, str] = MappingProxyType({
+    0: "generic", 3: "ArduPilot", 8: "none (GCS/companion)", 12: "PX4", 18: "AirRails",
+})
+MAV_TYPE_NAMES: MappingProxyType[int, str] = MappingProxyType({
+    0: "generic", 1: "fixed wing", 2: "quadrotor", 3: "coaxial", 4: "helicopter",
+    5: "antenna tracker", 6: "GCS", 7: "airship", 10: "ground rover", 11: "surface boat",
+    12: "submarine", 13: "hexarotor", 14: "octorotor", 15: "tricopter", 18: "onboard controller",
+    19: "VTOL tailsitter duo", 20: "VTOL tailsitter quad", 21: "VTOL tiltrotor",
+    22: "VTOL fixed rotor", 26: "gimbal", 27: "ADS-B", 29: "dodecarotor",
+})
+NON_VEHICLE_TYPES = frozenset({6, 18, 26, 27})   # GCS, onboard controller, gimbal, ADS-B
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """PX4 mode name of a HEARTBEAT ``custom_mode`` (``main << 16 | sub << 24``)."""
+    main = (custom_mode >> 16) & 0xFF
+    sub = (custom_mode >> 24) & 0xFF
+    if main == 4:
+        return PX4_AUTO_SUB.get(sub, f"AUTO.{sub}")
+    return PX4_MAIN.get(main, f"PX4({main}.{sub})")
+
+
+def px4_custom_mode(name: str) -> int:
+    """Inverse of :func:`px4_mode_name`: ``custom_mode`` for a PX4 mode name."""
+    for sub, sub_name in PX4_AUTO_SUB.items():
+        if sub_name == name:
+            return 4 << 16 | sub << 24
+    for main, main_name in PX4_MAIN.items():
+        if main_name == name:
+            return main << 16
+    raise ValueError(f"unknown PX4 mode {name!r}")
+
+
+def mode_name(autopilot: int, mav_type: int, base_mode: int, custom_mode: int) -> str:
+    """Flight mode of a HEARTBEAT as the autopilot names it.
+
+    PX4 by its commander names (``POSCTL``, ``AUTO.MISSION``, ``OFFBOARD``); ArduPilot by its
+    mode table for the vehicle type (as pymavlink's ``mode_string_v10``); otherwise
+    ``Mode(n)``.
+    """
+    if autopilot == MAV_AUTOPILOT_PX4:
+        return px4_mode_name(custom_mode)
+    if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return f"Mode(0x{base_mode:08x})"
+    table = ARDUPILOT_MODES.get(mav_type)
+    if table is not None and custom_mode in table:
+        return table[custom_mode]
+    return f"Mode({custom_mode})"
+
+
+def is_vehicle(autopilot: int, mav_type: int, compid: int) -> bool:
+    """True for a vehicle's heartbeat (not a GCS, gimbal, ADS-B or companion)."""
+    return (mav_type not in NON_VEHICLE_TYPES and autopilot != MAV_AUTOPILOT_INVALID
+            and compid != 154)
