@@ -106,10 +106,11 @@ class _Splitter:
     """pymavlink's mavlogfile + MAVLink parser state, with a fast path for clean records."""
 
     def __init__(self, data: ByteSource, size: int, oracle: FrameOracle | None,
-                 progress: ProgressFn | None) -> None:
+                 progress: ProgressFn | None, resolve: FrameOracle | None = None) -> None:
         self.data = data
         self.size = size
-        self.oracle = oracle
+        self.oracle = oracle          # exact mode: check every frame
+        self.resolve = resolve        # optimistic mode: check the last frame when it matters
         self.progress = progress
         self.pos = 0                 # file position
         self.buf = bytearray()       # parser buffer (bytes read, not yet consumed)
@@ -119,7 +120,10 @@ class _Splitter:
         self.last_good_t: float | None = None
         self.tus: int | None = None         # current timestamp (pymavlink's _timestamp)
         self.fast = array("q")              # offsets of fast-path frames
-        self.fast_last_t: int | None = None  # tbuf of the last fast frame not yet folded in
+        # optimistic mode: the last message is a frame assumed good (not checked yet)
+        self.last_pending = False
+        self.resolved_upto = (-1, -1)       # (fast, slow) index up to which goodness is exact
+        self.resolved_good_t: float | None = None
         # slow events: (number of fast frames before, kind, src, off, length, t, tbuf, has, scan)
         self.slow: list[tuple[int, int, int, int, int, int, int, bool, bool]] = []
         self.aux = bytearray()
@@ -167,7 +171,56 @@ class _Splitter:
             self.tus = _BE_U64.unpack_from(data, last - 8)[0]
             self.last_good_t = self.tus * 1.0e-6
             self.last_bad = False
+            self.last_pending = True
         self.pos, self.expected = pos, E
+
+    def _frame_bytes(self, src: int, off: int) -> bytes:
+        raw = self.data if src == 0 else self.aux
+        length = raw[off + 1] + (12 + (13 if raw[off + 2] & 1 else 0) if raw[off] == V2 else 8)
+        return bytes(raw[off: off + length])
+
+    def _walk_back(self) -> tuple[float | None, bool]:
+        """Check recent frames, newest first, down to the last exactly known point.
+
+        Returns the time of the newest message that decodes (pymavlink's ``_last_timestamp``)
+        and whether that message is the newest of all.
+        """
+        assert self.resolve is not None
+        fi, si = len(self.fast) - 1, len(self.slow) - 1
+        stop_f, stop_s = self.resolved_upto
+        newest = True
+        found: float | None = self.resolved_good_t
+        while fi > stop_f or si > stop_s:
+            if si > stop_s and self.slow[si][0] > fi:        # the slow event is newer
+                _, kind, src, off, _, t, _, _, _ = self.slow[si]
+                si -= 1
+                good = kind == EventKind.FRAME and self.resolve(self._frame_bytes(src, off))
+            else:
+                off = self.fast[fi]
+                fi -= 1
+                good = self.resolve(self._frame_bytes(0, off))
+                t = _BE_U64.unpack_from(self.data, off - 8)[0] if good else 0
+            if good:
+                found = t * 1.0e-6
+                break
+            newest = False
+        else:
+            newest = False
+        self.resolved_upto = (len(self.fast) - 1, len(self.slow) - 1)
+        self.resolved_good_t = found
+        return found, newest
+
+    def _resolve_last(self, t: float) -> None:
+        """Before a timestamp far from the optimistic last good time, find the exact one
+        (pymavlink rescans when the last message is BAD_DATA and the time is 3 days away)."""
+        if self.resolve is None or self.last_good_t is None or self.last_bad is None:
+            return
+        if not (self.last_pending or self.last_bad) or abs(t - self.last_good_t) <= \
+                RESYNC_WINDOW_S:
+            return
+        self.last_good_t, newest_good = self._walk_back()
+        self.last_bad = not newest_good
+        self.last_pending = False
 
     # -- slow path: one call of mavlogfile.recv_msg ------------------------------------------
     def _read(self, n: int) -> int:
@@ -208,6 +261,7 @@ class _Splitter:
         self.pos += 8
         tus = tbuf
         scanned = False
+        self._resolve_last(tbuf * 1.0e-6)
         last_t = self.last_good_t
         if last_t is not None and self.last_bad and abs(tbuf * 1.0e-6 - last_t) > RESYNC_WINDOW_S:
             scanned = True
@@ -261,6 +315,7 @@ class _Splitter:
         self.slow.append((len(self.fast), int(kind), src, off, count, tus, tbuf, has_tbuf,
                           scanned))
         self.last_bad = not good
+        self.last_pending = good and self.oracle is None
         if good:
             self.last_good_t = tus * 1.0e-6
         return True
@@ -362,12 +417,13 @@ def rows(arr: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
 
 
 def _run(data: ByteSource, size: int, init: _Splitter | None, oracle: FrameOracle | None,
-         progress: ProgressFn | None) -> _Splitter:
+         resolve: FrameOracle, progress: ProgressFn | None) -> _Splitter:
     """The main ``recv_match`` loop from offset 0, starting from ``init``'s parser state."""
-    s = _Splitter(data, size, oracle, progress)
+    s = _Splitter(data, size, oracle, progress, resolve)
     if init is not None:
         s.buf, s.buf_start, s.expected = bytearray(init.buf), init.buf_start, init.expected
         s.last_bad, s.last_good_t, s.tus = init.last_bad, init.last_good_t, init.tus
+        s.resolved_good_t = init.last_good_t
     else:
         s.expected = 12     # the usual state after mavmmaplog's reads (checked by the caller)
     s.initial_bad, s.initial_good_t = s.last_bad, s.last_good_t
@@ -418,7 +474,7 @@ def split_frames(data: ByteSource, size: int, *, decodes: FrameOracle,
     oracle = decodes if exact else None
     guess: _Splitter | None = None
     if index_calls is None:
-        guess = _run(data, size, None, oracle, progress)
+        guess = _run(data, size, None, oracle, decodes, progress)
         index_calls = mmap_index_calls(data, size, guess.fast_frames(), known)
     init = _Splitter(data, size, decodes, None)
     for ofs in index_calls.tolist():
@@ -429,7 +485,7 @@ def split_frames(data: ByteSource, size: int, *, decodes: FrameOracle,
         guess.initial_bad, guess.initial_good_t = init.last_bad, init.last_good_t
         main = guess
     else:
-        main = _run(data, size, init, oracle, progress)
+        main = _run(data, size, init, oracle, decodes, progress)
     return main.finish(index_calls)
 
 
