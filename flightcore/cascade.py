@@ -66,6 +66,7 @@ class Cascade:
         self.att_target = AttitudeTarget(None, (0.0, 0.0, 0.0), 0.0)
         self.rotor_cmd: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.saturated = False
+        self._mixer_saturated = False          # since the last position step
 
     @property
     def config(self) -> ControllerConfig:
@@ -80,7 +81,10 @@ class Cascade:
         self.memory = PositionMemory()
 
     def position_step(self, target: PositionTarget, est: Estimate, t: float) -> AttitudeTarget:
-        out = position_stage(target, est, self.memory, self.gains, self.model,
+        # The integrator also freezes while the mixer saturates (anti-windup on the real limit).
+        mem = self.memory._replace(saturated=True) if self._mixer_saturated else self.memory
+        self._mixer_saturated = False
+        out = position_stage(target, est, mem, self.gains, self.model,
                              1.0 / self.config.position_hz, t)
         self.memory = out.memory
         self.att_target = out.target
@@ -93,4 +97,5 @@ class Cascade:
     def attitude_step(self, est: Estimate, t: float) -> tuple[float, float, float, float]:
         torque = attitude_stage(self.att_target, est, self.gains, self.model, t)
         self.rotor_cmd, self.saturated = mix(self.att_target.thrust_n, torque, self.model)
+        self._mixer_saturated |= self.saturated
         return self.rotor_cmd

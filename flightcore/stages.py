@@ -137,7 +137,7 @@ def _default_position(target: PositionTarget, est: Estimate, mem: PositionMemory
         thrust_model = params.thrust_coeff_n_s2 * (w[0]**2 + w[1]**2 + w[2]**2 + w[3]**2)
         if thrust_model > 0.3 * params.mass_kg * g and not mem.saturated:
             sample = -est.specific_force_frd_m_s2[2] / thrust_model
-            if 0.5 * tpm < sample < 2.0 * tpm:          # ignore impulsive outliers
+            if 0.75 * tpm < sample < 1.25 * tpm:        # ignore impulsive outliers (pulses)
                 tpm += (sample - tpm) * min(1.0, dt / cfg.mass_adapt_tau_s)
 
     # Clamp the error vector (bounded approach speed); integrate only near the setpoint.

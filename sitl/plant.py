@@ -9,7 +9,7 @@ from enum import Enum
 from flightcore.params import VehicleParams
 from sitl.dynamics import NO_EXO, Rotors, State, f, rest_state
 from sitl.integrators import STEPPERS, Integrator
-from sitl.motors import motor_step
+from sitl.motors import motor_half_and_full_step
 
 
 class ExitStatus(Enum):
@@ -49,6 +49,8 @@ class Plant:
         self.omega: Rotors = omega0
         self.step_fn = STEPPERS[integrator]
         self.limits = limits or SafetyLimits()
+        self._cos_max_tilt = math.cos(math.radians(self.limits.max_tilt_deg))
+        self._cos_crash_tilt = math.cos(math.radians(self.limits.crash_tilt_deg))
         self.landed = self.x[4] >= 0.0
         self.status = ExitStatus.OK
 
@@ -56,8 +58,7 @@ class Plant:
         """Advance ``dt`` [s] with rotor speed commands ``cmd`` [rad/s] and exogenous ``w``."""
         P = self.params
         w0 = self.omega
-        wm = motor_step(w0, cmd, 0.5 * dt, P)
-        w1 = motor_step(w0, cmd, dt, P)
+        wm, w1 = motor_half_and_full_step(w0, cmd, dt, P)
         du = ((w1[0] - w0[0]) / dt, (w1[1] - w0[1]) / dt, (w1[2] - w0[2]) / dt,
               (w1[3] - w0[3]) / dt)
         x = self.step_fn(f, self.x, w0, wm, w1, du, w, dt, P)
@@ -65,12 +66,12 @@ class Plant:
         if not math.isfinite(sum(x)):             # NaN/inf anywhere propagates
             self.status = ExitStatus.NAN
             return self.status
-        tilt = _tilt(x[6], x[8])
-        if tilt > math.radians(self.limits.max_tilt_deg):
+        cos_tilt = math.cos(x[6]) * math.cos(x[8])   # cosine of the tilt from level
+        if cos_tilt < self._cos_max_tilt:
             self.status = ExitStatus.OVER_TILT
         if x[4] >= 0.0:                          # at or below the ground plane
             if not self.landed and (x[5] > self.limits.crash_speed_m_s
-                                    or tilt > math.radians(self.limits.crash_tilt_deg)):
+                                    or cos_tilt < self._cos_crash_tilt):
                 self.status = ExitStatus.GROUND_CRASH
             az = f(x, w1, w, params=P, du=du)[5]
             if az >= 0.0:                         # pushed into the ground: rest on it
@@ -105,8 +106,3 @@ class Plant:
                 (sf * st * cp - cf * sp) * fx + (sf * st * sp + cf * cp) * fy + sf * ct * fz,
                 (cf * st * cp + sf * sp) * fx + (cf * st * sp - sf * cp) * fy + cf * ct * fz
                 - thrust / m)
-
-
-def _tilt(roll: float, pitch: float) -> float:
-    """Angle between body z and NED down [rad]."""
-    return math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch))))

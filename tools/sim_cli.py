@@ -1,0 +1,137 @@
+"""``flightcore sim`` (one scenario) and ``flightcore paper`` (the paper's four cases)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from flightcore.config import ControllerKind
+
+if TYPE_CHECKING:
+    from sitl.runner import RunResult
+
+PAPER_CASES = ("paper-nominal", "paper-disturbance", "paper-plus10", "paper-minus10")
+CONTROLLERS = tuple(k.value for k in ControllerKind)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim", help="simulate one scenario offline (lockstep, as fast as possible)",
+                       description="Fly a scenario (shipped name or TOML path) in lockstep and "
+                                   "report the tracking error against its reference.")
+    p.add_argument("scenario", help="shipped scenario name (see --list) or a path to a .toml")
+    p.add_argument("--controller", default="default",
+                   help=f"controller name: {' | '.join(CONTROLLERS)} (default: default)")
+    p.add_argument("--controllers-file", type=Path, default=None,
+                   help="TOML with controller tables (default: the shipped controllers.toml)")
+    p.add_argument("--vehicle", type=Path, default=None,
+                   help="vehicle parameter TOML (default: the shipped Hummingbird)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--out", type=Path, default=None,
+                   help="write the time series (CSV) and PNG plots into this folder")
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("paper", help="the paper's four cases x both controllers: table + figures")
+    p.add_argument("--out", type=Path, default=None, help="write figures 2-4 (PNG) here")
+    p.add_argument("--json", action="store_true", help="print a JSON list of the runs")
+    p.set_defaults(func=cmd_paper)
+
+    p = sub.add_parser("scenarios", help="list the shipped scenarios")
+    p.set_defaults(func=cmd_list)
+
+
+def _run(scenario: str, controller: str, vehicle: Path | None = None,
+         controllers_file: Path | None = None) -> RunResult:
+    from flightcore.config import load_controller
+    from flightcore.params import load_vehicle
+    from sitl.runner import run
+    from sitl.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    cfg = load_controller(controller, controllers_file)
+    return run(sc, cfg, load_vehicle(vehicle), controller_name=controller)
+
+
+def _run_pair(args: tuple[str, str]) -> RunResult:
+    return _run(*args)
+
+
+def format_table(rows: list[dict]) -> str:
+    """A fixed-width table of run metrics (errors in mm)."""
+    head = (f"{'scenario':<18} {'controller':<10} {'rmse[mm]':>10} {'max[mm]':>10} "
+            f"{'rmse_all[mm]':>12} {'tilt[deg]':>9} {'sat[s]':>7} {'rt-factor':>9}  status")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['scenario']:<18} {r['controller']:<10} {r['rmse_m'] * 1e3:>10.2f} "
+                     f"{r['max_error_m'] * 1e3:>10.2f} {r['rmse_all_m'] * 1e3:>12.2f} "
+                     f"{r['max_tilt_deg']:>9.1f} {r['saturation_s']:>7.2f} "
+                     f"{r['realtime_factor']:>9.1f}  {r['exit_status']}")
+        for p in r.get("pulses", []):
+            lines.append(f"{'':<18}   pulse at {p['start_s']:>5.1f} s: peak "
+                         f"{p['peak_error_m'] * 1e3:8.1f} mm, back under 1 cm after "
+                         f"{p['recovery_s']:.2f} s")
+    return "\n".join(lines)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    result = _run(args.scenario, args.controller, args.vehicle, args.controllers_file)
+    row = result.to_json()
+    if args.out is not None:
+        from tools.plots import error_figure, paper_figures
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        _write_csv(result, args.out / f"{result.scenario}_{result.controller}.csv")
+        paper_figures([result], args.out, f"{result.scenario}_{result.controller}")
+        error_figure(result, args.out)
+    if args.json:
+        print(json.dumps(row))
+    else:
+        print(format_table([row]))
+        if args.out is not None:
+            print(f"wrote time series and plots to {args.out}")
+    return 0 if row["exit_status"] == "ok" else 1
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    from multiprocessing import get_context
+
+    jobs = [(sc, c) for c in CONTROLLERS for sc in PAPER_CASES]
+    with get_context("spawn").Pool(2) as pool:
+        results = pool.map(_run_pair, jobs)
+    rows = [r.to_json() for r in results]
+    if args.out is not None:
+        from tools.plots import error_figure, paper_figures
+
+        for c in CONTROLLERS:
+            paper_figures([r for r in results if r.controller == c], args.out, c)
+        for r in results:
+            error_figure(r, args.out)
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print("Paper helix (eq. 16), errors are 3-D position error vs the reference at the same "
+          "instant; rmse/max over t >= 5 s.")
+    print(format_table(rows))
+    print("The paper claims < 3 cm in all four cases; 'paper' is its controller as published.")
+    if args.out is not None:
+        print(f"wrote figures 2-4 and error plots to {args.out}")
+    return 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from sitl.scenario import load_scenario, shipped_names
+
+    for name in shipped_names():
+        print(f"{name:<20} {load_scenario(name).description}")
+    return 0
+
+
+def _write_csv(result: RunResult, path: Path) -> None:
+    import numpy as np
+
+    from sitl.runner import LOG_COLUMNS
+
+    np.savetxt(path, result.log, delimiter=",", header=",".join(LOG_COLUMNS), comments="",
+               fmt="%.9g")
+
