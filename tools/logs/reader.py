@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import mmap
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
 from pathlib import Path
@@ -205,7 +205,7 @@ def _warnings(name: str, trailing: int, status: np.ndarray, unknown: Mapping[int
 
 def read_tlog(path: str | Path, *, dialect: str = DEFAULT_DIALECT,
               types: Iterable[str] | None = None,
-              progress: ProgressFn | None = None) -> Tlog:
+              progress: Callable[[float], None] | None = None) -> Tlog:
     """Read a tlog (MAVLink 1 and 2, signed or not) into columns.
 
     Parameters
@@ -217,7 +217,7 @@ def read_tlog(path: str | Path, *, dialect: str = DEFAULT_DIALECT,
     types : iterable of str, optional
         Decode only these message types (all are still counted).
     progress : callable, optional
-        ``progress(done, total)`` in bytes, called during the split and the decode.
+        ``progress(fraction)`` with the fraction of the work done (0..1).
 
     Returns
     -------
@@ -237,6 +237,12 @@ def read_tlog(path: str | Path, *, dialect: str = DEFAULT_DIALECT,
             raise TlogError(f"unknown message type(s) for dialect {dia.name}: "
                             f"{', '.join(unknown_names)}")
     size, data = _open_bytes(path)
+    split_progress: ProgressFn | None = None
+    if progress is not None:
+        report = progress
+
+        def split_progress(done: int, total: int) -> None:
+            report(0.75 * done / max(total, 1))
     try:
         file_bytes = np.frombuffer(data, dtype=np.uint8, count=size)
         known_ids = np.fromiter(dia.by_id, dtype=np.int64)
@@ -245,7 +251,8 @@ def read_tlog(path: str | Path, *, dialect: str = DEFAULT_DIALECT,
             return np.isin(ids, known_ids)
 
         decodes = frame_decodes(dia)
-        index = split_frames(data, size, decodes=decodes, known=known, progress=progress)
+        index = split_frames(data, size, decodes=decodes, known=known,
+                             progress=split_progress)
         sources = Sources(file_bytes, index.aux)
         hdr = parse_headers(index, sources)
         extra = crc_extra_of(hdr.msgid, dia)
@@ -255,7 +262,7 @@ def read_tlog(path: str | Path, *, dialect: str = DEFAULT_DIALECT,
         if not resync_decisions_ok(index, status >= Status.BAD_CRC):
             resplit = True
             index = split_frames(data, size, decodes=decodes, known=known, exact=True,
-                                 progress=progress, index_calls=index.index_calls)
+                                 progress=split_progress, index_calls=index.index_calls)
             sources = Sources(file_bytes, index.aux)
             hdr = parse_headers(index, sources)
             extra = crc_extra_of(hdr.msgid, dia)
@@ -271,7 +278,7 @@ def read_tlog(path: str | Path, *, dialect: str = DEFAULT_DIALECT,
             sel = np.flatnonzero(decoded & (hdr.msgid == msgid))
             tables[spec.name] = decode_type(spec, sel, index, sources, hdr)
             if progress is not None:
-                progress(k + 1, len(ids))
+                progress(0.75 + 0.25 * (k + 1) / len(ids))
         del file_bytes, sources
     finally:
         if isinstance(data, mmap.mmap):
