@@ -1,0 +1,339 @@
+"""Setpoint-vs-actual tracking error from a tlog.
+
+Position and velocity: POSITION_TARGET_LOCAL_NED against LOCAL_POSITION_NED. Attitude and body
+rates: ATTITUDE_TARGET against ATTITUDE. Both sides come from the same system; the target is
+linearly interpolated to each actual sample on the vehicle's clock (``time_boot_ms``, the log
+time when that clock is unusable), never across a gap longer than ``max_gap_s``. Axes the
+target's ``type_mask`` marks as ignored, and targets in frames other than LOCAL_NED, are not
+compared. Every sample carries the flight mode of the vehicle's last HEARTBEAT, so errors are
+reported per axis and per mode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from tools.logs.modes import is_vehicle, mode_name
+from tools.logs.reader import Tlog
+from tools.logs.table import MessageTable
+
+MAV_FRAME_LOCAL_NED = 1
+ATT_IGNORE_RATES = (1, 2, 4)       # ATTITUDE_TARGET type_mask: body roll/pitch/yaw rate
+ATT_IGNORE_ATTITUDE = 128
+POS_IGNORE = (1, 2, 4)             # POSITION_TARGET_LOCAL_NED type_mask: x, y, z
+VEL_IGNORE = (8, 16, 32)           # vx, vy, vz
+
+
+class Quantity(Enum):
+    """What is tracked."""
+
+    POSITION = "position"
+    VELOCITY = "velocity"
+    ATTITUDE = "attitude"
+    RATES = "body rates"
+
+
+_UNITS = {Quantity.POSITION: "m", Quantity.VELOCITY: "m/s", Quantity.ATTITUDE: "rad",
+          Quantity.RATES: "rad/s"}
+_AXES = {Quantity.POSITION: ("north", "east", "down"), Quantity.VELOCITY: ("vn", "ve", "vd"),
+         Quantity.ATTITUDE: ("roll", "pitch", "yaw"), Quantity.RATES: ("p", "q", "r")}
+
+
+@dataclass(frozen=True)
+class AxisStats:
+    """Error statistics of one axis (or the norm), in the quantity's units.
+
+    Attributes
+    ----------
+    axis : str
+        Axis name, or ``"norm"`` (Euclidean norm for position/velocity/rates, rotation angle
+        between actual and target attitude for attitude).
+    n : int
+        Samples compared.
+    rmse, max_abs, mean : float
+        Root-mean-square, largest absolute and mean error (NaN when ``n == 0``).
+    """
+
+    axis: str
+    n: int
+    rmse: float
+    max_abs: float
+    mean: float
+
+
+@dataclass(frozen=True)
+class ModeStats:
+    """Statistics of the samples flown in one mode."""
+
+    mode: str
+    n: int
+    axes: tuple[AxisStats, ...]
+
+
+@dataclass(frozen=True)
+class TrackingSeries:
+    """Aligned actual, target and error of one quantity.
+
+    Attributes
+    ----------
+    quantity : Quantity
+    units : str
+        SI units of the values (angles in radians).
+    axes : tuple of str
+    t : numpy.ndarray
+        Log time of each actual sample, seconds since the epoch.
+    actual, target, error : numpy.ndarray, shape (n, 3)
+        ``error = actual - target`` (angles wrapped to ±π); NaN where not compared.
+    norm : numpy.ndarray, shape (n,)
+        Error norm per sample (rotation angle for attitude).
+    mode : numpy.ndarray of str
+        Flight mode per sample.
+    overall : tuple of AxisStats
+        Per axis, then ``norm``.
+    by_mode : tuple of ModeStats
+    """
+
+    quantity: Quantity
+    units: str
+    axes: tuple[str, ...]
+    t: np.ndarray
+    actual: np.ndarray
+    target: np.ndarray
+    error: np.ndarray
+    norm: np.ndarray
+    mode: np.ndarray
+    overall: tuple[AxisStats, ...]
+    by_mode: tuple[ModeStats, ...]
+
+    def stats(self, axis: str, mode: str | None = None) -> AxisStats:
+        """Statistics of one axis (or ``"norm"``), overall or in one mode."""
+        pool = self.overall if mode is None else next(
+            m.axes for m in self.by_mode if m.mode == mode)
+        return next(a for a in pool if a.axis == axis)
+
+
+@dataclass(frozen=True)
+class TrackingError:
+    """Tracking error of one vehicle; a quantity is None when the log lacks its messages."""
+
+    sysid: int
+    position: TrackingSeries | None
+    velocity: TrackingSeries | None
+    attitude: TrackingSeries | None
+    rates: TrackingSeries | None
+
+    @property
+    def series(self) -> tuple[TrackingSeries, ...]:
+        """The quantities present."""
+        return tuple(s for s in (self.position, self.velocity, self.attitude, self.rates)
+                     if s is not None)
+
+
+def _axis_stats(axis: str, e: np.ndarray) -> AxisStats:
+    ok = np.isfinite(e)
+    n = int(ok.sum())
+    if n == 0:
+        nan = float("nan")
+        return AxisStats(axis, 0, nan, nan, nan)
+    v = e[ok]
+    return AxisStats(axis, n, float(np.sqrt(np.mean(v * v))), float(np.max(np.abs(v))),
+                     float(np.mean(v)))
+
+
+def _all_stats(axes: tuple[str, ...], err: np.ndarray, norm: np.ndarray) -> tuple[AxisStats, ...]:
+    return (*(_axis_stats(a, err[:, i]) for i, a in enumerate(axes)), _axis_stats("norm", norm))
+
+
+def _clock(actual: MessageTable, target: MessageTable) -> tuple[np.ndarray, np.ndarray]:
+    """Sample times (s) on the vehicle clock if usable, else on the log clock."""
+    ta = actual["time_boot_ms"].astype(np.float64) * 1e-3
+    tt = target["time_boot_ms"].astype(np.float64) * 1e-3
+    usable = all(x.shape[0] > 1 and np.all(np.diff(x) >= 0) and x[-1] > x[0] for x in (ta, tt))
+    if usable:
+        return ta, tt
+    return actual.t, target.t
+
+
+def _interp(t: np.ndarray, tt: np.ndarray, values: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """Linear interpolation of target columns to times ``t``; NaN outside or across gaps."""
+    out = np.full((t.shape[0], values.shape[1]), np.nan)
+    if tt.shape[0] < 2:
+        return out
+    order = np.argsort(tt, kind="stable")
+    tt, values = tt[order], values[order]
+    right = np.searchsorted(tt, t, side="right")
+    left = right - 1
+    inside = (left >= 0) & (right < tt.shape[0])
+    exact_end = (t == tt[-1])
+    li = np.clip(left, 0, tt.shape[0] - 1)
+    ri = np.clip(right, 0, tt.shape[0] - 1)
+    gap = tt[ri] - tt[li]
+    ok = inside & (gap <= max_gap_s)
+    w = np.where(gap > 0, (t - tt[li]) / np.where(gap > 0, gap, 1.0), 0.0)[:, None]
+    out[ok] = ((1 - w) * values[li] + w * values[ri])[ok]
+    out[exact_end] = values[-1]
+    return out
+
+
+def _modes_at(log: Tlog, sysid: int, t: np.ndarray) -> np.ndarray:
+    hb = log.get("HEARTBEAT")
+    modes = np.full(t.shape[0], "UNKNOWN", dtype=object)
+    if hb is None:
+        return modes
+    keep = np.array([int(s) == sysid and is_vehicle(int(a), int(ty), int(c)) for s, a, ty, c in
+                     zip(hb.sysid, hb["autopilot"], hb["type"], hb.compid, strict=True)],
+                    dtype=bool)
+    if not keep.any():
+        return modes
+    hb = hb.take(keep)
+    names = np.array([mode_name(int(a), int(ty), int(b), int(c)) for a, ty, b, c in zip(
+        hb["autopilot"], hb["type"], hb["base_mode"], hb["custom_mode"], strict=True)],
+        dtype=object)
+    idx = np.searchsorted(hb.t, t, side="right") - 1
+    modes[idx >= 0] = names[idx[idx >= 0]]
+    return modes
+
+
+def _series(log: Tlog, sysid: int, quantity: Quantity, t: np.ndarray, actual: np.ndarray,
+            target: np.ndarray, angular: bool) -> TrackingSeries:
+    err = actual - target
+    if angular:
+        err = (err + np.pi) % (2 * np.pi) - np.pi
+    if quantity is Quantity.ATTITUDE:
+        norm = _rotation_angle(actual, target)
+    else:
+        norm = np.sqrt(np.sum(err * err, axis=1))
+        norm[~np.all(np.isfinite(err), axis=1)] = np.nan
+    axes = _AXES[quantity]
+    modes = _modes_at(log, sysid, t)
+    by_mode = []
+    for mode in dict.fromkeys(modes.tolist()):
+        sel = modes == mode
+        by_mode.append(ModeStats(mode=str(mode), n=int(sel.sum()),
+                                 axes=_all_stats(axes, err[sel], norm[sel])))
+    return TrackingSeries(quantity=quantity, units=_UNITS[quantity], axes=axes, t=t,
+                          actual=actual, target=target, error=err, norm=norm, mode=modes,
+                          overall=_all_stats(axes, err, norm), by_mode=tuple(by_mode))
+
+
+def quat_to_euler(q: np.ndarray) -> np.ndarray:
+    """Quaternions ``(w, x, y, z)`` (n, 4) to ZYX Euler angles roll, pitch, yaw (n, 3), rad."""
+    w, x, y, z = (q[:, i].astype(np.float64) for i in range(4))
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
+def euler_to_quat(e: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles (n, 3) to quaternions ``(w, x, y, z)`` (n, 4)."""
+    cr, sr = np.cos(e[:, 0] / 2), np.sin(e[:, 0] / 2)
+    cp, sp = np.cos(e[:, 1] / 2), np.sin(e[:, 1] / 2)
+    cy, sy = np.cos(e[:, 2] / 2), np.sin(e[:, 2] / 2)
+    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=1)
+
+
+def _rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    dot = np.abs(np.sum(euler_to_quat(a) * euler_to_quat(b), axis=1))
+    return 2 * np.arccos(np.clip(dot, -1.0, 1.0))
+
+
+def _target_sysid(log: Tlog) -> int | None:
+    for name in ("POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET", "LOCAL_POSITION_NED",
+                 "ATTITUDE"):
+        table = log.get(name)
+        if table is not None and len(table):
+            return int(np.bincount(table.sysid).argmax())
+    return None
+
+
+def _ignored(mask: np.ndarray, bits: tuple[int, ...]) -> np.ndarray:
+    return np.stack([(mask & b) != 0 for b in bits], axis=1)
+
+
+def _position_velocity(log: Tlog, sysid: int, max_gap_s: float) -> tuple[
+        TrackingSeries | None, TrackingSeries | None]:
+    act, tgt = log.get("LOCAL_POSITION_NED"), log.get("POSITION_TARGET_LOCAL_NED")
+    if act is None or tgt is None:
+        return None, None
+    act, tgt = act.source(sysid), tgt.source(sysid)
+    if len(act) < 1 or len(tgt) < 2:
+        return None, None
+    ta, tt = _clock(act, tgt)
+    mask = tgt["type_mask"].astype(np.int64)
+    local = (tgt["coordinate_frame"] == MAV_FRAME_LOCAL_NED)[:, None]
+    out = []
+    for quantity, names, tnames, bits in (
+            (Quantity.POSITION, ("x", "y", "z"), ("x", "y", "z"), POS_IGNORE),
+            (Quantity.VELOCITY, ("vx", "vy", "vz"), ("vx", "vy", "vz"), VEL_IGNORE)):
+        values = np.stack([tgt[n].astype(np.float64) for n in tnames], axis=1)
+        values[_ignored(mask, bits) | ~local] = np.nan
+        target = _interp(ta, tt, values, max_gap_s)
+        actual = np.stack([act[n].astype(np.float64) for n in names], axis=1)
+        if not np.isfinite(target).any():
+            out.append(None)
+            continue
+        out.append(_series(log, sysid, quantity, act.t, actual, target, angular=False))
+    return out[0], out[1]
+
+
+def _attitude_rates(log: Tlog, sysid: int, max_gap_s: float) -> tuple[
+        TrackingSeries | None, TrackingSeries | None]:
+    act, tgt = log.get("ATTITUDE"), log.get("ATTITUDE_TARGET")
+    if act is None or tgt is None:
+        return None, None
+    act, tgt = act.source(sysid), tgt.source(sysid)
+    if len(act) < 1 or len(tgt) < 2:
+        return None, None
+    ta, tt = _clock(act, tgt)
+    mask = tgt["type_mask"].astype(np.int64)
+    euler = quat_to_euler(tgt["q"])
+    euler[:, 2] = np.unwrap(euler[:, 2])       # interpolate yaw without the ±π jump
+    euler[(mask & ATT_IGNORE_ATTITUDE) != 0] = np.nan
+    att_target = _interp(ta, tt, euler, max_gap_s)
+    att_target = (att_target + np.pi) % (2 * np.pi) - np.pi
+    att_actual = np.stack([act[n].astype(np.float64) for n in ("roll", "pitch", "yaw")], axis=1)
+    rates = np.stack([tgt[n].astype(np.float64) for n in
+                      ("body_roll_rate", "body_pitch_rate", "body_yaw_rate")], axis=1)
+    rates[_ignored(mask, ATT_IGNORE_RATES)] = np.nan
+    rate_target = _interp(ta, tt, rates, max_gap_s)
+    rate_actual = np.stack([act[n].astype(np.float64) for n in
+                            ("rollspeed", "pitchspeed", "yawspeed")], axis=1)
+    att = (_series(log, sysid, Quantity.ATTITUDE, act.t, att_actual, att_target, angular=True)
+           if np.isfinite(att_target).any() else None)
+    rat = (_series(log, sysid, Quantity.RATES, act.t, rate_actual, rate_target, angular=False)
+           if np.isfinite(rate_target).any() else None)
+    return att, rat
+
+
+def tracking_error(log: Tlog, sysid: int | None = None,
+                   max_gap_s: float = 0.5) -> TrackingError | None:
+    """Setpoint-vs-actual tracking error of one vehicle.
+
+    Parameters
+    ----------
+    log : Tlog
+        A decoded log.
+    sysid : int, optional
+        Vehicle system id (default: the one sending the targets).
+    max_gap_s : float
+        Do not interpolate a target across a gap longer than this, seconds.
+
+    Returns
+    -------
+    TrackingError or None
+        None when the log has neither position nor attitude targets with their actuals.
+    """
+    if sysid is None:
+        sysid = _target_sysid(log)
+        if sysid is None:
+            return None
+    pos, vel = _position_velocity(log, sysid, max_gap_s)
+    att, rat = _attitude_rates(log, sysid, max_gap_s)
+    if pos is None and vel is None and att is None and rat is None:
+        return None
+    return TrackingError(sysid=sysid, position=pos, velocity=vel, attitude=att, rates=rat)
