@@ -1,0 +1,350 @@
+"""The flight sequence: connect, health, arm, takeoff, OFFBOARD tracking (or a mission), land.
+
+Safety: once armed, any failure, Ctrl-C or lost link ends in ``_recover``: the setpoint stream
+is frozen at the current position, the vehicle is put in HOLD and landed (NAV_LAND) and the
+commander waits for landed + disarmed. A second Ctrl-C stops waiting; the stream then stops and
+the vehicle's own offboard-loss failsafe (PX4 COM_OF_LOSS_T) holds and lands it. The stream is
+never left running without the commander watching the link.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+from flightcore.errors import FlightcoreError
+from tools.fly import px4
+from tools.fly.link import Link, LinkError, PosSample
+from tools.fly.plan import Plan, Setpoint, SetpointSource, Shape, YawMode, anchor
+from tools.fly.px4 import Cmd, LandedState, Px4Mode, Result
+from tools.fly.runtime import Phase, PhaseClock, Progress, Streamer
+from tools.fly.tracking import EMPTY, ErrorStats, errors, stats
+from tools.fly.urls import Endpoint
+
+Vec3 = tuple[float, float, float]
+PILOT_MODES = (Px4Mode.MANUAL, Px4Mode.ALTCTL, Px4Mode.POSCTL, Px4Mode.STABILIZED, Px4Mode.ACRO)
+
+
+class LinkLostError(LinkError):
+    """No telemetry from the vehicle for longer than the link-loss timeout."""
+
+
+@dataclass(frozen=True, slots=True)
+class FlyOptions:
+    """How to fly (see ``flightcore fly --help``); times in s, altitudes in m above takeoff."""
+
+    endpoint: Endpoint
+    rate_hz: float = 50.0
+    tlog: Path | None = None
+    mission: bool = False
+    takeoff_alt_m: float = 2.5
+    heartbeat_timeout_s: float = 10.0
+    health_timeout_s: float = 20.0
+    link_loss_s: float = 2.0
+    settle_s: float = 1.0
+    sysid: int = 255
+    compid: int = 190
+    progress: bool | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class FlightResult:
+    """What happened: ``ok`` only when the whole flight ran and the vehicle is down."""
+
+    ok: bool
+    reason: str
+    label: str
+    mode: str
+    phases: tuple[tuple[str, float], ...]
+    error: ErrorStats
+    duration_s: float
+    landed: bool
+    tlog: str | None
+    setpoints_sent: int = 0
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+class Commander:
+    """Flies one ``Shape`` with ``FlyOptions``; ``run()`` returns a ``FlightResult``."""
+
+    def __init__(self, shape: Shape, yaw_mode: YawMode, opts: FlyOptions,
+                 out: TextIO = sys.stdout) -> None:
+        self.shape, self.yaw_mode, self.opts, self.out = shape, yaw_mode, opts, out
+        self.link = Link(opts.endpoint, sysid=opts.sysid, compid=opts.compid, tlog=opts.tlog)
+        self.phases = PhaseClock(self._say)
+        self.streamer = Streamer(self.link, opts.rate_hz)
+        self.progress = Progress(enabled=opts.progress)
+        self.plan: Plan | None = None
+        self.err_stats: ErrorStats = EMPTY
+        self.extra: dict[str, float] = {}
+        self.ground: Vec3 = (0.0, 0.0, 0.0)
+
+    def _say(self, text: str) -> None:
+        self.progress.finish()
+        print(text, file=self.out, flush=True)
+
+    # -- telemetry helpers -----------------------------------------------------------------
+    def _pos(self) -> Vec3:
+        m = self.link.tel.get("LOCAL_POSITION_NED")
+        if m is None:
+            raise LinkError("no LOCAL_POSITION_NED from the vehicle")
+        return (m.x, m.y, m.z)
+
+    def _yaw(self) -> float:
+        att = self.link.tel.get("ATTITUDE")
+        if att is not None:
+            return float(att.yaw)
+        gpi = self.link.tel.get("GLOBAL_POSITION_INT")
+        if gpi is not None and gpi.hdg != 65535:
+            return math.radians(gpi.hdg / 100.0)
+        return 0.0
+
+    def _landed_state(self) -> LandedState | None:
+        ess = self.link.tel.get("EXTENDED_SYS_STATE")
+        try:
+            return None if ess is None else LandedState(ess.landed_state)
+        except ValueError:
+            return None
+
+    def _check_link(self) -> None:
+        age = self.link.age_s()
+        if age > self.opts.link_loss_s:
+            raise LinkLostError(f"link lost: no telemetry for {age:.1f} s")
+        if self.streamer.error is not None:
+            raise LinkError(f"setpoint stream failed: {self.streamer.error}")
+
+    # -- run -------------------------------------------------------------------------------
+    def run(self) -> FlightResult:
+        t_start = time.monotonic()
+        reason, ok, armed_once = "completed", False, False
+        try:
+            self.link.open()
+            self._connect()
+            self._health()
+            armed_once = True
+            self._arm_and_takeoff()
+            if self.opts.mission:
+                from tools.fly.mission import fly_mission
+                self.err_stats, self.extra = fly_mission(self)
+            else:
+                self._offboard_track()
+            self._hold_then_land()
+            ok = True
+        except KeyboardInterrupt:
+            reason = "interrupted (Ctrl-C)"
+            self._say(f"fly: {reason}: holding and landing (Ctrl-C again to stop waiting)")
+            if armed_once:
+                self._recover_safely()
+        except FlightcoreError as exc:
+            reason = str(exc)
+            self._say(f"fly: error: {reason}")
+            if armed_once:
+                self._recover_safely()
+        finally:
+            self.streamer.stop()
+            self.progress.finish()
+            self.link.close()
+        landed = not self.link.tel.armed
+        phases = tuple((p.value, round(t, 2)) for p, t in self.phases.times.items())
+        return FlightResult(ok and landed, reason, self.shape.label,
+                            "mission" if self.opts.mission else "offboard", phases,
+                            self.err_stats, time.monotonic() - t_start, landed,
+                            str(self.opts.tlog) if self.opts.tlog else None,
+                            self.streamer.sent, self.extra)
+
+    def _connect(self) -> None:
+        ep = self.opts.endpoint
+        with self.phases.run(Phase.CONNECT, f"waiting for a vehicle heartbeat on {ep}"):
+            if not self.link.wait_for(lambda: self.link.tel.heartbeats > 0,
+                                      self.opts.heartbeat_timeout_s):
+                raise LinkError(f"no vehicle heartbeat on {ep} within "
+                                f"{self.opts.heartbeat_timeout_s:g} s (is the vehicle running "
+                                "and sending to this address?)")
+            for msg_id, hz in ((px4.MSG_LOCAL_POSITION_NED, 50.0),
+                               (px4.MSG_EXTENDED_SYS_STATE, 5.0),
+                               (px4.MSG_GLOBAL_POSITION_INT, 10.0), (px4.MSG_SYS_STATUS, 2.0)):
+                self.link.request_interval(msg_id, hz)
+        self._say(f"fly: vehicle sysid {self.link.tel.sysid} compid {self.link.tel.compid}, "
+                  f"mode {self.link.mode_name()}")
+
+    def _health_problems(self) -> list[str]:
+        tel = self.link.tel
+        problems = []
+        ss = tel.get("SYS_STATUS")
+        if ss is None:
+            problems.append("no SYS_STATUS")
+        else:
+            present = ss.onboard_control_sensors_present & ss.onboard_control_sensors_enabled
+            bad = present & ~ss.onboard_control_sensors_health
+            names = {px4.SENSOR_GYRO: "gyro", px4.SENSOR_ACCEL: "accel", px4.SENSOR_MAG: "mag",
+                     px4.SENSOR_GPS: "gps", px4.SENSOR_PREARM: "pre-arm checks"}
+            problems += [f"{n} unhealthy" for bit, n in names.items() if bad & bit]
+        item = tel.latest.get("LOCAL_POSITION_NED")
+        if item is None or time.monotonic() - item[1] > 2.0:
+            problems.append("no local position (LOCAL_POSITION_NED)")
+        if self.opts.mission and tel.get("GLOBAL_POSITION_INT") is None:
+            problems.append("no global position (GLOBAL_POSITION_INT)")
+        return problems
+
+    def _health(self) -> None:
+        with self.phases.run(Phase.HEALTH, "waiting for sensors and position"):
+            if not self.link.wait_for(lambda: not self._health_problems(),
+                                      self.opts.health_timeout_s, poll_s=0.1):
+                raise LinkError("vehicle not ready after "
+                                f"{self.opts.health_timeout_s:g} s: "
+                                + "; ".join(self._health_problems()))
+            if self.link.tel.armed:
+                raise LinkError("vehicle is already armed: land and disarm it first")
+            self.ground = self._pos()
+
+    def _home_amsl_m(self) -> float:
+        home = self.link.tel.get("HOME_POSITION")
+        if home is not None:
+            return home.altitude / 1000.0
+        gpi = self.link.tel.get("GLOBAL_POSITION_INT")
+        if gpi is not None:
+            return (gpi.alt - gpi.relative_alt) / 1000.0
+        return math.nan
+
+    def _arm_and_takeoff(self) -> None:
+        link = self.link
+        with self.phases.run(Phase.ARM, "arming"):
+            if link.command(Cmd.COMPONENT_ARM_DISARM, 1, check=False) is not Result.ACCEPTED:
+                link.set_mode(Px4Mode.HOLD, check=False)
+                link.command(Cmd.COMPONENT_ARM_DISARM, 1)
+            if not link.wait_for(lambda: link.tel.armed, 3.0):
+                raise LinkError("vehicle accepted ARM but its heartbeat does not show armed")
+        alt = self.opts.takeoff_alt_m
+        target_d = self.ground[2] - alt
+        with self.phases.run(Phase.TAKEOFF, f"taking off to {alt:g} m"):
+            link.command(Cmd.NAV_TAKEOFF, math.nan, 0, 0, math.nan, math.nan, math.nan,
+                         self._home_amsl_m() + alt)
+            deadline = time.monotonic() + alt / 0.5 + 15.0
+            steady_since = math.inf
+            while True:
+                self._check_link()
+                m = link.tel.get("LOCAL_POSITION_NED")
+                now = time.monotonic()
+                at_alt = m is not None and abs(m.z - target_d) < 0.3 and abs(m.vz) < 0.3
+                steady_since = min(steady_since, now) if at_alt else math.inf
+                if now - steady_since > 0.5:
+                    break
+                if not link.tel.armed:
+                    raise LinkError("vehicle disarmed during takeoff")
+                if now > deadline:
+                    raise LinkError(f"takeoff did not reach {alt:g} m in time")
+                time.sleep(0.05)
+
+    def hold_source(self, pos: Vec3, yaw: float) -> Callable[[float], Setpoint]:
+        sp = Setpoint(pos, yaw_rad=yaw)
+        return lambda _t: sp
+
+    def _offboard_track(self) -> None:
+        link = self.link
+        hover, yaw0 = self._pos(), self._yaw()
+        plan = self.plan = anchor(self.shape, hover, self.ground, self.yaw_mode)
+        with self.phases.run(Phase.OFFBOARD, "streaming setpoints, switching to OFFBOARD"):
+            self.streamer.start(self.hold_source(hover, yaw0))
+            time.sleep(max(0.5, 10 * self.streamer.period_s))
+            if not link.set_mode(Px4Mode.OFFBOARD, check=False):
+                time.sleep(0.5)
+                link.set_mode(Px4Mode.OFFBOARD)
+        source = SetpointSource(plan, yaw0)
+        total = plan.duration_s + self.opts.settle_s
+        with self.phases.run(Phase.TRACK, f"flying {plan.label} ({plan.duration_s:.1f} s)"):
+            samples: list[PosSample] = []
+            with link.tel.lock:
+                link.tel.recording = samples
+            t0 = time.monotonic()
+            self.streamer.set_source(lambda now: source(now - t0))
+            max_err, left_since = 0.0, math.inf
+            while (t := time.monotonic() - t0) < total:
+                self._check_link()
+                mode = link.tel.mode
+                left_since = min(left_since, t) if mode is not Px4Mode.OFFBOARD else math.inf
+                if t - left_since > 1.5:
+                    self.streamer.stop()
+                    raise LinkError(f"vehicle left OFFBOARD (now {link.mode_name()})")
+                item = link.tel.latest.get("LOCAL_POSITION_NED")
+                if item is not None:
+                    m, t_rx = item
+                    err = math.dist((m.x, m.y, m.z), plan.traj(max(t_rx - t0, 0.0)).pos_ned_m)
+                    max_err = max(max_err, err)
+                    self.progress.update(plan.label, t, total, err, max_err)
+                time.sleep(0.05)
+            self.progress.finish()
+            with link.tel.lock:
+                link.tel.recording = None
+            ts, errs, clock = errors(samples, lambda pt: plan.traj(pt).pos_ned_m, t0, t0 + total)
+            self.err_stats = stats(ts, errs, clock)
+
+    def _hold_then_land(self) -> None:
+        with self.phases.run(Phase.HOLD, "switching to HOLD"):
+            if self.streamer.running and self.streamer.last is not None:
+                last = self.streamer.last
+                self.streamer.set_source(self.hold_source(last.pos_ned_m, last.yaw_rad))
+            self.link.set_mode(Px4Mode.HOLD, check=False)
+            self.streamer.stop()
+        self._land()
+
+    def _land(self) -> None:
+        link = self.link
+        with self.phases.run(Phase.LAND, "landing"):
+            if link.tel.mode is not Px4Mode.LAND:
+                res = link.command(Cmd.NAV_LAND, check=False)
+                if res is not Result.ACCEPTED:
+                    link.set_mode(Px4Mode.LAND)
+            height = max(self.ground[2] - self._pos()[2], 0.0)
+            deadline = time.monotonic() + height / 0.4 + 20.0
+            landed_at = math.inf
+            while link.tel.armed:
+                self._check_link()
+                now = time.monotonic()
+                ls = self._landed_state()
+                on_ground = ls is LandedState.ON_GROUND if ls is not None else (
+                    abs(self._pos()[2] - self.ground[2]) < 0.2)
+                landed_at = min(landed_at, now) if on_ground else math.inf
+                if now - landed_at > 5.0:      # PX4 auto-disarms 2 s after landing
+                    link.command(Cmd.COMPONENT_ARM_DISARM, 0, check=False)
+                    landed_at = now
+                if now > deadline:
+                    raise LinkError("vehicle did not land and disarm in time")
+                time.sleep(0.05)
+
+    def _recover_safely(self) -> None:
+        """Hold and land after a failure; never leaves the stream running unobserved."""
+        try:
+            self.streamer.set_source(self.hold_source(self._pos(), self._yaw()))
+        except LinkError:
+            self.streamer.stop()
+        try:
+            if self.link.age_s() > self.opts.link_loss_s:
+                self.streamer.stop()
+                self._wait_for_link()
+            if self.link.tel.armed:
+                self._hold_then_land()
+        except KeyboardInterrupt:
+            self._say("fly: stopped waiting; the vehicle's offboard-loss failsafe holds and "
+                      "lands it")
+        except FlightcoreError as exc:
+            self._say(f"fly: recovery: {exc}; the vehicle's failsafe holds and lands it")
+        finally:
+            self.streamer.stop()
+
+    def _wait_for_link(self, timeout_s: float = 15.0) -> None:
+        """Ask for HOLD and LAND once a second while waiting for telemetry to come back."""
+        self._say("fly: link lost: stream stopped; asking the vehicle to hold and land")
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            main, sub = Px4Mode.HOLD.value
+            self.link.command_nowait(Cmd.DO_SET_MODE, px4.MAV_MODE_FLAG_CUSTOM, main, sub)
+            self.link.command_nowait(Cmd.NAV_LAND)
+            if self.link.wait_for(lambda: self.link.age_s() < 0.5, 1.0):
+                self._say("fly: link back")
+                return
+        raise LinkLostError(f"no telemetry for {timeout_s:g} s more")

@@ -1,0 +1,147 @@
+"""Run-time helpers of a flight: phase timing, the setpoint streamer thread, the progress bar."""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from enum import Enum
+from typing import TextIO
+
+from tools.fly.link import Link
+from tools.fly.plan import Setpoint
+
+
+class Phase(Enum):
+    """Flight phases in order."""
+
+    CONNECT = "connect"
+    HEALTH = "health"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    OFFBOARD = "offboard"
+    TRACK = "track"
+    UPLOAD = "upload"
+    MISSION = "mission"
+    HOLD = "hold"
+    LAND = "land"
+
+
+class PhaseClock:
+    """Wall time [s] spent in each phase; ``current`` is the phase being run."""
+
+    def __init__(self, log: Callable[[str], None]) -> None:
+        self.times: dict[Phase, float] = {}
+        self.current: Phase | None = None
+        self._log = log
+
+    @contextmanager
+    def run(self, phase: Phase, what: str) -> Iterator[None]:
+        self.current = phase
+        self._log(f"fly: {phase.value}: {what}")
+        t0 = time.monotonic()
+        try:
+            yield
+        finally:
+            self.times[phase] = self.times.get(phase, 0.0) + time.monotonic() - t0
+
+
+SetpointFn = Callable[[float], Setpoint]   # monotonic time [s] -> setpoint
+
+
+class Streamer:
+    """Sends SET_POSITION_TARGET_LOCAL_NED at ``rate_hz`` from a background thread.
+
+    ``source`` maps the monotonic clock [s] to a setpoint and can be swapped while running.
+    """
+
+    def __init__(self, link: Link, rate_hz: float) -> None:
+        self.link = link
+        self.period_s = 1.0 / rate_hz
+        self.sent = 0
+        self.late = 0
+        self.error: BaseException | None = None
+        self.last: Setpoint | None = None
+        self._source: SetpointFn | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._boot = time.monotonic()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self, source: SetpointFn) -> None:
+        self._source = source
+        if self.running:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="fly-setpoints", daemon=True)
+        self._thread.start()
+
+    def set_source(self, source: SetpointFn) -> None:
+        self._source = source
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def _run(self) -> None:
+        nxt = time.monotonic()
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                src = self._source
+                if src is not None:
+                    sp = src(now)
+                    self.link.send_setpoint(int((now - self._boot) * 1000), sp.pos_ned_m,
+                                            sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad,
+                                            sp.yaw_rate_rad_s)
+                    self.last = sp
+                    self.sent += 1
+                nxt += self.period_s
+                delay = nxt - time.monotonic()
+                if delay < -5 * self.period_s:      # fell far behind: do not burst
+                    self.late += 1
+                    nxt = time.monotonic()
+                elif delay > 0:
+                    self._stop.wait(delay)
+        except BaseException as exc:  # reported by the main thread
+            self.error = exc
+
+
+class Progress:
+    """One-line progress bar with live tracking error on a terminal (silent otherwise)."""
+
+    WIDTH = 28
+
+    def __init__(self, out: TextIO = sys.stderr, enabled: bool | None = None) -> None:
+        self.out = out
+        self.enabled = out.isatty() if enabled is None else enabled
+        self._last = 0.0
+        self._shown = False
+
+    def update(self, label: str, t_s: float, total_s: float, err_m: float, max_m: float) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if now - self._last < 0.1:
+            return
+        self._last = now
+        frac = min(max(t_s / total_s if total_s > 0 else 1.0, 0.0), 1.0)
+        n = int(frac * self.WIDTH)
+        bar = "#" * n + "." * (self.WIDTH - n)
+        self.out.write(f"\r{label} [{bar}] {frac * 100:3.0f}% {t_s:5.1f}/{total_s:.1f} s  "
+                       f"err {err_m:5.2f} m  max {max_m:5.2f} m ")
+        self.out.flush()
+        self._shown = True
+
+    def finish(self) -> None:
+        if self._shown:
+            self.out.write("\n")
+            self.out.flush()
+            self._shown = False

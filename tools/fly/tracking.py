@@ -1,0 +1,87 @@
+"""Tracking error from the vehicle's own telemetry.
+
+Each LOCAL_POSITION_NED sample is compared with the setpoint the commander was sending at the
+sample's time. The sample time is the vehicle's ``time_boot_ms`` mapped onto our clock by the
+smallest observed receive delay (removes our receive jitter); when the vehicle clock does not run
+at wall rate (a faster-than-real-time SITL), receipt times are used instead.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+from tools.fly.link import PosSample
+
+Vec3 = tuple[float, float, float]
+
+
+class ErrorStats(NamedTuple):
+    """Position tracking error [m] over ``samples`` telemetry samples spanning ``span_s`` [s]."""
+
+    rmse_m: float
+    max_error_m: float
+    samples: int
+    span_s: float
+    clock: str            # "vehicle" or "receipt"
+
+    @property
+    def rate_hz(self) -> float:
+        return (self.samples - 1) / self.span_s if self.samples > 1 and self.span_s > 0 else 0.0
+
+
+EMPTY = ErrorStats(math.nan, math.nan, 0, 0.0, "none")
+
+
+def sample_times(samples: Sequence[PosSample]) -> tuple[list[float], str]:
+    """Best estimate of each sample's time on our monotonic clock [s] and which clock it used."""
+    if len(samples) < 2:
+        return [s.t_rx_s for s in samples], "receipt"
+    rx_span = samples[-1].t_rx_s - samples[0].t_rx_s
+    boot_span = samples[-1].t_boot_s - samples[0].t_boot_s
+    if rx_span <= 0.5 or abs(boot_span / rx_span - 1.0) > 0.02:
+        return [s.t_rx_s for s in samples], "receipt"
+    offset = min(s.t_rx_s - s.t_boot_s for s in samples)
+    return [s.t_boot_s + offset for s in samples], "vehicle"
+
+
+def errors(samples: Sequence[PosSample], ref_at: Callable[[float], Vec3], t0_s: float,
+           t1_s: float) -> tuple[list[float], list[float], str]:
+    """(plan times [s], errors [m], clock) of samples whose time lies in [t0_s, t1_s].
+
+    ``ref_at(plan_time_s)`` gives the commanded position; plan time = clock time - t0_s.
+    """
+    times, clock = sample_times(samples)
+    ts: list[float] = []
+    errs: list[float] = []
+    for s, t in zip(samples, times, strict=True):
+        if t0_s <= t <= t1_s:
+            ts.append(t - t0_s)
+            errs.append(math.dist(s.pos_ned_m, ref_at(t - t0_s)))
+    return ts, errs, clock
+
+
+def stats(ts: Sequence[float], errs: Sequence[float], clock: str) -> ErrorStats:
+    """RMSE and maximum of ``errs``."""
+    if not errs:
+        return EMPTY
+    rmse = math.sqrt(sum(e * e for e in errs) / len(errs))
+    return ErrorStats(rmse, max(errs), len(errs), ts[-1] - ts[0], clock)
+
+
+def path_distance(p: Vec3, polyline: Sequence[Vec3]) -> float:
+    """Shortest distance [m] from ``p`` to a polyline (cross-track error for missions)."""
+    if len(polyline) == 1:
+        return math.dist(p, polyline[0])
+    best = math.inf
+    for a, b in itertools.pairwise(polyline):
+        ab = [bb - aa for aa, bb in zip(a, b, strict=True)]
+        ap = [pp - aa for aa, pp in zip(a, p, strict=True)]
+        den = sum(c * c for c in ab)
+        u = 0.0 if den == 0 else min(max(sum(x * y for x, y in zip(ab, ap, strict=True)) / den,
+                                         0.0), 1.0)
+        q = tuple(aa + u * c for aa, c in zip(a, ab, strict=True))
+        best = min(best, math.dist(p, q))
+    return best

@@ -1,0 +1,113 @@
+"""``flightcore fly`` (GCS-style trajectory commander) and ``flightcore demo``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from flightcore.errors import ConfigError
+
+TRAJ_HELP = ("paper-helix, circle, figure-eight, square, hover, line, or a .csv/.json file of "
+             "timed waypoints (t, north, east, down[, yaw] in s, m, rad; relative to the "
+             "takeoff point on the ground; minimum-jerk between them)")
+
+
+def _fly(args: argparse.Namespace) -> int:
+    from tools.fly.commander import Commander, FlyOptions
+    from tools.fly.plan import TrajectorySpec, YawMode, resolve
+    from tools.fly.report import render_text, to_json
+    from tools.fly.urls import parse_url
+
+    if not 1.0 <= args.rate <= 500.0:
+        raise ConfigError(f"--rate must be 1..500 Hz, got {args.rate:g}")
+    if not 0.5 <= args.takeoff_alt <= 100.0:
+        raise ConfigError(f"--takeoff-alt must be 0.5..100 m, got {args.takeoff_alt:g}")
+    shape = resolve(TrajectorySpec(args.trajectory, args.duration, args.speed_scale,
+                                   YawMode(args.yaw), args.ramp))
+    endpoint = parse_url(args.connect)
+    tlog = None
+    if not args.no_log:
+        tlog = Path(args.log) if args.log else (
+            Path("out") / "flights" / time.strftime("fly_%Y%m%d_%H%M%S.tlog"))
+    out = sys.stderr if args.json else sys.stdout
+    opts = FlyOptions(endpoint, args.rate, tlog, args.mission, args.takeoff_alt,
+                      args.timeout, args.health_timeout, sysid=args.sysid, compid=args.compid,
+                      progress=False if args.no_progress else None)
+    result = Commander(shape, YawMode(args.yaw), opts, out=out).run()
+    if args.json:
+        print(json.dumps(to_json(result), indent=2))
+    else:
+        print(render_text(result))
+    if result.ok:
+        return 0
+    return 130 if result.reason.startswith("interrupted") else 1
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from tools.fly.demo import run_demo
+
+    if not 5.0 <= args.duration <= 50.0:
+        raise ConfigError(f"--duration must be 5..50 s, got {args.duration:g}")
+    return run_demo(args.duration, Path(args.out), progress=False if args.no_progress else None)
+
+
+def register(subparsers: Any) -> None:
+    """Add ``fly`` and ``demo`` to the ``flightcore`` parser."""
+    p = subparsers.add_parser(
+        "fly", help="fly a trajectory on a PX4-like vehicle over MAVLink (OFFBOARD or mission)",
+        description="Connect to a PX4-like vehicle (flightcore sitl, PX4 SITL, a real one), arm, "
+                    "take off, stream position+velocity+acceleration setpoints in OFFBOARD (or "
+                    "upload a mission), land and disarm; records a .tlog and prints the "
+                    "tracking error measured from the vehicle's LOCAL_POSITION_NED. Ctrl-C or "
+                    "a lost link holds and lands the vehicle.")
+    p.add_argument("trajectory", metavar="TRAJECTORY", help=TRAJ_HELP)
+    p.add_argument("--connect", default="udpin:0.0.0.0:14540", metavar="URL",
+                   help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, "
+                        "serial:DEVICE[:BAUD] or /dev/ttyUSB0[:BAUD] (default %(default)s, "
+                        "PX4 SITL's offboard API link)")
+    p.add_argument("--rate", type=float, default=50.0, metavar="HZ",
+                   help="setpoint rate (default %(default)g)")
+    p.add_argument("--log", metavar="FILE.tlog",
+                   help="telemetry log, both directions (default out/flights/fly_<time>.tlog)")
+    p.add_argument("--no-log", action="store_true", help="do not record a tlog")
+    p.add_argument("--json", action="store_true",
+                   help="print the summary as JSON on stdout (progress goes to stderr)")
+    p.add_argument("--mission", action="store_true",
+                   help="upload the waypoints as a mission and fly AUTO.MISSION")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="duration of a built-in trajectory (default: its own)")
+    p.add_argument("--speed-scale", type=float, default=1.0, metavar="K",
+                   help="fly the same path K times faster (default 1)")
+    p.add_argument("--ramp", type=float, default=3.0, metavar="S",
+                   help="smooth speed-up/slow-down for trajectories that start or end moving "
+                        "(default %(default)g s)")
+    p.add_argument("--yaw", choices=("hold", "path", "velocity"), default="hold",
+                   help="hold: keep the takeoff heading; path: the trajectory's yaw; velocity: "
+                        "face the direction of travel (default hold)")
+    p.add_argument("--takeoff-alt", type=float, default=2.5, metavar="M",
+                   help="takeoff altitude above the ground (default %(default)g m)")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="heartbeat wait (default %(default)g s)")
+    p.add_argument("--health-timeout", type=float, default=20.0, metavar="S",
+                   help="wait for healthy sensors and a position (default %(default)g s)")
+    p.add_argument("--sysid", type=int, default=255, help="our MAVLink system id (default 255)")
+    p.add_argument("--compid", type=int, default=190,
+                   help="our MAVLink component id (default 190, MAV_COMP_ID_MISSIONPLANNER)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_fly)
+
+    d = subparsers.add_parser(
+        "demo", help="start the SITL vehicle, fly the paper helix over MAVLink, report",
+        description="The one-command demo: starts `flightcore sitl` as a subprocess, flies a "
+                    "shortened paper helix through `flightcore fly` over UDP loopback, stops "
+                    "the vehicle and runs the log report on the recorded tlog (table + plots).")
+    d.add_argument("--duration", type=float, default=25.0, metavar="S",
+                   help="helix duration (default %(default)g s of the paper's 50 s)")
+    d.add_argument("--out", default="out/demo", metavar="DIR",
+                   help="output directory (default %(default)s)")
+    d.add_argument("--no-progress", action="store_true", help="no progress bar")
+    d.set_defaults(func=_demo)
