@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -58,7 +59,7 @@ def rk4_numpy(x: np.ndarray, u: np.ndarray, dt: float, P: VehicleParams) -> np.n
     return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def _per_step(fn, n: int) -> float:  # noqa: ANN001
+def _per_step(fn: Callable[[], object], n: int) -> float:
     best = math.inf
     for _ in range(3):
         t0 = time.perf_counter()

@@ -95,7 +95,7 @@ class Cascade:
         self.att_target = att
 
     def attitude_step(self, est: Estimate, t: float) -> tuple[float, float, float, float]:
-        torque = attitude_stage(self.att_target, est, self.gains, self.model, t)
-        self.rotor_cmd, self.saturated = mix(self.att_target.thrust_n, torque, self.model)
+        thrust, torque = attitude_stage(self.att_target, est, self.gains, self.model, t)
+        self.rotor_cmd, self.saturated = mix(thrust, torque, self.model)
         self._mixer_saturated |= self.saturated
         return self.rotor_cmd

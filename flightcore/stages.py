@@ -1,7 +1,7 @@
 """The cascade as pure functions, one per stage, with controller memory passed in and out.
 
     position_stage(target, est, mem, gains, params, dt) -> (AttitudeTarget, PositionMemory)
-    attitude_stage(att_target, est, gains, params, t)   -> torque_frd_nm
+    attitude_stage(att_target, est, gains, params, t)   -> (thrust_n, torque_frd_nm)
     mixer.mix(thrust, torque, params)                    -> rotor speeds
 
 Frames: NED world, FRD body; quaternions (w, x, y, z) rotate FRD to NED.
@@ -197,8 +197,13 @@ def _default_position(target: PositionTarget, est: Estimate, mem: PositionMemory
 
 
 def attitude_stage(att: AttitudeTarget, est: Estimate, gains: Gains, params: VehicleParams,
-                   t: float) -> Vec3:
-    """One attitude-loop step: attitude target and estimate to body torques [N m] (FRD)."""
+                   t: float) -> tuple[float, Vec3]:
+    """One attitude-loop step: attitude target and estimate to the wrench.
+
+    Returns the collective thrust [N] and body torques [N m] (FRD). The ``default`` cascade
+    applies only the part of the commanded thrust along the current body z axis (as PX4 does),
+    so a vehicle that has not tilted yet does not climb on thrust meant for the tilt.
+    """
     cfg = gains.config
     ix, iy, iz = params.ixx_kg_m2, params.iyy_kg_m2, params.izz_kg_m2
     p, q, r = est.rate_frd_rad_s
@@ -215,15 +220,16 @@ def attitude_stage(att: AttitudeTarget, est: Estimate, gains: Gains, params: Veh
         uy = cfg.kp_pitch * ep + cfg.kd_pitch * (wd[1] - q)
         uz = cfg.kp_yaw * ey + cfg.kd_yaw * (wd[2] - r)
         if cfg.pd_in_torque_units:
-            return (ux, uy, uz)
-        return (ix * ux, iy * uy, iz * uz)
+            return att.thrust_n, (ux, uy, uz)
+        return att.thrust_n, (ix * ux, iy * uy, iz * uz)
 
     # Geometric PD on SO(3) with body-rate feed-forward and gyroscopic compensation w x I w.
     gx, gy, gz = (iz - iy) * q * r, (ix - iz) * r * p, (iy - ix) * p * q
     pd_, qd_, rd_ = att.rate_frd_rad_s
     if att.q_ned_frd is None:                      # body-rate setpoint only
-        return (ix * -cfg.kd_roll * (p - pd_) + gx, iy * -cfg.kd_pitch * (q - qd_) + gy,
-                iz * -cfg.kd_yaw * (r - rd_) + gz)
+        return att.thrust_n, (ix * -cfg.kd_roll * (p - pd_) + gx,
+                              iy * -cfg.kd_pitch * (q - qd_) + gy,
+                              iz * -cfg.kd_yaw * (r - rd_) + gz)
     dw, dx, dy, dz = _propagate(att.q_ned_frd, att.rate_frd_rad_s, t - att.time_s)
     cw, cx, cy, cz = euler_to_quat(*est.euler_rad)
     # Error q_e = q_d^-1 (x) q: rotation from the desired to the current body frame.
@@ -250,9 +256,11 @@ def attitude_stage(att: AttitudeTarget, est: Estimate, gains: Gains, params: Veh
         n = math.sqrt(sp[0] * sp[0] + sp[1] * sp[1] + sp[2] * sp[2])
         if n > lim:
             sp = (sp[0] * lim / n, sp[1] * lim / n, sp[2] * lim / n)
-    return (ix * cfg.kd_roll * (sp[0] - p) + gx,
-            iy * cfg.kd_pitch * (sp[1] - q) + gy,
-            iz * cfg.kd_yaw * (sp[2] - r) + gz)
+    # z_b(current) . z_b(desired) = 1 - 2 (ex^2 + ey^2) for the error quaternion.
+    thrust = att.thrust_n * max(0.0, 1.0 - 2.0 * (ex * ex + ey * ey))
+    return thrust, (ix * cfg.kd_roll * (sp[0] - p) + gx,
+                    iy * cfg.kd_pitch * (sp[1] - q) + gy,
+                    iz * cfg.kd_yaw * (sp[2] - r) + gz)
 
 
 def _propagate(q: Quat, w: Vec3, dt: float) -> Quat:

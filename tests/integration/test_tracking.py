@@ -1,11 +1,13 @@
 """Closed-loop tracking on the paper's four cases (offline lockstep, the full nonlinear plant).
 
 Thresholds are the issue's targets where we meet them. The 10 N x 50 ms pulse peak is
-asserted at what this airframe and motor lag allow (measured 138 mm; target 100 mm, see the
+asserted at what this airframe and motor lag allow (measured 136 mm; target 100 mm, see the
 issue note), never tuned by loosening the others.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import pytest
 
@@ -34,7 +36,7 @@ def test_default_rejects_force_pulses() -> None:
     assert m.exit_status == "ok"
     assert len(m.pulses) == 3
     for start, peak, recovery in m.pulses:
-        assert peak <= 0.16, (start, peak)         # measured 0.138 m (x), 0.134 (y), 0.063 (z)
+        assert peak <= 0.16, (start, peak)         # measured 0.136 m (x), 0.132 (y), 0.075 (z)
         assert recovery <= 2.0, (start, recovery)  # back under 1 cm within 2 s of each pulse
 
 
@@ -56,3 +58,14 @@ def test_rotor_failure_ends_with_a_failure_status() -> None:
     m = _fly("rotor-failure").metrics
     assert m.exit_status in {"over-tilt", "ground-crash", "fly-away"}
     assert m.sim_time_s < 10.0
+
+
+def test_velocity_step_at_start_settles(tmp_path: Path) -> None:
+    """A circle started from rest (1 m/s reference velocity step) must not limit-cycle: the
+    regression that thrust projection onto the current body z fixed."""
+    sc = tmp_path / "circle.toml"
+    sc.write_text('[scenario]\nduration_s = 10.0\ntrajectory = "circle"\nmetrics_from_s = 4.0\n'
+                  'initial_pos_ned_m = [2.0, 0.0, -2.0]\n')
+    m = run(load_scenario(str(sc)), load_controller("default"), V).metrics
+    assert m.exit_status == "ok"
+    assert m.max_error_m < 0.01                    # drag on the circle leaves ~5 mm

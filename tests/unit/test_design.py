@@ -110,11 +110,11 @@ def test_mixer_inverts_eq4(thrust: float, torque: tuple[float, float, float]) ->
 
 def test_mixer_gives_up_yaw_first_then_collective() -> None:
     w, sat = mix(10.0, (0.0, 0.0, 0.2), P)                 # impossible yaw
-    u1, tx, ty, tz = rotor_wrench(w, P)
+    u1, tx, _, tz = rotor_wrench(w, P)
     assert sat and u1 == pytest.approx(10.0) and tx == pytest.approx(0.0, abs=1e-12)
     assert 0 < tz < 0.2
     w, sat = mix(20.0, (0.5, 0.0, 0.05), P)                # impossible roll at this thrust
-    u1, tx, ty, tz = rotor_wrench(w, P)
+    u1, tx, _, tz = rotor_wrench(w, P)
     assert sat and tx == pytest.approx(0.5) and tz == pytest.approx(0.0, abs=1e-9)
     assert u1 < 20.0
     assert all(P.omega_min_rad_s <= wi <= P.omega_max_rad_s for wi in w)

@@ -13,6 +13,7 @@ from flightcore.trajectory import (
     Line,
     PaperHelix,
     Shifted,
+    Trajectory,
     TrajectoryKind,
     builtin,
     waypoints_from_rows,
@@ -26,7 +27,7 @@ CASES = [PaperHelix(), Circle(ramp_s=3.0), FigureEight(), Line(),
 
 
 @pytest.mark.parametrize("traj", CASES, ids=lambda t: type(t).__name__)
-def test_derivatives_are_consistent(traj) -> None:  # noqa: ANN001
+def test_derivatives_are_consistent(traj: Trajectory) -> None:
     h = 1e-5
     for t in (0.4, 2.1, 4.7):
         a, b, c = traj(t - h), traj(t + h), traj(t)

@@ -1,0 +1,53 @@
+"""`flightcore sim` and `flightcore paper` as a user runs them."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+KEYS = {"rmse_m", "max_error_m", "rmse_all_m", "max_tilt_deg", "saturation_s", "sim_time_s",
+        "wall_time_s", "realtime_factor", "exit_status"}
+
+
+def _flightcore(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "tools.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_sim_json_and_out(tmp_path: Path) -> None:
+    sc = tmp_path / "short.toml"
+    sc.write_text('[scenario]\ndescription = "short circle"\nduration_s = 8.0\n'
+                  'trajectory = "circle"\nmetrics_from_s = 4.0\n'
+                  'initial_pos_ned_m = [2.0, 0.0, -2.0]\n')
+    out = _flightcore("sim", str(sc), "--json", "--out", str(tmp_path / "o"))
+    assert out.returncode == 0, out.stderr
+    row = json.loads(out.stdout)
+    assert set(row) >= KEYS and row["exit_status"] == "ok"
+    assert row["rmse_m"] < 0.01 and abs(row["sim_time_s"] - 8.0) < 1e-6
+    files = {p.name for p in (tmp_path / "o").iterdir()}
+    assert "short_default.csv" in files and any(n.endswith(".png") for n in files)
+    header = (tmp_path / "o" / "short_default.csv").read_text().splitlines()[0]
+    assert header.startswith("t,x,y,z")
+
+
+def test_sim_table_for_humans() -> None:
+    out = _flightcore("sim", "rotor-failure", "--controller", "default")
+    assert out.returncode == 1                              # a failure exit is not success
+    assert "rotor-failure" in out.stdout and "rmse[mm]" in out.stdout
+
+
+def test_paper_table_json_and_figures(tmp_path: Path) -> None:
+    out = _flightcore("paper", "--json", "--out", str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    rows = json.loads(out.stdout)
+    assert len(rows) == 8
+    assert {(r["scenario"], r["controller"]) for r in rows} == {
+        (s, c) for s in ("paper-nominal", "paper-disturbance", "paper-plus10", "paper-minus10")
+        for c in ("paper", "default")}
+    for r in rows:
+        assert set(r) >= KEYS
+    for c in ("paper", "default"):
+        for fig in ("fig2_trajectory_3d", "fig3_positions", "fig4_attitude"):
+            assert (tmp_path / f"{fig}_{c}.png").stat().st_size > 10_000
