@@ -16,7 +16,7 @@ import numpy as np
 
 from flightcore.config import load_controller
 from flightcore.params import VehicleParams, load_vehicle
-from sitl.dynamics import NO_EXO, f, hover_rotors, hover_state
+from sitl.dynamics import NO_EXO, hover_rotors, hover_state, make_derivative
 from sitl.integrators import rk4_step
 from sitl.runner import run
 from sitl.scenario import load_scenario
@@ -74,10 +74,11 @@ def main() -> None:
     x = hover_state(P, pos_ned_m=(0.0, 0.0, -5.0))
     u = hover_rotors(P)
     zero = (0.0, 0.0, 0.0, 0.0)
-    float_step = _per_step(lambda: rk4_step(f, x, u, u, u, zero, NO_EXO, 1e-3, P), 20000)
+    deriv = make_derivative(P)
+    float_step = _per_step(lambda: rk4_step(deriv, x, u, u, u, zero, NO_EXO, 1e-3), 20000)
     xa, ua = np.array(x, dtype=float), np.array(u, dtype=float)
     numpy_step = _per_step(lambda: rk4_numpy(xa, ua, 1e-3, P), 5000)
-    assert np.allclose(rk4_numpy(xa, ua, 1e-3, P), rk4_step(f, x, u, u, u, zero, NO_EXO, 1e-3, P))
+    assert np.allclose(rk4_numpy(xa, ua, 1e-3, P), rk4_step(deriv, x, u, u, u, zero, NO_EXO, 1e-3))
 
     sc, cfg = load_scenario("paper-nominal"), load_controller("default")
     run(sc, cfg, P)                                     # warm-up (imports, gain design)

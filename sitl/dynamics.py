@@ -28,6 +28,8 @@ effectiveness (0 = failed rotor).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from functools import lru_cache
 
 from flightcore.params import VehicleParams
 
@@ -71,39 +73,50 @@ def f(x: State, u: Rotors, w: tuple[float, ...] = NO_EXO, *, params: VehiclePara
     tuple of 12 float
         dx/dt.
     """
+    return make_derivative(params)(x, u, w, du)
+
+
+@lru_cache(maxsize=32)
+def make_derivative(params: VehicleParams) -> Callable[..., State]:
+    """``f`` with ``params`` bound: ``deriv(x, u, w, du) -> dx/dt`` (the integrators' hot path).
+
+    Binding the constants as locals of a closure saves the ~20 attribute lookups per call.
+    """
     P = params
-    _, vx, _, vy, _, vz, roll, p, pitch, q, yaw, r = x
-    w1, w2, w3, w4 = u
-    dw1, dw2, dw3, dw4 = du
-
-    e1, e2, e3, e4 = w[9], w[10], w[11], w[12]
-    s1, s2, s3, s4 = e1 * w1 * w1, e2 * w2 * w2, e3 * w3 * w3, e4 * w4 * w4
-    b, d, ir = P.thrust_coeff_n_s2, P.drag_coeff_nm_s2, P.rotor_inertia_kg_m2
-    thrust = b * (s1 + s2 + s3 + s4)
-    tau_x = P.arm_length_m * b * (s4 - s2) + w[3]
-    tau_y = P.arm_length_m * b * (s3 - s1) + w[4]
-    tau_z = d * (-s1 + s2 - s3 + s4) + ir * (dw2 + dw4 - dw1 - dw3) + w[5]
-    big_omega = w2 + w4 - w1 - w3
-
-    cf, sf = math.cos(roll), math.sin(roll)
-    ct, st = math.cos(pitch), math.sin(pitch)
-    cp, sp = math.cos(yaw), math.sin(yaw)
-    m, c = P.mass_kg, P.linear_drag_n_s_m
-    # Thrust acts along -z_FRD: a = R (0, 0, -U1)/m + g z_NED + drag + external force (eq. 1).
-    ax = (-(cf * st * cp + sf * sp) * thrust - c * (vx - w[6]) + w[0]) / m
-    ay = (-(cf * st * sp - sf * cp) * thrust - c * (vy - w[7]) + w[1]) / m
-    az = P.gravity_m_s2 + (-(cf * ct) * thrust - c * (vz - w[8]) + w[2]) / m
-
+    b, d, ir, arm = P.thrust_coeff_n_s2, P.drag_coeff_nm_s2, P.rotor_inertia_kg_m2, P.arm_length_m
+    m, c, g = P.mass_kg, P.linear_drag_n_s_m, P.gravity_m_s2
     ixx, iyy, izz = P.ixx_kg_m2, P.iyy_kg_m2, P.izz_kg_m2
-    dp = (q * r * (iyy - izz) + ir * q * big_omega + tau_x) / ixx
-    dq = (p * r * (izz - ixx) - ir * p * big_omega + tau_y) / iyy
-    dr = (p * q * (ixx - iyy) + tau_z) / izz
+    cos, sin = math.cos, math.sin
 
-    tt = st / ct
-    droll = p + (q * sf + r * cf) * tt
-    dpitch = q * cf - r * sf
-    dyaw = (q * sf + r * cf) / ct
-    return (vx, ax, vy, ay, vz, az, droll, dp, dpitch, dq, dyaw, dr)
+    def deriv(x: State, u: Rotors, w: tuple[float, ...], du: Rotors) -> State:
+        _, vx, _, vy, _, vz, roll, p, pitch, q, yaw, r = x
+        w1, w2, w3, w4 = u
+        dw1, dw2, dw3, dw4 = du
+        s1, s2 = w[9] * w1 * w1, w[10] * w2 * w2
+        s3, s4 = w[11] * w3 * w3, w[12] * w4 * w4
+        thrust = b * (s1 + s2 + s3 + s4)
+        tau_x = arm * b * (s4 - s2) + w[3]
+        tau_y = arm * b * (s3 - s1) + w[4]
+        tau_z = d * (-s1 + s2 - s3 + s4) + ir * (dw2 + dw4 - dw1 - dw3) + w[5]
+        big_omega = w2 + w4 - w1 - w3
+
+        cf, sf = cos(roll), sin(roll)
+        ct, st = cos(pitch), sin(pitch)
+        cp, sp = cos(yaw), sin(yaw)
+        # Thrust acts along -z_FRD: a = R (0, 0, -U1)/m + g z_NED + drag + external (eq. 1).
+        ax = (-(cf * st * cp + sf * sp) * thrust - c * (vx - w[6]) + w[0]) / m
+        ay = (-(cf * st * sp - sf * cp) * thrust - c * (vy - w[7]) + w[1]) / m
+        az = g + (-(cf * ct) * thrust - c * (vz - w[8]) + w[2]) / m
+
+        dp = (q * r * (iyy - izz) + ir * q * big_omega + tau_x) / ixx
+        dq = (p * r * (izz - ixx) - ir * p * big_omega + tau_y) / iyy
+        dr = (p * q * (ixx - iyy) + tau_z) / izz
+
+        qs_rc = q * sf + r * cf
+        return (vx, ax, vy, ay, vz, az, p + qs_rc * st / ct, dp, q * cf - r * sf, dq,
+                qs_rc / ct, dr)
+
+    return deriv
 
 
 def hover_state(params: VehicleParams, *, pos_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),

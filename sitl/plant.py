@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from flightcore.params import VehicleParams
-from sitl.dynamics import NO_EXO, Rotors, State, f, rest_state
+from sitl.dynamics import NO_EXO, Rotors, State, make_derivative, rest_state
 from sitl.integrators import STEPPERS, Integrator
 from sitl.motors import motor_half_and_full_step
 
@@ -47,6 +47,7 @@ class Plant:
         self.params = params
         self.x: State = x0 if x0 is not None else rest_state()
         self.omega: Rotors = omega0
+        self._deriv = make_derivative(params)
         self.step_fn = STEPPERS[integrator]
         self.limits = limits or SafetyLimits()
         self._cos_max_tilt = math.cos(math.radians(self.limits.max_tilt_deg))
@@ -61,7 +62,7 @@ class Plant:
         wm, w1 = motor_half_and_full_step(w0, cmd, dt, P)
         du = ((w1[0] - w0[0]) / dt, (w1[1] - w0[1]) / dt, (w1[2] - w0[2]) / dt,
               (w1[3] - w0[3]) / dt)
-        x = self.step_fn(f, self.x, w0, wm, w1, du, w, dt, P)
+        x = self.step_fn(self._deriv, self.x, w0, wm, w1, du, w, dt)
         self.omega = w1
         if not math.isfinite(sum(x)):             # NaN/inf anywhere propagates
             self.status = ExitStatus.NAN
@@ -73,7 +74,7 @@ class Plant:
             if not self.landed and (x[5] > self.limits.crash_speed_m_s
                                     or cos_tilt < self._cos_crash_tilt):
                 self.status = ExitStatus.GROUND_CRASH
-            az = f(x, w1, w, params=P, du=du)[5]
+            az = self._deriv(x, w1, w, du)[5]
             if az >= 0.0:                         # pushed into the ground: rest on it
                 x = (x[0], 0.0, x[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, x[10], 0.0)
             else:                                 # lifting off

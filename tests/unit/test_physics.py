@@ -10,7 +10,15 @@ import pytest
 
 from flightcore.frames import euler_to_dcm
 from flightcore.params import load_vehicle
-from sitl.dynamics import NO_EXO, f, hover_rotors, hover_state, rest_state, rotor_wrench
+from sitl.dynamics import (
+    NO_EXO,
+    f,
+    hover_rotors,
+    hover_state,
+    make_derivative,
+    rest_state,
+    rotor_wrench,
+)
 from sitl.integrators import rk4_step
 from sitl.motors import motor_step
 from sitl.plant import ExitStatus, Plant
@@ -87,7 +95,7 @@ def test_torque_free_spin_conserves_angular_momentum() -> None:
     L0 = momentum(x)
     state = tuple(x)
     for _ in range(2000):
-        state = rk4_step(f, state, u, u, u, ZERO4, NO_EXO, 1e-3, params)
+        state = rk4_step(make_derivative(params), state, u, u, u, ZERO4, NO_EXO, 1e-3)
     assert np.allclose(momentum(state), L0, rtol=1e-7, atol=1e-10)
 
 
