@@ -209,7 +209,7 @@ class Link:
             time.sleep(poll_s)
 
     def command(self, cmd: Cmd, *params: float, retries: int = 4, timeout_s: float = 0.7,
-                check: bool = True) -> Result | None:
+                check: bool = True, what: str = "") -> Result | None:
         """COMMAND_LONG with retries until a COMMAND_ACK; returns the result (None: no answer).
 
         With ``check`` a missing or negative answer raises LinkError.
@@ -237,10 +237,10 @@ class Link:
             if result is not None:
                 break
         if check and result is None:
-            raise LinkError(f"no COMMAND_ACK for {cmd.name} after {retries} tries")
+            raise LinkError(f"no COMMAND_ACK for {what or cmd.name} after {retries} tries")
         if check and result is not Result.ACCEPTED:
             name = result.name if result is not None else "?"
-            raise LinkError(f"vehicle refused {cmd.name}: {name}")
+            raise LinkError(f"vehicle refused {what or cmd.name}: {name}")
         return result
 
     def command_nowait(self, cmd: Cmd, *params: float) -> None:
@@ -251,7 +251,8 @@ class Link:
         """DO_SET_MODE to ``mode`` and wait until the heartbeat shows it (``confirm_s`` [s])."""
         main, sub = mode.value
         base = px4.MAV_MODE_FLAG_CUSTOM | (px4.MAV_MODE_FLAG_ARMED if self.tel.armed else 0)
-        self.command(Cmd.DO_SET_MODE, base, main, sub, check=check)
+        self.command(Cmd.DO_SET_MODE, base, main, sub, check=check,
+                     what=f"{mode.name} (DO_SET_MODE {main}/{sub})")
         ok = self.wait_for(lambda: self.tel.mode is mode, confirm_s)
         if check and not ok:
             raise LinkError(f"vehicle did not enter {mode.name} within {confirm_s:g} s "
