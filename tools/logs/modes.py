@@ -49,8 +49,8 @@ _BLIMP = MappingProxyType({0: "LAND", 1: "MANUAL", 2: "VELOCITY", 3: "LOITER", 4
 
 # MAV_TYPE -> ArduPilot mode table (as pymavlink's AP_MAV_TYPE_MODE_MAP)
 ARDUPILOT_MODES: MappingProxyType[int, MappingProxyType[int, str]] = MappingProxyType({
-    **dict.fromkeys((2, 3, 4, 13, 14, 15, 24, 29), _COPTER),   # heli, quad, coax, hexa, ...
-    **dict.fromkeys((1, 16, 19, 20, 21, 22), _PLANE),            # fixed wing, VTOLs
+    **dict.fromkeys((2, 3, 4, 13, 14, 15, 29, 35), _COPTER),   # quad, coax, heli, hexa, ...
+    **dict.fromkeys((1, 19, 20, 21), _PLANE),                    # fixed wing, VTOLs
     10: _ROVER, 11: _ROVER, 5: _TRACKER, 12: _SUB, 7: _BLIMP,
 })
 

@@ -186,13 +186,15 @@ def _tracking_html(tracking: TrackingError | None) -> str:
              "interpolated to each actual sample on the vehicle clock.</p>"]
     for s in tracking.series:
         scale, unit = _display(s)
-        rows = [["all", str(a.n), a.axis, _fmt(a.rmse, scale), _fmt(a.max_abs, scale),
-                 _fmt(a.mean, scale)] for a in s.overall]
-        for m in s.by_mode:
-            rows += [[m.mode, str(a.n), a.axis, _fmt(a.rmse, scale), _fmt(a.max_abs, scale),
-                      _fmt(a.mean, scale)] for a in m.axes]
+        names = [*s.axes, "norm"]
+        headers = ["mode", "n"] + [f"{a} {k}" for a in names for k in ("RMSE", "max")]
+        rows = []
+        for mode, n, stats in (("all", s.overall[0].n, s.overall),
+                               *((m.mode, m.n, m.axes) for m in s.by_mode)):
+            rows.append([mode, str(n)] + [_fmt(v, scale) for a in stats
+                                          for v in (a.rmse, a.max_abs)])
         parts.append(f"<h3>{html.escape(s.quantity.value)} [{unit}]</h3>")
-        parts.append(_table(["mode", "n", "axis", "RMSE", "max |e|", "mean"], rows))
+        parts.append(_table(headers, rows))
     return "".join(parts)
 
 
