@@ -36,10 +36,12 @@ def motor_half_and_full_step(omega: Rotors, cmd: Rotors, dt: float, params: Vehi
     """Rotor speeds after ``dt/2`` and after ``dt`` [rad/s] (for an RK4 step), in one pass."""
     lo, hi = params.omega_min_rad_s, params.omega_max_rad_s
     h_up, h_down = _decay(params.motor_tau_up_s, params.motor_tau_down_s, 0.5 * dt)
-    half, full = [], []
-    for w, c in zip(omega, cmd, strict=True):
-        c = lo if c < lo else hi if c > hi else c
-        a = h_up if c > w else h_down
-        half.append(c + (w - c) * a)
-        full.append(c + (w - c) * a * a)
-    return (half[0], half[1], half[2], half[3]), (full[0], full[1], full[2], full[3])
+    w1, w2, w3, w4 = omega
+    c1, c2, c3, c4 = (lo if c < lo else hi if c > hi else c for c in cmd)
+    a1 = h_up if c1 > w1 else h_down
+    a2 = h_up if c2 > w2 else h_down
+    a3 = h_up if c3 > w3 else h_down
+    a4 = h_up if c4 > w4 else h_down
+    e1, e2, e3, e4 = (w1 - c1) * a1, (w2 - c2) * a2, (w3 - c3) * a3, (w4 - c4) * a4
+    return ((c1 + e1, c2 + e2, c3 + e3, c4 + e4),
+            (c1 + e1 * a1, c2 + e2 * a2, c3 + e3 * a3, c4 + e4 * a4))
