@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "tools.sitl_cli",    # sitl
     "tools.fly_cli",     # fly, demo
     "tools.log_cli",     # log summary|report|export|params
+    "tools.mqtt_cli",    # mqtt (MAVLink telemetry -> MQTT)
 )
 
 
