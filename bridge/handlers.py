@@ -1,0 +1,169 @@
+"""Dispatch of received MAVLink messages to the vehicle's protocol handlers.
+
+Each handler validates its input: malformed or out-of-range fields are ignored (or NACK'd where
+the protocol has a NACK) and counted in ``Vehicle.stats``; none may raise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from pymavlink.dialects.v20 import common as mav
+
+from bridge import commands, paramproto
+from bridge.modes import mode_from_main_sub
+
+if TYPE_CHECKING:
+    from bridge.vehicle import Vehicle
+
+FTP_NAK = 129
+FTP_ERR_UNKNOWN_COMMAND = 9
+
+
+def _for_us(v: Vehicle, msg: Any, *, component: bool = True) -> bool:
+    ts = getattr(msg, "target_system", 0)
+    if ts not in (0, v.setup.sysid):
+        return False
+    if component:
+        tc = getattr(msg, "target_component", 0)
+        if tc not in (0, v.setup.compid):
+            return False
+    return True
+
+
+def on_command(v: Vehicle, msg: Any, link: int) -> None:
+    if not _for_us(v, msg):
+        v.stats["not_for_us"] += 1
+        return
+    cmd = commands.from_long(msg, link) if msg.get_type() == "COMMAND_LONG" \
+        else commands.from_int(msg, link)
+    v.stats["rx_command"] += 1
+    try:
+        result = commands.execute(v, cmd)
+    except (ValueError, OverflowError, ArithmeticError):
+        v.stats["bad_input"] += 1
+        v.stats["bad_command"] += 1
+        result = commands.DENIED
+    if result == commands.DENIED:
+        v.stats["cmd_denied"] += 1
+    v.send(mav.MAVLink_command_ack_message(cmd.command, result, 0, 0,
+                                           msg.get_srcSystem(), msg.get_srcComponent()), link)
+
+
+def on_set_mode(v: Vehicle, msg: Any, link: int) -> None:
+    """Legacy SET_MODE (11): base_mode + custom_mode; answered with a COMMAND_ACK(176)."""
+    if msg.target_system not in (0, v.setup.sysid):
+        return
+    cm = int(msg.custom_mode)
+    mode = mode_from_main_sub((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
+    if mode is None or not int(msg.base_mode) & 1:
+        v.stats["bad_input"] += 1
+        result = commands.DENIED
+    else:
+        result = commands.ACCEPTED if v.request_mode(mode) is None \
+            else commands.TEMPORARILY_REJECTED
+    v.send(mav.MAVLink_command_ack_message(176, result, 0, 0, msg.get_srcSystem(),
+                                           msg.get_srcComponent()), link)
+
+
+def on_position_target(v: Vehicle, msg: Any, link: int) -> None:
+    if not _for_us(v, msg):
+        v.stats["not_for_us"] += 1
+        return
+    v.on_position_target(msg)
+
+
+def on_attitude_target(v: Vehicle, msg: Any, link: int) -> None:
+    if not _for_us(v, msg):
+        v.stats["not_for_us"] += 1
+        return
+    v.on_attitude_target(msg)
+
+
+def on_timesync(v: Vehicle, msg: Any, link: int) -> None:
+    if msg.tc1 == 0:
+        now_ns = int(v.t * 1e9)
+        v.send(mav.MAVLink_timesync_message(now_ns, msg.ts1), link)
+
+
+def on_ping(v: Vehicle, msg: Any, link: int) -> None:
+    if msg.target_system == 0 and msg.target_component == 0:
+        v.send(mav.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                        msg.get_srcComponent()), link)
+
+
+def on_ftp(v: Vehicle, msg: Any, link: int) -> None:
+    """MAVLink FTP is not offered: NAK every request (MAVProxy then falls back to params)."""
+    if msg.target_system not in (0, v.setup.sysid):
+        return
+    req = bytes(msg.payload)
+    if len(req) < 12:
+        v.stats["bad_input"] += 1
+        return
+    payload = bytearray(251)
+    payload[0:2] = req[0:2]                       # seq number echoed
+    payload[2] = req[2]                           # session
+    payload[3] = FTP_NAK                          # opcode
+    payload[4] = 1                                # size
+    payload[5] = req[3]                           # req_opcode
+    payload[12] = FTP_ERR_UNKNOWN_COMMAND
+    v.send(mav.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(),
+                                                      msg.get_srcComponent(),
+                                                      list(payload)), link)
+    v.stats["ftp_nak"] += 1
+
+
+def _mission(name: str) -> Callable[[Vehicle, Any, int], None]:
+    def handler(v: Vehicle, msg: Any, link: int) -> None:
+        if not _for_us(v, msg):
+            v.stats["not_for_us"] += 1
+            return
+        getattr(v.mission, name)(msg, link)
+    return handler
+
+
+HANDLERS: dict[str, Callable[[Vehicle, Any, int], None]] = {
+    "COMMAND_LONG": on_command,
+    "COMMAND_INT": on_command,
+    "SET_MODE": on_set_mode,
+    "SET_POSITION_TARGET_LOCAL_NED": on_position_target,
+    "SET_ATTITUDE_TARGET": on_attitude_target,
+    "TIMESYNC": on_timesync,
+    "PING": on_ping,
+    "FILE_TRANSFER_PROTOCOL": on_ftp,
+    "PARAM_REQUEST_LIST": paramproto.on_request_list,
+    "PARAM_REQUEST_READ": paramproto.on_request_read,
+    "PARAM_SET": paramproto.on_set,
+    "MISSION_COUNT": _mission("on_count"),
+    "MISSION_ITEM_INT": _mission("on_item"),
+    "MISSION_ITEM": _mission("on_item"),
+    "MISSION_REQUEST_LIST": _mission("on_request_list"),
+    "MISSION_REQUEST_INT": _mission("on_request"),
+    "MISSION_REQUEST": _mission("on_request"),
+    "MISSION_CLEAR_ALL": _mission("on_clear_all"),
+    "MISSION_SET_CURRENT": _mission("on_set_current"),
+    "MISSION_ACK": _mission("on_ack"),
+}
+
+
+def dispatch(v: Vehicle, msg: Any, link: int) -> None:
+    """Route ``msg`` to its handler; unknown types are ignored, bad ones counted."""
+    name = msg.get_type()
+    if name == "BAD_DATA":
+        v.stats["bad_data"] += 1
+        return
+    handler = HANDLERS.get(name)
+    if handler is None:
+        v.stats["ignored"] += 1
+        return
+    try:
+        handler(v, msg, link)
+    except (ValueError, TypeError, OverflowError, ArithmeticError, IndexError, KeyError):
+        v.stats["bad_input"] += 1
+        v.stats[f"bad_{name.lower()}"] += 1
+
+
+def finite(*xs: float) -> bool:
+    return all(math.isfinite(x) for x in xs)

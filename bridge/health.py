@@ -1,0 +1,94 @@
+"""Loop health: tick rate, wake-up jitter, deadline misses, setpoint-to-actuation latency."""
+
+from __future__ import annotations
+
+import math
+from array import array
+from dataclasses import asdict, dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class HealthReport:
+    """Summary of a real-time run (times in microseconds unless stated)."""
+
+    target_hz: float
+    rate_hz: float
+    ticks: int
+    wall_s: float
+    jitter_p50_us: float
+    jitter_p99_us: float
+    jitter_max_us: float
+    work_p50_us: float
+    work_p99_us: float
+    work_max_us: float
+    deadline_misses: int
+    latency_n: int
+    latency_p50_us: float
+    latency_p99_us: float
+    latency_max_us: float
+    control_period_us: float
+    position_period_us: float
+    cpu_percent: float
+
+    def to_json(self) -> dict[str, float | int]:
+        return asdict(self)
+
+    def lines(self) -> list[str]:
+        return [
+            f"loop: {self.rate_hz:.1f} Hz (target {self.target_hz:.1f}) over {self.wall_s:.1f} s,"
+            f" {self.ticks} ticks, {self.deadline_misses} deadline misses,"
+            f" CPU {self.cpu_percent:.1f} %",
+            f"jitter: p50 {self.jitter_p50_us:.0f} us, p99 {self.jitter_p99_us:.0f} us,"
+            f" max {self.jitter_max_us:.0f} us; tick work p99 {self.work_p99_us:.0f} us",
+            f"setpoint-to-actuation: n={self.latency_n} p50 {self.latency_p50_us:.0f} us,"
+            f" p99 {self.latency_p99_us:.0f} us, max {self.latency_max_us:.0f} us"
+            f" (control period {self.control_period_us:.0f} us,"
+            f" position period {self.position_period_us:.0f} us)",
+        ]
+
+
+def _pct(sorted_vals: list[float], q: float) -> float:
+    if not sorted_vals:
+        return math.nan
+    i = min(len(sorted_vals) - 1, max(0, math.ceil(q * len(sorted_vals)) - 1))
+    return sorted_vals[i]
+
+
+class HealthMonitor:
+    """Collects per-tick samples (preallocated-free ``array`` appends, O(1) per tick)."""
+
+    def __init__(self, target_hz: float, position_hz: float) -> None:
+        self.target_hz = target_hz
+        self.position_hz = position_hz
+        self.lateness = array("d")
+        self.work = array("d")
+        self.latency = array("d")
+        self.misses = 0
+
+    def tick(self, lateness_s: float, work_s: float, missed: bool) -> None:
+        self.lateness.append(lateness_s)
+        self.work.append(work_s)
+        self.misses += missed
+
+    def setpoint_latency(self, seconds: float) -> None:
+        self.latency.append(seconds)
+
+    def report(self, wall_s: float, cpu_s: float, speed: float = 1.0) -> HealthReport:
+        lat = sorted(x * 1e6 for x in self.lateness)
+        work = sorted(x * 1e6 for x in self.work)
+        sp = sorted(x * 1e6 for x in self.latency)
+        n = len(lat)
+        return HealthReport(
+            target_hz=self.target_hz * speed, rate_hz=n / wall_s if wall_s > 0 else math.nan,
+            ticks=n, wall_s=wall_s,
+            jitter_p50_us=_pct(lat, 0.5), jitter_p99_us=_pct(lat, 0.99),
+            jitter_max_us=lat[-1] if lat else math.nan,
+            work_p50_us=_pct(work, 0.5), work_p99_us=_pct(work, 0.99),
+            work_max_us=work[-1] if work else math.nan,
+            deadline_misses=self.misses, latency_n=len(sp),
+            latency_p50_us=_pct(sp, 0.5), latency_p99_us=_pct(sp, 0.99),
+            latency_max_us=sp[-1] if sp else math.nan,
+            control_period_us=1e6 / (self.target_hz * speed),
+            position_period_us=1e6 / (self.position_hz * speed),
+            cpu_percent=100.0 * cpu_s / wall_s if wall_s > 0 else math.nan,
+        )

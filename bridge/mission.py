@@ -1,0 +1,275 @@
+"""Mission protocol (upload, download, clear, set-current) and the stored mission.
+
+Upload: MISSION_COUNT -> vehicle requests each item with MISSION_REQUEST_INT (re-requested after
+``ITEM_TIMEOUT_S``, ``RETRIES`` times) -> MISSION_ITEM_INT -> MISSION_ACK. Download:
+MISSION_REQUEST_LIST -> MISSION_COUNT -> items on request. Only mission_type 0 (the mission)
+is stored; fence and rally plans are answered as empty / unsupported.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+from pymavlink.dialects.v20 import common as mav
+
+if TYPE_CHECKING:
+    from bridge.vehicle import Vehicle
+
+ITEM_TIMEOUT_S = 0.25
+RETRIES = 5
+MAX_ITEMS = 500
+
+# MAV_MISSION_RESULT
+ACCEPTED, ERROR, UNSUPPORTED_FRAME, UNSUPPORTED, NO_SPACE, INVALID, INVALID_SEQUENCE = \
+    0, 1, 2, 3, 4, 5, 13
+OPERATION_CANCELLED = 15
+MISSION_TYPE_MISSION = 0
+MISSION_TYPE_ALL = 255
+
+NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF = \
+    16, 17, 19, 20, 21, 22
+DO_CHANGE_SPEED = 178
+NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RTL, NAV_LAND,
+                          NAV_TAKEOFF})
+SUPPORTED_COMMANDS = NAV_COMMANDS | {DO_CHANGE_SPEED, 206, 2000, 2500, 2501, 530, 205, 195, 197,
+                                     189, 201, 112, 4000}
+FRAMES = frozenset({0, 1, 2, 3, 5, 6})        # GLOBAL, LOCAL_NED, MISSION, GLOBAL_REL(_INT)
+
+# MISSION_STATE
+STATE_NO_MISSION, STATE_NOT_STARTED, STATE_ACTIVE, STATE_PAUSED, STATE_COMPLETE = 1, 2, 3, 4, 5
+
+
+class MissionItem(NamedTuple):
+    """One stored item, in MISSION_ITEM_INT units (x/y degE7 for global frames)."""
+
+    seq: int
+    frame: int
+    command: int
+    autocontinue: int
+    params: tuple[float, float, float, float]
+    x: int
+    y: int
+    z: float
+
+    @property
+    def is_nav(self) -> bool:
+        return self.command in NAV_COMMANDS
+
+    @property
+    def lat_deg(self) -> float:
+        return self.x * 1e-7
+
+    @property
+    def lon_deg(self) -> float:
+        return self.y * 1e-7
+
+
+class Upload(NamedTuple):
+    count: int
+    items: tuple[MissionItem, ...]
+    peer: tuple[int, int]
+    link: int
+    last_request_t: float
+    retries: int
+
+
+def item_from_msg(msg: Any, seq: int) -> MissionItem | int:
+    """A MissionItem from MISSION_ITEM_INT / MISSION_ITEM, or a MAV_MISSION_RESULT error."""
+    ps = (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4))
+    frame, command = int(msg.frame), int(msg.command)
+    if frame not in FRAMES:
+        return UNSUPPORTED_FRAME
+    if command not in SUPPORTED_COMMANDS:
+        return UNSUPPORTED
+    z = float(msg.z)
+    if msg.get_type() == "MISSION_ITEM_INT":
+        x, y = int(msg.x), int(msg.y)
+    else:
+        fx, fy = float(msg.x), float(msg.y)
+        if not (math.isfinite(fx) and math.isfinite(fy)):
+            return INVALID
+        scale = 1e7 if frame in (0, 3, 5, 6) else 1e4
+        x, y = round(fx * scale), round(fy * scale)
+    if command in NAV_COMMANDS and command != NAV_RTL:
+        if not math.isfinite(z) or abs(z) > 1e5:
+            return INVALID
+        if frame in (0, 3, 5, 6) and command != NAV_TAKEOFF and not (
+                abs(x) <= 900_000_000 and abs(y) <= 1_800_000_000 and (x or y)):
+            return INVALID
+    if command == NAV_LOITER_TIME and not (math.isfinite(ps[0]) and 0 <= ps[0] <= 3600):
+        return INVALID
+    return MissionItem(seq, frame, command, int(msg.autocontinue), ps, x, y, z)
+
+
+class MissionProtocol:
+    """Mission storage and transfer for one vehicle (the executor is ``bridge.auto``)."""
+
+    def __init__(self, vehicle: Vehicle) -> None:
+        self.v = vehicle
+        self.items: tuple[MissionItem, ...] = ()
+        self.current = 0
+        self.done = False
+        self.reached: int = -1
+        self.upload: Upload | None = None
+
+    @property
+    def valid(self) -> bool:
+        return any(it.is_nav for it in self.items)
+
+    def state(self) -> int:
+        if not self.items:
+            return STATE_NO_MISSION
+        if self.done:
+            return STATE_COMPLETE
+        from bridge.modes import FlightMode
+        return STATE_ACTIVE if self.v.mode is FlightMode.MISSION else STATE_NOT_STARTED
+
+    def current_msg(self) -> Any:
+        return mav.MAVLink_mission_current_message(self.current, len(self.items), self.state(),
+                                                   0)
+
+    def set_current(self, seq: int) -> None:
+        self.current = seq
+        self.done = False
+        self.v.send(self.current_msg(), None)
+        from bridge import auto
+        auto.mission_restart(self.v)
+
+    def reach(self, seq: int) -> None:
+        self.reached = seq
+        self.v.send(mav.MAVLink_mission_item_reached_message(seq), None)
+
+    def advance(self) -> bool:
+        """Go to the next item; False when the mission is over."""
+        if self.current + 1 >= len(self.items):
+            self.done = True
+            self.v.send(self.current_msg(), None)
+            return False
+        self.current += 1
+        self.v.send(self.current_msg(), None)
+        return True
+
+    # ---------------------------------------------------------------- protocol
+    def _ack(self, msg: Any, link: int, result: int, mission_type: int = 0) -> None:
+        self.v.send(mav.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                    result, mission_type), link)
+
+    def _request(self, up: Upload) -> None:
+        seq = len(up.items)
+        self.v.send(mav.MAVLink_mission_request_int_message(up.peer[0], up.peer[1], seq, 0),
+                    up.link)
+
+    def on_count(self, msg: Any, link: int) -> None:
+        mtype = int(getattr(msg, "mission_type", 0))
+        if mtype != MISSION_TYPE_MISSION:
+            self._ack(msg, link, ACCEPTED if msg.count == 0 else UNSUPPORTED, mtype)
+            return
+        count = int(msg.count)
+        if count > MAX_ITEMS:
+            self._ack(msg, link, NO_SPACE)
+            return
+        if count == 0:
+            self._store(())
+            self._ack(msg, link, ACCEPTED)
+            return
+        up = Upload(count, (), (msg.get_srcSystem(), msg.get_srcComponent()), link, self.v.t, 0)
+        self.upload = up
+        self._request(up)
+
+    def on_item(self, msg: Any, link: int) -> None:
+        up = self.upload
+        if up is None or int(getattr(msg, "mission_type", 0)) != MISSION_TYPE_MISSION:
+            self.v.stats["mission_unexpected_item"] += 1
+            return
+        seq = int(msg.seq)
+        if seq != len(up.items):
+            if seq < len(up.items):              # a duplicate: ask again for the one we need
+                self._request(up)
+                return
+            self.v.stats["bad_input"] += 1
+            self.upload = None
+            self._ack(msg, link, INVALID_SEQUENCE)
+            return
+        item = item_from_msg(msg, seq)
+        if isinstance(item, int):
+            self.v.stats["bad_input"] += 1
+            self.v.stats["mission_item_refused"] += 1
+            self.upload = None
+            self._ack(msg, link, item)
+            return
+        items = (*up.items, item)
+        if len(items) == up.count:
+            self.upload = None
+            self._store(items)
+            self._ack(msg, link, ACCEPTED)
+            self.v.statustext(6, f"Mission uploaded: {len(items)} items")
+            return
+        self.upload = up._replace(items=items, last_request_t=self.v.t, retries=0)
+        self._request(self.upload)
+
+    def _store(self, items: tuple[MissionItem, ...]) -> None:
+        self.items = items
+        self.current = 0
+        self.done = False
+        self.reached = -1
+        self.v.send(self.current_msg(), None)
+        from bridge import auto
+        auto.mission_restart(self.v)
+
+    def on_request_list(self, msg: Any, link: int) -> None:
+        mtype = int(getattr(msg, "mission_type", 0))
+        count = len(self.items) if mtype == MISSION_TYPE_MISSION else 0
+        self.v.send(mav.MAVLink_mission_count_message(msg.get_srcSystem(),
+                                                      msg.get_srcComponent(), count, mtype),
+                    link)
+
+    def on_request(self, msg: Any, link: int) -> None:
+        seq = int(msg.seq)
+        if int(getattr(msg, "mission_type", 0)) != MISSION_TYPE_MISSION or \
+                not 0 <= seq < len(self.items):
+            self.v.stats["bad_input"] += 1
+            self._ack(msg, link, INVALID_SEQUENCE, int(getattr(msg, "mission_type", 0)))
+            return
+        it = self.items[seq]
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.get_type() == "MISSION_REQUEST":
+            scale = 1e-7 if it.frame in (0, 3, 5, 6) else 1e-4
+            out = mav.MAVLink_mission_item_message(
+                src[0], src[1], seq, it.frame, it.command, int(seq == self.current),
+                it.autocontinue, *it.params, it.x * scale, it.y * scale, it.z, 0)
+        else:
+            out = mav.MAVLink_mission_item_int_message(
+                src[0], src[1], seq, it.frame, it.command, int(seq == self.current),
+                it.autocontinue, *it.params, it.x, it.y, it.z, 0)
+        self.v.send(out, link)
+
+    def on_clear_all(self, msg: Any, link: int) -> None:
+        mtype = int(getattr(msg, "mission_type", 0))
+        if mtype in (MISSION_TYPE_MISSION, MISSION_TYPE_ALL):
+            self.upload = None
+            self._store(())
+        self._ack(msg, link, ACCEPTED, mtype)
+
+    def on_set_current(self, msg: Any, link: int) -> None:
+        seq = int(msg.seq)
+        if not 0 <= seq < len(self.items):
+            self.v.stats["bad_input"] += 1
+            return
+        self.set_current(seq)
+
+    def on_ack(self, msg: Any, link: int) -> None:
+        pass                                     # end of a download; nothing to do
+
+    def tick(self, t: float) -> None:
+        """Re-request a missing upload item; give up after RETRIES."""
+        up = self.upload
+        if up is None or t - up.last_request_t < ITEM_TIMEOUT_S:
+            return
+        if up.retries >= RETRIES:
+            self.upload = None
+            self.v.send(mav.MAVLink_mission_ack_message(up.peer[0], up.peer[1],
+                                                        OPERATION_CANCELLED, 0), up.link)
+            return
+        self.upload = up._replace(last_request_t=t, retries=up.retries + 1)
+        self._request(self.upload)

@@ -1,0 +1,218 @@
+"""Offboard setpoints with PX4 semantics: type_mask decoding, frames, extrapolation, loss.
+
+SET_POSITION_TARGET_LOCAL_NED type_mask bits (set = ignore): 0-2 position x/y/z, 3-5 velocity,
+6-8 acceleration, 9 force (unsupported), 10 yaw, 11 yaw rate. Frames: MAV_FRAME_LOCAL_NED (1)
+and MAV_FRAME_BODY_NED (8: position as LOCAL_NED, velocity/acceleration rotated by the current
+yaw, per the MAVLink frame definition). Between setpoints the last one is extrapolated with its
+velocity and acceleration (PX4 holds it), so a 50 Hz stream tracks like the offline loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import NamedTuple
+
+from flightcore.frames import Quat, Vec3
+from flightcore.stages import AttitudeTarget, Estimate, PositionTarget
+
+FRAME_LOCAL_NED = 1
+FRAME_BODY_NED = 8
+SUPPORTED_FRAMES = (FRAME_LOCAL_NED, FRAME_BODY_NED)
+
+POS_IGNORE = (1, 2, 4)
+VEL_IGNORE = (8, 16, 32)
+ACC_IGNORE = (64, 128, 256)
+FORCE_SET = 512
+YAW_IGNORE = 1024
+YAW_RATE_IGNORE = 2048
+
+# SET_ATTITUDE_TARGET type_mask (set = ignore)
+ATT_ROLL_RATE_IGNORE = 1
+ATT_PITCH_RATE_IGNORE = 2
+ATT_YAW_RATE_IGNORE = 4
+ATT_THRUST_IGNORE = 64
+ATT_ATTITUDE_IGNORE = 128
+
+MAX_POS_M = 1.0e4          # |position| accepted [m]
+MAX_VEL_M_S = 50.0         # |velocity| accepted [m/s]
+MAX_ACC_M_S2 = 50.0        # |acceleration| accepted [m/s^2]
+MAX_RATE_RAD_S = 20.0      # |body or yaw rate| accepted [rad/s]
+
+
+class Reject(Enum):
+    """Why a setpoint message was dropped (counted in the vehicle's stats)."""
+
+    NON_FINITE = "non-finite field"
+    OUT_OF_RANGE = "out of range"
+    FRAME = "unsupported frame"
+    FORCE = "force setpoint unsupported"
+    EMPTY = "type_mask ignores everything"
+    BAD_QUAT = "invalid quaternion"
+
+
+class Axis(NamedTuple):
+    """One axis of a position setpoint: None = ignored."""
+
+    pos: float | None
+    vel: float | None
+    acc: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class PositionSetpoint:
+    """A decoded SET_POSITION_TARGET_LOCAL_NED in LOCAL_NED, stamped with its arrival time."""
+
+    axes: tuple[Axis, Axis, Axis]
+    yaw_rad: float | None
+    yaw_rate_rad_s: float | None
+    type_mask: int
+    t_s: float                       # vehicle time of arrival [s]
+
+    def target(self, t_s: float, est: Estimate, held_yaw: float, horizon_s: float
+               ) -> PositionTarget:
+        """The PositionTarget at ``t_s``, extrapolated from arrival with velocity/acceleration.
+
+        Axes without a position are flown on velocity (the position term is cancelled by using
+        the estimate); axes with nothing at all hold zero velocity.
+        """
+        dt = min(max(t_s - self.t_s, 0.0), horizon_s)
+        pos: list[float] = []
+        vel: list[float] = []
+        acc: list[float] = []
+        for i, ax in enumerate(self.axes):
+            a = ax.acc if ax.acc is not None else 0.0
+            v0 = ax.vel
+            if ax.pos is not None:
+                v = v0 if v0 is not None else 0.0
+                pos.append(ax.pos + v * dt + 0.5 * a * dt * dt if v0 is not None or ax.acc
+                           is not None else ax.pos)
+                vel.append(v + a * dt if v0 is not None or ax.acc is not None else 0.0)
+            elif v0 is not None:
+                pos.append(est.pos_ned_m[i])
+                vel.append(v0 + a * dt)
+            elif ax.acc is not None:
+                pos.append(est.pos_ned_m[i])
+                vel.append(est.vel_ned_m_s[i])
+            else:
+                pos.append(est.pos_ned_m[i])
+                vel.append(0.0)
+            acc.append(a)
+        if self.yaw_rad is not None:
+            rate = self.yaw_rate_rad_s or 0.0
+            yaw: float | None = self.yaw_rad + rate * dt
+        elif self.yaw_rate_rad_s is not None:
+            yaw = None
+        else:
+            yaw = held_yaw
+        return PositionTarget(_v3(pos), _v3(vel), _v3(acc), (0.0, 0.0, 0.0), yaw,
+                              self.yaw_rate_rad_s)
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeSetpoint:
+    """A decoded SET_ATTITUDE_TARGET (quaternion and/or body rates, normalised thrust)."""
+
+    q_ned_frd: Quat | None
+    rate_frd_rad_s: Vec3
+    thrust: float | None             # 0..1 of max thrust; None = ignored
+    t_s: float
+
+    def target(self, t_s: float, max_thrust_n: float, hover_thrust_n: float) -> AttitudeTarget:
+        thrust = hover_thrust_n if self.thrust is None else self.thrust * max_thrust_n
+        return AttitudeTarget(self.q_ned_frd, self.rate_frd_rad_s, thrust, self.t_s)
+
+
+def _v3(v: list[float]) -> Vec3:
+    return (v[0], v[1], v[2])
+
+
+def _finite(*xs: float) -> bool:
+    return all(math.isfinite(x) for x in xs)
+
+
+def decode_position_target(msg: object, t_s: float, yaw_now: float
+                           ) -> PositionSetpoint | Reject:
+    """Decode SET_POSITION_TARGET_LOCAL_NED fields into a LOCAL_NED setpoint (or why not)."""
+    m = msg
+    mask = int(m.type_mask)                                    # type: ignore[attr-defined]
+    frame = int(m.coordinate_frame)                            # type: ignore[attr-defined]
+    if frame not in SUPPORTED_FRAMES:
+        return Reject.FRAME
+    if mask & FORCE_SET:
+        return Reject.FORCE
+    vals = (m.x, m.y, m.z, m.vx, m.vy, m.vz, m.afx, m.afy, m.afz)   # type: ignore[attr-defined]
+    groups = (POS_IGNORE, VEL_IGNORE, ACC_IGNORE)
+    used: list[list[float | None]] = [[None] * 3 for _ in range(3)]
+    any_used = False
+    for g, bits in enumerate(groups):
+        for i, bit in enumerate(bits):
+            if mask & bit:
+                continue
+            v = float(vals[3 * g + i])
+            if not math.isfinite(v):
+                return Reject.NON_FINITE
+            limit = (MAX_POS_M, MAX_VEL_M_S, MAX_ACC_M_S2)[g]
+            if abs(v) > limit:
+                return Reject.OUT_OF_RANGE
+            used[g][i] = v
+            any_used = True
+    yaw = None if mask & YAW_IGNORE else float(m.yaw)          # type: ignore[attr-defined]
+    rate = None if mask & YAW_RATE_IGNORE else float(m.yaw_rate)  # type: ignore[attr-defined]
+    for x, lim in ((yaw, 4 * math.pi), (rate, MAX_RATE_RAD_S)):
+        if x is None:
+            continue
+        if not math.isfinite(x):
+            return Reject.NON_FINITE
+        if abs(x) > lim:
+            return Reject.OUT_OF_RANGE
+    if not any_used and yaw is None and rate is None:
+        return Reject.EMPTY
+    if frame == FRAME_BODY_NED:
+        c, s = math.cos(yaw_now), math.sin(yaw_now)
+        for g in (1, 2):
+            vx, vy = used[g][0], used[g][1]
+            if vx is not None or vy is not None:
+                bx, by = vx or 0.0, vy or 0.0
+                used[g][0], used[g][1] = c * bx - s * by, s * bx + c * by
+    axes = tuple(Axis(used[0][i], used[1][i], used[2][i]) for i in range(3))
+    return PositionSetpoint(axes, yaw, rate, mask, t_s)          # type: ignore[arg-type]
+
+
+def decode_attitude_target(msg: object, t_s: float) -> AttitudeSetpoint | Reject:
+    """Decode SET_ATTITUDE_TARGET (quaternion + thrust, or body rates)."""
+    m = msg
+    mask = int(m.type_mask)                                    # type: ignore[attr-defined]
+    q: Quat | None = None
+    if not mask & ATT_ATTITUDE_IGNORE:
+        qq = tuple(float(c) for c in m.q)                      # type: ignore[attr-defined]
+        if not _finite(*qq):
+            return Reject.NON_FINITE
+        n = math.sqrt(sum(c * c for c in qq))
+        if not 0.9 < n < 1.1:
+            return Reject.BAD_QUAT
+        q = (qq[0] / n, qq[1] / n, qq[2] / n, qq[3] / n)
+    rates = []
+    for bit, name in ((ATT_ROLL_RATE_IGNORE, "body_roll_rate"),
+                      (ATT_PITCH_RATE_IGNORE, "body_pitch_rate"),
+                      (ATT_YAW_RATE_IGNORE, "body_yaw_rate")):
+        if mask & bit:
+            rates.append(0.0)
+            continue
+        r = float(getattr(m, name))
+        if not math.isfinite(r):
+            return Reject.NON_FINITE
+        if abs(r) > MAX_RATE_RAD_S:
+            return Reject.OUT_OF_RANGE
+        rates.append(r)
+    thrust: float | None = None
+    if not mask & ATT_THRUST_IGNORE:
+        thrust = float(m.thrust)                               # type: ignore[attr-defined]
+        if not math.isfinite(thrust):
+            return Reject.NON_FINITE
+        if not 0.0 <= thrust <= 1.0:
+            return Reject.OUT_OF_RANGE
+    if q is None and mask & 7 == 7:
+        return Reject.EMPTY
+    return AttitudeSetpoint(q, (rates[0], rates[1], rates[2]), thrust, t_s)

@@ -1,0 +1,115 @@
+"""Parameter protocol: PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET -> PARAM_VALUE.
+
+A PARAM_SET is answered with the stored value: the new one when accepted, the old one when
+refused (out of range, not finite, read-only, or a controller change whose redesign fails).
+Controller changes redesign the cascade through ``Vehicle.designer`` (off the control thread
+in the real-time runner) and are answered when the design is done.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from pymavlink.dialects.v20 import common as mav
+
+from bridge.params import Apply, ParamType, config_with, decode_value, encode_value
+from flightcore.errors import ConfigError
+
+if TYPE_CHECKING:
+    from bridge.vehicle import Vehicle
+
+READ_ONLY = frozenset({"MAV_SYS_ID"})
+
+
+def _name(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0]
+
+
+def value_msg(v: Vehicle, i: int) -> Any:
+    store = v.params
+    d = store.defs[i]
+    return mav.MAVLink_param_value_message(d.name.encode(), encode_value(d.ptype,
+                                                                         store.values[i]),
+                                           int(d.ptype), len(store), i)
+
+
+def _for_us(v: Vehicle, msg: Any) -> bool:
+    return msg.target_system in (0, v.setup.sysid) and msg.target_component in (0, v.setup.compid)
+
+
+def on_request_list(v: Vehicle, msg: Any, link: int) -> None:
+    if not _for_us(v, msg):
+        return
+    for i in range(len(v.params)):
+        v.send(value_msg(v, i), link)
+
+
+def on_request_read(v: Vehicle, msg: Any, link: int) -> None:
+    if not _for_us(v, msg):
+        return
+    i = v.params.lookup(_name(msg.param_id), int(msg.param_index))
+    if i is None:
+        v.stats["param_unknown"] += 1
+        return
+    v.send(value_msg(v, i), link)
+
+
+def on_set(v: Vehicle, msg: Any, link: int) -> None:
+    if not _for_us(v, msg):
+        return
+    name = _name(msg.param_id)
+    i = v.params.index.get(name)
+    if i is None:
+        v.stats["param_unknown"] += 1
+        return
+    d = v.params.defs[i]
+    value = decode_value(d.ptype, float(msg.param_value))
+    if value is None or not d.minimum <= value <= d.maximum or name in READ_ONLY:
+        v.stats["bad_input"] += 1
+        v.stats["param_refused"] += 1
+        v.statustext(4, f"Param {name}: value refused")
+        v.send(value_msg(v, i), None)
+        return
+    if d.ptype is ParamType.INT32:
+        value = float(int(value))
+    if d.apply is Apply.STORE:
+        v.params.set(i, value)
+        v.send(value_msg(v, i), None)
+        return
+    _set_controller(v, i, value)
+
+
+def _set_controller(v: Vehicle, i: int, value: float) -> None:
+    d = v.params.defs[i]
+    cascade = v.cascade
+    try:
+        new_cfg = config_with(v.config, d, value)
+    except (ConfigError, ValueError, TypeError) as exc:
+        _refuse(v, i, str(exc))
+        return
+    if cascade is None:
+        _refuse(v, i, "controller initialising")
+        return
+    if i in v.pending_params:
+        return                                   # a repeat while the design runs
+    v.pending_params.add(i)
+
+    def done(err: Exception | None) -> None:
+        v.pending_params.discard(i)
+        if err is not None:
+            _refuse(v, i, str(err))
+            return
+        v.config = new_cfg
+        v.params.set(i, value)
+        v.statustext(6, f"Param {d.name}: gains redesigned")
+        v.send(value_msg(v, i), None)
+
+    v.designer(cascade, new_cfg, done)
+
+
+def _refuse(v: Vehicle, i: int, why: str) -> None:
+    v.stats["param_refused"] += 1
+    v.statustext(4, f"{v.params.defs[i].name} refused: {why}"[:50])
+    v.send(value_msg(v, i), None)

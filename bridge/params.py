@@ -1,0 +1,169 @@
+"""The parameter table: PX4-named vehicle settings plus the controller's gains and weights.
+
+Values are held as Python floats/ints; PARAM_VALUE carries REAL32 values as float and INT32
+values bytewise (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), as PX4 does.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from enum import Enum, IntEnum
+
+from flightcore.config import ControllerConfig, ControllerKind
+
+
+class ParamType(IntEnum):
+    """MAV_PARAM_TYPE values used here."""
+
+    INT32 = 6
+    REAL32 = 9
+
+
+class Apply(Enum):
+    """What a change does: stored only, or a controller field (redesign)."""
+
+    STORE = "store"
+    CONTROLLER = "controller"
+
+
+@dataclass(frozen=True, slots=True)
+class ParamDef:
+    """One parameter: MAVLink name (<= 16 chars), type, default, bounds and effect."""
+
+    name: str
+    ptype: ParamType
+    default: float
+    minimum: float
+    maximum: float
+    apply: Apply = Apply.STORE
+    field: str = ""            # ControllerConfig field (tuple fields: "name[i]")
+    description: str = ""
+
+
+VEHICLE_PARAMS: tuple[ParamDef, ...] = (
+    ParamDef("MIS_TAKEOFF_ALT", ParamType.REAL32, 2.5, 0.0, 100.0,
+             description="takeoff altitude above home [m]"),
+    ParamDef("RTL_RETURN_ALT", ParamType.REAL32, 60.0, 0.0, 150.0,
+             description="RTL return altitude above home [m] (PX4 default 60)"),
+    ParamDef("RTL_DESCEND_ALT", ParamType.REAL32, 30.0, 0.0, 100.0,
+             description="RTL: altitude above home from which it lands [m]"),
+    ParamDef("COM_OF_LOSS_T", ParamType.REAL32, 1.0, 0.0, 60.0,
+             description="offboard setpoint loss timeout [s]"),
+    ParamDef("COM_OBL_RC_ACT", ParamType.INT32, 0, 0, 7,
+             description="offboard loss action: 0/1/2/5 hold, 3 RTL, 4 land"),
+    ParamDef("COM_DISARM_LAND", ParamType.REAL32, 2.0, -1.0, 20.0,
+             description="auto-disarm after landing [s] (<0 off)"),
+    ParamDef("COM_DISARM_PRFLT", ParamType.REAL32, 10.0, -1.0, 30.0,
+             description="auto-disarm when armed without takeoff [s] (<0 off)"),
+    ParamDef("MPC_TKO_SPEED", ParamType.REAL32, 1.5, 0.1, 5.0,
+             description="takeoff climb rate [m/s]"),
+    ParamDef("MPC_Z_V_AUTO_UP", ParamType.REAL32, 3.0, 0.1, 8.0,
+             description="auto climb rate [m/s]"),
+    ParamDef("MPC_Z_V_AUTO_DN", ParamType.REAL32, 1.5, 0.1, 4.0,
+             description="auto descent rate [m/s]"),
+    ParamDef("MPC_LAND_SPEED", ParamType.REAL32, 0.7, 0.1, 3.0,
+             description="landing descent rate [m/s]"),
+    ParamDef("MPC_XY_CRUISE", ParamType.REAL32, 5.0, 0.1, 20.0,
+             description="auto horizontal speed [m/s]"),
+    ParamDef("MPC_ACC_HOR", ParamType.REAL32, 3.0, 0.5, 15.0,
+             description="auto horizontal acceleration [m/s^2]"),
+    ParamDef("NAV_ACC_RAD", ParamType.REAL32, 2.0, 0.05, 200.0,
+             description="mission acceptance radius when the item gives none [m]"),
+    ParamDef("MAV_SYS_ID", ParamType.INT32, 1, 1, 250, description="system id (read-only)"),
+    ParamDef("SYS_AUTOSTART", ParamType.INT32, 10016, 0, 9999999,
+             description="airframe (PX4 SITL iris)"),
+)
+
+_CONTROLLER_SCALARS: tuple[tuple[str, str, float, float], ...] = (
+    ("FC_LQR_R_XY", "lqr_r_xy", 1e-6, 1e6),
+    ("FC_LQR_R_Z", "lqr_r_z", 1e-6, 1e6),
+    ("FC_KP_ROLL", "kp_roll", 0.0, 1e5),
+    ("FC_KD_ROLL", "kd_roll", 0.0, 1e4),
+    ("FC_KP_PITCH", "kp_pitch", 0.0, 1e5),
+    ("FC_KD_PITCH", "kd_pitch", 0.0, 1e4),
+    ("FC_KP_YAW", "kp_yaw", 0.0, 1e5),
+    ("FC_KD_YAW", "kd_yaw", 0.0, 1e4),
+    ("FC_TILT_MAX", "tilt_max_deg", 1.0, 89.0),
+    ("FC_RATE_MAX", "rate_max_deg_s", 0.0, 2000.0),
+    ("FC_INT_MAX", "integral_max_m_s2", 0.0, 20.0),
+    ("FC_ERR_MAX", "error_max_m", 0.0, 100.0),
+    ("FC_INT_BAND", "integral_band_m", 0.0, 100.0),
+    ("FC_MASS_TAU", "mass_adapt_tau_s", 0.0, 100.0),
+)
+
+
+def controller_params(cfg: ControllerConfig) -> tuple[ParamDef, ...]:
+    """Parameters for the controller's weights and gains (defaults from ``cfg``)."""
+    slots = ("P", "V") if cfg.kind is ControllerKind.PAPER else ("I", "P", "V")
+    out: list[ParamDef] = []
+    for axis in ("x", "y", "z"):
+        weights = getattr(cfg, f"lqr_q_{axis}")
+        for i, slot in enumerate(slots):
+            out.append(ParamDef(f"FC_LQR_Q{axis.upper()}_{slot}", ParamType.REAL32,
+                                float(weights[i]), 0.0, 1e9, Apply.CONTROLLER,
+                                f"lqr_q_{axis}[{i}]", f"LQR weight on the {axis} axis"))
+    for name, fld, lo, hi in _CONTROLLER_SCALARS:
+        out.append(ParamDef(name, ParamType.REAL32, float(getattr(cfg, fld)), lo, hi,
+                            Apply.CONTROLLER, fld))
+    return tuple(out)
+
+
+def config_with(cfg: ControllerConfig, pdef: ParamDef, value: float) -> ControllerConfig:
+    """``cfg`` with the field of ``pdef`` set to ``value`` (ConfigError if invalid)."""
+    fld = pdef.field
+    if "[" in fld:
+        name, idx = fld[:-1].split("[")
+        seq = list(getattr(cfg, name))
+        seq[int(idx)] = value
+        return cfg.with_values(**{name: tuple(seq)})
+    return cfg.with_values(**{fld: value})
+
+
+def encode_value(ptype: ParamType, value: float) -> float:
+    """The float that goes on the wire (INT32 bytewise)."""
+    if ptype is ParamType.INT32:
+        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
+    return float(value)
+
+
+def decode_value(ptype: ParamType, wire: float) -> float | None:
+    """Value of a PARAM_SET payload, or None when it cannot be read as this type.
+
+    INT32 arrives bytewise (PX4, MAVSDK); a plain float cast of a small integer (some GCSs) is
+    accepted too.
+    """
+    if ptype is ParamType.REAL32:
+        return float(wire) if math.isfinite(wire) else None
+    try:
+        as_int = struct.unpack("<i", struct.pack("<f", wire))[0]
+    except (OverflowError, struct.error):
+        return None
+    if math.isfinite(wire) and wire == int(wire) and abs(wire) >= 1.0 and abs(as_int) > 1 << 24:
+        return float(int(wire))                     # float-cast integer
+    return float(as_int)
+
+
+class ParamStore:
+    """Ordered parameter values with lookup by name and index."""
+
+    def __init__(self, defs: tuple[ParamDef, ...]) -> None:
+        self.defs = defs
+        self.index = {d.name: i for i, d in enumerate(defs)}
+        self.values: list[float] = [d.default for d in defs]
+
+    def __len__(self) -> int:
+        return len(self.defs)
+
+    def get(self, name: str) -> float:
+        return self.values[self.index[name]]
+
+    def lookup(self, name: str, index: int) -> int | None:
+        """Index of a parameter by name (when index < 0 or name given) or index."""
+        if index >= 0:
+            return index if index < len(self.defs) else None
+        return self.index.get(name)
+
+    def set(self, i: int, value: float) -> None:
+        self.values[i] = value

@@ -1,0 +1,312 @@
+"""Real-time runner: a deadline-scheduled control thread and a socket I/O thread.
+
+The control thread wakes at the attitude rate (x ``speed``) on absolute deadlines (no drift),
+drains the bounded inbox (latest setpoint wins), ticks the vehicle and hands its outbox to the
+I/O thread; it never touches a socket. The I/O thread parses datagrams, writes the tlog and
+sends the telemetry streams from the latest vehicle snapshot.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import select
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from bridge.geo import Geo
+from bridge.health import HealthMonitor, HealthReport
+from bridge.link import Addr, Link
+from bridge.streams import BUILDERS, LinkKind
+from bridge.tlog import TlogWriter
+from bridge.vehicle import Out, StreamAction, Vehicle, VehicleSetup
+
+INBOX_MAX = 512
+SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET"})
+RESYNC_S = 0.5                 # further behind than this: skip ahead (counted as misses)
+
+
+@dataclass(frozen=True, slots=True)
+class RunnerOptions:
+    """Everything ``flightcore sitl`` configures."""
+
+    setup: VehicleSetup
+    gcs_bind: Addr
+    gcs_remote: Addr
+    api_bind: Addr
+    api_remote: Addr
+    speed: float = 1.0
+    log_path: str | None = None
+    duration_s: float | None = None
+    spin_us: float = 0.0       # busy-wait this long before a deadline (0 = sleep only)
+
+
+class Runner:
+    """Owns the links, the threads and the vehicle of one ``flightcore sitl``."""
+
+    def __init__(self, opts: RunnerOptions) -> None:
+        self.opts = opts
+        self.vehicle = Vehicle(opts.setup, designer=self._designer)
+        s = opts.setup
+        self.links = [Link("gcs", LinkKind.GCS, opts.gcs_bind, opts.gcs_remote, s.sysid,
+                           s.compid),
+                      Link("api", LinkKind.API, opts.api_bind, opts.api_remote, s.sysid,
+                           s.compid)]
+        self.tlog = TlogWriter(opts.log_path) if opts.log_path else None
+        self.inbox: deque[tuple[Any, int] | Callable[[], None]] = deque()
+        self.setpoint: tuple[Any, int, float] | None = None      # latest wins
+        self.outq: deque[Out | StreamAction] = deque()
+        self.stop = threading.Event()
+        self.wake_r, self.wake_w = socket.socketpair()
+        self.wake_r.setblocking(False)
+        self.wake_w.setblocking(False)
+        cfg = s.controller
+        self.health = HealthMonitor(cfg.attitude_hz, cfg.position_hz)
+        self.dropped = 0
+        self.pending_latency: float | None = None
+        self.threads: list[threading.Thread] = []
+        self.t_start = 0.0
+        self.cpu_start = 0.0
+        self.wall_s = 0.0
+        self.cpu_s = 0.0
+        self.ready_line = (
+            f"flightcore sitl: ready sysid={s.sysid} "
+            f"gcs={_fmt(self.links[0].bind_addr)}->{_fmt(opts.gcs_remote)} "
+            f"api={_fmt(self.links[1].bind_addr)}->{_fmt(opts.api_remote)}")
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> None:
+        """Start I/O (heartbeats at once), the controller design and the control loop."""
+        sys.setswitchinterval(0.0005)
+        self.t_start = time.perf_counter()
+        self.cpu_start = time.process_time()
+        io = threading.Thread(target=self._io_loop, name="sitl-io", daemon=True)
+        io.start()
+        self.threads.append(io)
+        design = threading.Thread(target=self._design_initial, name="sitl-design", daemon=True)
+        design.start()
+        ctl = threading.Thread(target=self._control_loop, name="sitl-control", daemon=True)
+        ctl.start()
+        self.threads.append(ctl)
+
+    def wait(self) -> None:
+        """Block until stopped (signal, --duration or ``request_stop``)."""
+        deadline = None if self.opts.duration_s is None else \
+            time.monotonic() + self.opts.duration_s
+        while not self.stop.is_set():
+            timeout = 0.2 if deadline is None else max(0.0, min(0.2, deadline - time.monotonic()))
+            if self.stop.wait(timeout):
+                break
+            if deadline is not None and time.monotonic() >= deadline:
+                self.stop.set()
+
+    def request_stop(self) -> None:
+        self.stop.set()
+        with contextlib.suppress(OSError):
+            self.wake_w.send(b"x")
+
+    def shutdown(self) -> HealthReport:
+        """Stop threads, flush the tlog, close sockets; returns the loop health."""
+        self.request_stop()
+        for th in self.threads:
+            th.join(timeout=5.0)
+        self.wall_s = time.perf_counter() - self.t_start
+        self.cpu_s = time.process_time() - self.cpu_start
+        self._flush_outq()
+        if self.tlog is not None:
+            self.tlog.close()
+        for link in self.links:
+            link.close()
+        self.wake_r.close()
+        self.wake_w.close()
+        return self.report()
+
+    def report(self) -> HealthReport:
+        wall = self.wall_s or (time.perf_counter() - self.t_start)
+        cpu = self.cpu_s or (time.process_time() - self.cpu_start)
+        return self.health.report(wall, cpu, self.opts.speed)
+
+    def stats(self) -> dict[str, Any]:
+        out: dict[str, Any] = self.report().to_json()
+        out["vehicle"] = dict(self.vehicle.stats)
+        out["links"] = {ln.name: dict(ln.stats) for ln in self.links}
+        out["inbox_dropped"] = self.dropped
+        return out
+
+    # ------------------------------------------------------------------ design
+    def _design_initial(self) -> None:
+        from flightcore.cascade import Cascade
+        s = self.opts.setup
+        cascade = Cascade(s.controller, s.airframe)
+        self.inbox.append(lambda: self.vehicle.attach_cascade(cascade))
+
+    def _designer(self, cascade: Any, config: Any, done: Callable[[Exception | None], None]
+                  ) -> None:
+        def job() -> None:
+            err: Exception | None = None
+            try:
+                cascade.redesign(config)
+            except Exception as exc:            # ConfigError or python-control failure
+                err = exc
+            self.inbox.append(lambda: done(err))
+        threading.Thread(target=job, name="sitl-redesign", daemon=True).start()
+
+    # ------------------------------------------------------------------ control thread
+    def _control_loop(self) -> None:
+        v = self.vehicle
+        period = 1.0 / (v.config.attitude_hz * self.opts.speed)
+        spin = self.opts.spin_us * 1e-6
+        health = self.health
+        t0 = time.perf_counter()
+        k = 0
+        perf = time.perf_counter
+        while not self.stop.is_set():
+            deadline = t0 + k * period
+            now = perf()
+            if now < deadline:
+                if deadline - now > spin:
+                    time.sleep(deadline - now - spin)
+                while perf() < deadline:
+                    pass
+            wake = perf()
+            lateness = wake - deadline
+            if lateness > RESYNC_S:
+                skipped = int(lateness / period)
+                k += skipped
+                health.misses += skipped
+                lateness -= skipped * period
+            self._drain_inbox(v)
+            v.tick()
+            end = perf()
+            if v.sp_used and self.pending_latency is not None:
+                health.setpoint_latency(end - self.pending_latency)
+                self.pending_latency = None
+            if v.outbox:
+                self.outq.extend(v.outbox)
+                v.outbox.clear()
+                with contextlib.suppress(OSError):
+                    self.wake_w.send(b"x")
+            health.tick(lateness, end - wake, end > deadline + period)
+            k += 1
+
+    def _drain_inbox(self, v: Vehicle) -> None:
+        sp = self.setpoint
+        if sp is not None:
+            self.setpoint = None
+            msg, link, arrival = sp
+            v.handle(msg, link)
+            if self.pending_latency is None:
+                self.pending_latency = arrival
+        inbox = self.inbox
+        while inbox:
+            item = inbox.popleft()
+            if callable(item):
+                item()
+            else:
+                v.handle(item[0], item[1])
+
+    # ------------------------------------------------------------------ I/O thread
+    def _io_loop(self) -> None:
+        links = self.links
+        socks: list[Any] = [*links, self.wake_r]
+        speed = self.opts.speed
+        while not self.stop.is_set():
+            snap = self.vehicle.snapshot
+            nxt = min(ln.streams.next_due() for ln in links)
+            timeout = min(0.05, max(0.0, (nxt - snap.t_s) / speed))
+            try:
+                readable, _, _ = select.select(socks, [], [], timeout)
+            except (OSError, ValueError):
+                break
+            for r in readable:
+                if r is self.wake_r:
+                    try:
+                        while self.wake_r.recv(4096):
+                            pass
+                    except BlockingIOError:
+                        pass
+                    continue
+                self._receive(r, links.index(r))
+            self._flush_outq()
+            snap = self.vehicle.snapshot
+            for link in links:
+                for mid in link.streams.due(snap.t_s):
+                    self._send(link, BUILDERS[mid](snap))
+            if self.tlog is not None:
+                self.tlog.maybe_flush()
+
+    def _receive(self, link: Link, index: int) -> None:
+        try:
+            msgs = link.recv()
+        except OSError:
+            link.stats["rx_error"] += 1
+            return
+        now = time.perf_counter()
+        for msg in msgs:
+            if self.tlog is not None and msg.get_type() != "BAD_DATA":
+                self.tlog.write(bytes(msg.get_msgbuf()))
+            if msg.get_type() in SETPOINT_TYPES:
+                self.setpoint = (msg, index, now)
+                continue
+            if len(self.inbox) >= INBOX_MAX:
+                self.dropped += 1
+                continue
+            self.inbox.append((msg, index))
+
+    def _flush_outq(self) -> None:
+        q = self.outq
+        while q:
+            item = q.popleft()
+            if isinstance(item, StreamAction):
+                self._stream_action(item)
+                continue
+            targets = self.links if item.link is None else [self.links[item.link]]
+            for link in targets:
+                self._send(link, item.msg)
+
+    def _stream_action(self, act: StreamAction) -> None:
+        link = self.links[act.link]
+        if act.interval_us is None:
+            self._send(link, BUILDERS[act.msgid](self.vehicle.snapshot))
+        else:
+            link.streams.set_interval(act.msgid, act.interval_us)
+
+    def _send(self, link: Link, msg: Any) -> None:
+        buf = link.send(msg)
+        if self.tlog is not None:
+            self.tlog.write(buf)
+
+
+def _fmt(addr: Addr) -> str:
+    return f"{addr[0]}:{addr[1]}"
+
+
+def parse_addr(text: str) -> Addr:
+    """``HOST:PORT`` to an address tuple (ValueError if malformed)."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"expected HOST:PORT, got {text!r}")
+    p = int(port)
+    if not 0 < p < 65536:
+        raise ValueError(f"port out of range in {text!r}")
+    return (host, p)
+
+
+def cpu_count() -> int:
+    return os.cpu_count() or 1
+
+
+def default_home() -> Geo:
+    from bridge.vehicle import ZURICH
+    return ZURICH
+
+
+def is_finite_home(home: Geo) -> bool:
+    return all(math.isfinite(x) for x in home)

@@ -1,0 +1,251 @@
+"""Telemetry streams: message builders from a vehicle ``Snapshot`` and per-link rate tables.
+
+Rates are PX4 SITL's defaults (mavlink_main.cpp): the GCS link runs the "normal" set, the API
+link the "onboard" set. SET_MESSAGE_INTERVAL changes a rate per link; REQUEST_MESSAGE sends a
+message once.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from enum import Enum
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mav
+
+from bridge.geo import to_geo
+from bridge.vehicle import Snapshot
+
+# MAV_SYS_STATUS_SENSOR bits
+GYRO, ACCEL, MAG, BARO, GPS = 0x1, 0x2, 0x4, 0x8, 0x20
+RATE_CTRL, ATT_STAB, YAW_POS, Z_CTRL, XY_CTRL, MOTORS = 0x400, 0x800, 0x1000, 0x2000, 0x4000, \
+    0x8000
+AHRS, PREARM = 0x200000, 0x10000000
+SENSORS = GYRO | ACCEL | MAG | BARO | GPS | RATE_CTRL | ATT_STAB | YAW_POS | Z_CTRL | XY_CTRL \
+    | MOTORS | AHRS | PREARM
+
+# MAV_PROTOCOL_CAPABILITY
+CAPABILITIES = (1 | 2 | 4 | 8 | 16 | 64 | 128 | 256 | 8192)  # MISSION_FLOAT/INT, PARAM_FLOAT,
+# COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED/GLOBAL,
+# MAVLINK2
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255      # 1.15.0 official
+
+CELLS = 4
+CELL_FULL_V, CELL_EMPTY_V = 4.2, 3.5
+
+
+class LinkKind(Enum):
+    GCS = "gcs"           # PX4 "normal" mode
+    API = "api"           # PX4 "onboard" mode
+
+
+# msgid -> rate [Hz] (GCS, API)
+DEFAULT_RATES: dict[int, tuple[float, float]] = {
+    0: (1.0, 1.0),          # HEARTBEAT
+    1: (1.0, 5.0),          # SYS_STATUS
+    245: (1.0, 5.0),        # EXTENDED_SYS_STATE
+    32: (1.0, 30.0),        # LOCAL_POSITION_NED
+    33: (5.0, 50.0),        # GLOBAL_POSITION_INT
+    30: (15.0, 100.0),      # ATTITUDE
+    31: (10.0, 50.0),       # ATTITUDE_QUATERNION
+    242: (0.5, 0.5),        # HOME_POSITION
+    24: (5.0, 10.0),        # GPS_RAW_INT
+    147: (0.5, 0.5),        # BATTERY_STATUS
+    141: (1.0, 10.0),       # ALTITUDE
+    85: (1.5, 10.0),        # POSITION_TARGET_LOCAL_NED
+    83: (2.0, 10.0),        # ATTITUDE_TARGET
+    42: (1.0, 1.0),         # MISSION_CURRENT
+}
+
+
+def _heartbeat(s: Snapshot) -> Any:
+    return mav.MAVLink_heartbeat_message(2, 12, s.mode.base_mode(s.armed), s.mode.custom_mode,
+                                         4 if s.armed else 3, 3)
+
+
+def _sys_status(s: Snapshot) -> Any:
+    frac = s.battery_frac
+    volts = CELLS * (CELL_EMPTY_V + (CELL_FULL_V - CELL_EMPTY_V) * frac)
+    current = round(s.thrust_norm * 2000.0) if s.armed else 50        # cA
+    return mav.MAVLink_sys_status_message(SENSORS, SENSORS, SENSORS if s.ready else
+                                          SENSORS & ~PREARM, 250, round(volts * 1000), current,
+                                          round(frac * 100), 0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def _ext_sys_state(s: Snapshot) -> Any:
+    return mav.MAVLink_extended_sys_state_message(0, int(s.landed))
+
+
+def _boot_ms(s: Snapshot) -> int:
+    return int(s.t_s * 1000.0) & 0xFFFFFFFF
+
+
+def _local_position(s: Snapshot) -> Any:
+    p, v = s.pos_ned_m, s.vel_ned_m_s
+    return mav.MAVLink_local_position_ned_message(_boot_ms(s), *p, *v)
+
+
+def _heading_cdeg(yaw: float) -> int:
+    return round(math.degrees(yaw) % 360.0 * 100.0) % 36000
+
+
+def _global_position(s: Snapshot) -> Any:
+    g = to_geo(s.origin, s.pos_ned_m)
+    home_alt = s.origin.alt_m - s.home_ned_m[2]
+    v = s.vel_ned_m_s
+    return mav.MAVLink_global_position_int_message(
+        _boot_ms(s), round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), round(g.alt_m * 1000.0),
+        round((g.alt_m - home_alt) * 1000.0), _clamp16(v[0] * 100), _clamp16(v[1] * 100),
+        _clamp16(v[2] * 100), _heading_cdeg(s.euler_rad[2]))
+
+
+def _clamp16(x: float) -> int:
+    return max(-32768, min(32767, round(x)))
+
+
+def _attitude(s: Snapshot) -> Any:
+    return mav.MAVLink_attitude_message(_boot_ms(s), *s.euler_rad, *s.rate_frd_rad_s)
+
+
+def _attitude_quaternion(s: Snapshot) -> Any:
+    return mav.MAVLink_attitude_quaternion_message(_boot_ms(s), *s.q_ned_frd, *s.rate_frd_rad_s,
+                                                   [0.0, 0.0, 0.0, 0.0])
+
+
+def _home_position(s: Snapshot) -> Any:
+    g = to_geo(s.origin, s.home_ned_m)
+    return mav.MAVLink_home_position_message(
+        round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), round(g.alt_m * 1000.0),
+        *s.home_ned_m, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(s.t_s * 1e6))
+
+
+def _gps_raw(s: Snapshot) -> Any:
+    g = to_geo(s.origin, s.pos_ned_m)
+    v = s.vel_ned_m_s
+    ground = math.hypot(v[0], v[1])
+    cog = _heading_cdeg(math.atan2(v[1], v[0])) if ground > 0.2 else 65535
+    return mav.MAVLink_gps_raw_int_message(
+        int(s.t_s * 1e6), 3, round(g.lat_deg * 1e7), round(g.lon_deg * 1e7),
+        round(g.alt_m * 1000.0), 90, 130, min(65534, round(ground * 100)), cog, 12,
+        round(g.alt_m * 1000.0), 500, 800, 100, 0, 0)
+
+
+def _battery(s: Snapshot) -> Any:
+    frac = s.battery_frac
+    cell_mv = round(1000 * (CELL_EMPTY_V + (CELL_FULL_V - CELL_EMPTY_V) * frac))
+    volts = [cell_mv] * CELLS + [65535] * (10 - CELLS)
+    current = round(s.thrust_norm * 2000.0) if s.armed else 50
+    return mav.MAVLink_battery_status_message(0, 1, 3, 2500, volts, current,
+                                              round((1.0 - frac) * 5000), -1, round(frac * 100),
+                                              0, 1, [0, 0, 0, 0], 0, 0)
+
+
+def _altitude(s: Snapshot) -> Any:
+    g = to_geo(s.origin, s.pos_ned_m)
+    home_alt = s.origin.alt_m - s.home_ned_m[2]
+    local = -s.pos_ned_m[2]
+    return mav.MAVLink_altitude_message(int(s.t_s * 1e6), g.alt_m, g.alt_m, local,
+                                        g.alt_m - home_alt, math.nan, max(0.0, local))
+
+
+def _position_target(s: Snapshot) -> Any:
+    t = s.target
+    if t is None:
+        return mav.MAVLink_position_target_local_ned_message(_boot_ms(s), 1, 0x0FFF, *(
+            [0.0] * 11))
+    mask = 0
+    p = t.pos_ned_m or (0.0, 0.0, 0.0)
+    v = t.vel_ned_m_s or (0.0, 0.0, 0.0)
+    a = t.acc_ned_m_s2 or (0.0, 0.0, 0.0)
+    if t.pos_ned_m is None:
+        mask |= 7
+    if t.vel_ned_m_s is None:
+        mask |= 56
+    if t.acc_ned_m_s2 is None:
+        mask |= 448
+    if t.yaw_rad is None:
+        mask |= 1024
+    if t.yaw_rate_rad_s is None:
+        mask |= 2048
+    return mav.MAVLink_position_target_local_ned_message(
+        _boot_ms(s), 1, mask, *p, *v, *a, t.yaw_rad or 0.0, t.yaw_rate_rad_s or 0.0)
+
+
+def _attitude_target(s: Snapshot) -> Any:
+    a = s.att_target
+    q = a.q_ned_frd or (1.0, 0.0, 0.0, 0.0)
+    mask = 128 if a.q_ned_frd is None else 0
+    return mav.MAVLink_attitude_target_message(_boot_ms(s), mask, list(q), *a.rate_frd_rad_s,
+                                               s.thrust_norm)
+
+
+def _mission_current(s: Snapshot) -> Any:
+    from bridge.mission import STATE_ACTIVE, STATE_COMPLETE, STATE_NO_MISSION, STATE_NOT_STARTED
+    from bridge.modes import FlightMode
+    if not s.mission_count:
+        state = STATE_NO_MISSION
+    elif s.mission_done:
+        state = STATE_COMPLETE
+    else:
+        state = STATE_ACTIVE if s.mode is FlightMode.MISSION else STATE_NOT_STARTED
+    return mav.MAVLink_mission_current_message(s.mission_seq, s.mission_count, state, 0)
+
+
+def _autopilot_version(s: Snapshot) -> Any:
+    uid = 0x464C43_0000_0000 | s.sysid
+    return mav.MAVLink_autopilot_version_message(
+        CAPABILITIES, FLIGHT_SW_VERSION, FLIGHT_SW_VERSION, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+        0x26AC, 0x0011, uid, [0] * 18)
+
+
+BUILDERS: dict[int, Callable[[Snapshot], Any]] = {
+    0: _heartbeat, 1: _sys_status, 245: _ext_sys_state, 32: _local_position,
+    33: _global_position, 30: _attitude, 31: _attitude_quaternion, 242: _home_position,
+    24: _gps_raw, 147: _battery, 141: _altitude, 85: _position_target, 83: _attitude_target,
+    42: _mission_current, 148: _autopilot_version,
+}
+
+
+class StreamTable:
+    """When each stream of one link is next due, in vehicle time [s]."""
+
+    def __init__(self, kind: LinkKind) -> None:
+        col = 0 if kind is LinkKind.GCS else 1
+        self.default = {mid: rates[col] for mid, rates in DEFAULT_RATES.items()}
+        self.period: dict[int, float] = {m: 1.0 / hz for m, hz in self.default.items() if hz > 0}
+        self.next_t: dict[int, float] = dict.fromkeys(self.period, 0.0)
+
+    def set_interval(self, msgid: int, interval_us: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else the interval."""
+        if interval_us < 0:
+            self.period.pop(msgid, None)
+            self.next_t.pop(msgid, None)
+            return
+        if interval_us == 0:
+            hz = self.default.get(msgid, 0.0)
+            if hz <= 0:
+                self.period.pop(msgid, None)
+                self.next_t.pop(msgid, None)
+                return
+            period = 1.0 / hz
+        else:
+            period = max(interval_us * 1e-6, 0.001)
+        self.period[msgid] = period
+        self.next_t.setdefault(msgid, 0.0)
+
+    def due(self, t_s: float) -> list[int]:
+        """Message ids due at ``t_s`` (advancing their next times without drift)."""
+        out = []
+        for mid, nt in self.next_t.items():
+            if t_s >= nt:
+                out.append(mid)
+                period = self.period[mid]
+                nt += period
+                if nt <= t_s:
+                    nt = t_s + period
+                self.next_t[mid] = nt
+        return out
+
+    def next_due(self) -> float:
+        return min(self.next_t.values(), default=math.inf)

@@ -1,0 +1,118 @@
+"""Lockstep flights of the vehicle core: arm, takeoff, offboard, land, RTL, auto-disarm."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from bridge.lockstep import Lockstep
+from bridge.modes import FlightMode, LandedState
+
+ARM, TAKEOFF, LAND, RTL, SET_MODE = 400, 22, 21, 20, 176
+NAN = math.nan
+
+
+@pytest.fixture(scope="module")
+def flying() -> Lockstep:
+    """One vehicle armed and hovering at 2.5 m in HOLD (shared by the read-only checks)."""
+    sim = Lockstep()
+    assert sim.command(ARM, 1) == 0
+    assert sim.command(TAKEOFF, *[NAN] * 7) == 0
+    assert sim.run_until(lambda v: v.mode is FlightMode.HOLD, 15.0)
+    sim.run(2.0)
+    return sim
+
+
+def test_takeoff_reaches_mis_takeoff_alt_then_hold(flying: Lockstep) -> None:
+    v = flying.vehicle
+    assert v.armed
+    assert v.landed is LandedState.IN_AIR
+    assert abs(-v.est.pos_ned_m[2] - 2.5) < 0.05
+    assert math.hypot(v.est.pos_ned_m[0], v.est.pos_ned_m[1]) < 0.05
+
+
+def test_offboard_square_corners() -> None:
+    sim = Lockstep()
+    sim.position_target(pos=(0.0, 0.0, -2.0))
+    assert sim.command(SET_MODE, 1, 6, 0) == 0
+    assert sim.command(ARM, 1) == 0
+    corners = [(0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0), (0.0, 0.0)]
+    for n, e in corners:
+        for _ in range(100):                  # 20 Hz for 5 s
+            sim.position_target(pos=(n, e, -2.0))
+            sim.run(0.05)
+        p = sim.vehicle.est.pos_ned_m
+        assert math.dist(p, (n, e, -2.0)) < 0.1, (n, e, p)
+    assert sim.vehicle.mode is FlightMode.OFFBOARD
+
+
+def test_offboard_refused_without_stream() -> None:
+    sim = Lockstep()
+    assert sim.command(SET_MODE, 1, 6, 0) == 1      # TEMPORARILY_REJECTED
+    assert sim.vehicle.mode is FlightMode.HOLD
+
+
+def test_offboard_loss_falls_back_to_hold() -> None:
+    sim = Lockstep()
+    sim.position_target(pos=(0.0, 0.0, -2.0))
+    sim.command(SET_MODE, 1, 6, 0)
+    sim.command(ARM, 1)
+    for _ in range(80):
+        sim.position_target(pos=(0.0, 0.0, -2.0))
+        sim.run(0.05)
+    sim.run(1.2)                                    # > COM_OF_LOSS_T without setpoints
+    v = sim.vehicle
+    assert v.mode is FlightMode.HOLD
+    assert v.stats["offboard_loss"] == 1
+    sim.run(2.0)
+    assert abs(v.est.pos_ned_m[2] + 2.0) < 0.2
+
+
+def test_land_detect_and_auto_disarm() -> None:
+    sim = Lockstep()
+    sim.command(ARM, 1)
+    sim.command(TAKEOFF, *[NAN] * 7)
+    assert sim.run_until(lambda v: v.mode is FlightMode.HOLD, 15.0)
+    assert sim.command(LAND, *[NAN] * 7) == 0
+    assert sim.run_until(lambda v: v.landed is LandedState.ON_GROUND, 10.0)
+    assert sim.vehicle.armed
+    assert sim.run_until(lambda v: not v.armed, 3.0)
+
+
+def test_auto_disarm_without_takeoff() -> None:
+    sim = Lockstep()
+    sim.command(ARM, 1)
+    sim.run(9.0)
+    assert sim.vehicle.armed
+    sim.run(1.5)
+    assert not sim.vehicle.armed
+
+
+def test_disarm_refused_in_air_unless_forced() -> None:
+    sim = Lockstep()
+    sim.command(ARM, 1)
+    sim.command(TAKEOFF, *[NAN] * 7)
+    sim.run(3.0)
+    assert sim.command(ARM, 0) == 1
+    assert sim.vehicle.armed
+    assert sim.command(ARM, 0, 21196) == 0
+    assert not sim.vehicle.armed
+
+
+def test_rtl_returns_home_and_lands() -> None:
+    sim = Lockstep()
+    v = sim.vehicle
+    sim.position_target(pos=(0.0, 0.0, -3.0))
+    sim.command(SET_MODE, 1, 6, 0)
+    sim.command(ARM, 1)
+    for _ in range(120):
+        sim.position_target(pos=(6.0, 3.0, -3.0))
+        sim.run(0.05)
+    v.params.set(v.params.index["RTL_RETURN_ALT"], 5.0)
+    assert sim.command(RTL, *[NAN] * 7) == 0
+    assert v.mode is FlightMode.RTL
+    assert sim.run_until(lambda v: not v.armed, 40.0)
+    p = v.est.pos_ned_m
+    assert math.hypot(p[0], p[1]) < 0.2
+    assert v.mode is FlightMode.HOLD

@@ -1,0 +1,135 @@
+"""``flightcore sitl``: the plant + cascade as a PX4-like MAVLink vehicle on UDP."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from typing import Any
+
+from flightcore.errors import FlightcoreError
+
+GCS_BIND, GCS_REMOTE, API_BIND, API_REMOTE = 18570, 14550, 14580, 14540
+HOME = (47.397742, 8.545594, 488.0)
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "sitl", help="run the simulated vehicle as a MAVLink 2 / UDP vehicle (PX4 SITL ports)",
+        description="Run plant + cascade in real time as a PX4-like MAVLink vehicle. GCS link "
+                    "binds 18570+N and sends to 14550+N; API link binds 14580+N and sends to "
+                    "14540+N; each answers whoever last talked to it.")
+    p.add_argument("--instance", type=int, default=0, help="offset ports and sysid by N")
+    p.add_argument("--sysid", type=int, default=None, help="MAVLink system id (default 1+N)")
+    p.add_argument("--bind", default="127.0.0.1", help="address both links bind")
+    p.add_argument("--gcs-port", type=int, default=None, help="GCS link local port")
+    p.add_argument("--gcs-remote", default=None, metavar="HOST:PORT",
+                   help="GCS link default peer (default 127.0.0.1:14550+N)")
+    p.add_argument("--api-port", type=int, default=None, help="API link local port")
+    p.add_argument("--api-remote", default=None, metavar="HOST:PORT",
+                   help="API link default peer (default 127.0.0.1:14540+N)")
+    p.add_argument("--speed", type=float, default=1.0, help="K x real time (lockstep)")
+    p.add_argument("--controller", default="default", help="controller: default | paper")
+    p.add_argument("--home", type=float, nargs=3, default=HOME, metavar=("LAT", "LON", "ALT_M"),
+                   help="home latitude, longitude [deg] and altitude AMSL [m]")
+    p.add_argument("--log", default=None, metavar="FILE.tlog", help="write a telemetry log")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="exit after S seconds of wall time")
+    p.add_argument("--stats-json", default=None, metavar="FILE",
+                   help="write loop health and counters as JSON on exit")
+    p.add_argument("--attitude-hz", type=int, default=None,
+                   help="override the controller's attitude (scheduler) rate [Hz]")
+    p.add_argument("--position-hz", type=int, default=None,
+                   help="override the controller's position-loop rate [Hz]")
+    p.add_argument("--spin-us", type=float, default=0.0,
+                   help="busy-wait this long before each deadline (lower jitter, more CPU)")
+    p.set_defaults(func=run)
+
+
+def _check_port(name: str, port: int) -> int:
+    if not 0 <= port < 65536:
+        raise FlightcoreError(f"{name} {port} out of range 0..65535")
+    return port
+
+
+def build_options(args: argparse.Namespace) -> Any:
+    """RunnerOptions from the parsed CLI (FlightcoreError on bad values)."""
+    import math
+
+    from bridge.geo import Geo
+    from bridge.runner import RunnerOptions, parse_addr
+    from bridge.vehicle import VehicleSetup
+    from flightcore.config import load_controller
+    from flightcore.params import load_vehicle
+
+    n = args.instance
+    if not 0 <= n < 1000:
+        raise FlightcoreError(f"--instance must be in 0..999, got {n}")
+    sysid = 1 + n if args.sysid is None else args.sysid
+    if not 1 <= sysid <= 255:
+        raise FlightcoreError(f"--sysid must be in 1..255, got {sysid}")
+    if not (math.isfinite(args.speed) and 0.01 <= args.speed <= 100.0):
+        raise FlightcoreError(f"--speed must be in [0.01, 100], got {args.speed}")
+    lat, lon, alt = args.home
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
+        raise FlightcoreError(f"--home out of range: {lat} {lon} {alt}")
+    if args.duration is not None and not args.duration > 0:
+        raise FlightcoreError("--duration must be > 0")
+    cfg = load_controller(args.controller)
+    changes = {}
+    if args.attitude_hz is not None:
+        changes["attitude_hz"] = args.attitude_hz
+    if args.position_hz is not None:
+        changes["position_hz"] = args.position_hz
+    if changes:
+        cfg = cfg.with_values(**changes)
+    from flightcore.cascade import Rates
+    Rates(1000, cfg.position_hz, cfg.attitude_hz)          # ConfigError if they do not divide
+    try:
+        gcs_remote = parse_addr(args.gcs_remote) if args.gcs_remote else \
+            ("127.0.0.1", GCS_REMOTE + n)
+        api_remote = parse_addr(args.api_remote) if args.api_remote else \
+            ("127.0.0.1", API_REMOTE + n)
+    except ValueError as exc:
+        raise FlightcoreError(str(exc)) from None
+    gcs_port = _check_port("--gcs-port", GCS_BIND + n if args.gcs_port is None
+                           else args.gcs_port)
+    api_port = _check_port("--api-port", API_BIND + n if args.api_port is None
+                           else args.api_port)
+    setup = VehicleSetup(cfg, load_vehicle(), sysid=sysid, home=Geo(lat, lon, alt))
+    return RunnerOptions(setup, (args.bind, gcs_port), gcs_remote, (args.bind, api_port),
+                         api_remote, speed=args.speed, log_path=args.log,
+                         duration_s=args.duration, spin_us=args.spin_us)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bridge.runner import Runner
+    opts = build_options(args)
+    try:
+        runner = Runner(opts)
+    except OSError as exc:
+        raise FlightcoreError(f"cannot bind the links: {exc.strerror or exc}") from None
+
+    def on_signal(signum: int, frame: Any) -> None:
+        runner.request_stop()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        runner.start()
+        print(runner.ready_line, flush=True)
+        runner.wait()
+    finally:
+        report = runner.shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+    for line in report.lines():
+        print(f"flightcore sitl: {line}", flush=True)
+    if args.stats_json:
+        try:
+            with open(args.stats_json, "w") as f:
+                json.dump(runner.stats(), f, indent=2, default=str)
+        except OSError as exc:
+            print(f"flightcore sitl: cannot write {args.stats_json}: {exc}", file=sys.stderr)
+            return 1
+    return 0
