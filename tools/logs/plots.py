@@ -158,7 +158,7 @@ def plot_rates(series: Sequence[tuple[str, np.ndarray, np.ndarray]],
     left.grid(alpha=0.3)
     left.legend(fontsize=7, ncols=2)
     if intervals:
-        right.boxplot([np.clip(dt, 1e-3, None) for _, dt in intervals], vert=False,
+        right.boxplot([np.clip(dt, 1e-3, None) for _, dt in intervals], orientation="horizontal",
                       tick_labels=[n for n, _ in intervals], showfliers=True,
                       flierprops={"markersize": 2, "alpha": 0.3})
         right.set_xscale("log")
