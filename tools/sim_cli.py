@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from flightcore.config import ControllerKind
+from flightcore.errors import FlightcoreError
 
 if TYPE_CHECKING:
     from sitl.runner import RunResult
@@ -29,7 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="vehicle parameter TOML (default: the shipped Hummingbird)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", type=Path, default=None,
-                   help="write the time series (CSV) and PNG plots into this folder")
+                   help="write the time series and PNG plots into this folder")
+    p.add_argument("--format", choices=("csv", "parquet"), default="csv",
+                   help="time-series file format for --out (parquet needs pyarrow)")
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("paper", help="the paper's four cases x both controllers: table + figures")
@@ -81,7 +84,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         from tools.plots import error_figure, paper_figures
 
         args.out.mkdir(parents=True, exist_ok=True)
-        _write_csv(result, args.out / f"{result.scenario}_{result.controller}.csv")
+        _write_series(result, args.out / f"{result.scenario}_{result.controller}", args.format)
         paper_figures([result], args.out, f"{result.scenario}_{result.controller}")
         error_figure(result, args.out)
     if args.json:
@@ -127,11 +130,25 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_csv(result: RunResult, path: Path) -> None:
-    import numpy as np
-
+def _write_series(result: RunResult, stem: Path, fmt: str) -> Path:
+    """The run's log as ``stem.csv`` or ``stem.parquet`` (columns as ``LOG_COLUMNS``, SI)."""
     from sitl.runner import LOG_COLUMNS
 
+    if fmt == "parquet":
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise FlightcoreError("--format parquet needs pyarrow "
+                                  "(pip install 'flightcore[parquet]')") from None
+        path = stem.with_suffix(".parquet")
+        table = pa.table({name: result.log[:, i] for i, name in enumerate(LOG_COLUMNS)})
+        pq.write_table(table, path)
+        return path
+    import numpy as np
+
+    path = stem.with_suffix(".csv")
     np.savetxt(path, result.log, delimiter=",", header=",".join(LOG_COLUMNS), comments="",
                fmt="%.9g")
+    return path
 

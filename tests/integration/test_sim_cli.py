@@ -32,6 +32,15 @@ def test_sim_json_and_out(tmp_path: Path) -> None:
     assert header.startswith("t,x,y,z")
 
 
+def test_sim_parquet_series(tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    out = _flightcore("sim", "wind-hover", "--out", str(tmp_path), "--format", "parquet")
+    assert out.returncode == 0, out.stderr
+    table = pq.read_table(tmp_path / "wind-hover_default.parquet")
+    assert table.num_rows == 3000 and table.column_names[:4] == ["t", "x", "y", "z"]
+
+
 def test_sim_table_for_humans() -> None:
     out = _flightcore("sim", "rotor-failure", "--controller", "default")
     assert out.returncode == 1                              # a failure exit is not success
