@@ -447,6 +447,11 @@ class Vehicle:
         self.armed = False
         self.fs.idle = True
         self.statustext(6, text)
+        # PX4 (UserModeIntention::onDisarm) leaves modes that prevent arming (LAND, RTL) on
+        # disarm, back to the last user mode that allows it; we go to HOLD. Without this a
+        # client that lands (or RTLs) cannot arm again: "Arming denied: not in AUTO.LAND".
+        if self.mode in (FlightMode.LAND, FlightMode.RTL, FlightMode.TAKEOFF):
+            self.set_mode_internal(FlightMode.HOLD)
 
     def takeoff(self, alt_amsl: float | None, lat: float | None, lon: float | None,
                 yaw: float | None) -> str | None:
