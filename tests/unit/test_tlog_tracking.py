@@ -85,3 +85,40 @@ def test_quaternion_round_trip() -> None:
     rng = np.random.default_rng(1)
     e = rng.uniform([-3, -1.5, -3], [3, 1.5, 3], (200, 3))
     assert np.allclose(quat_to_euler(euler_to_quat(e)), e, atol=1e-9)
+
+
+def test_global_navigation_target_error(tmp_path: Path) -> None:
+    """ArduPilot-style POSITION_TARGET_GLOBAL_INT vs GLOBAL_POSITION_INT: a target 10 m north
+    and 5 m above the vehicle gives north error −10 m and down error +5 m (held target)."""
+    from tools.logs.synth import TlogWriter
+
+    lat0, lon0 = -35.3632608, 149.1652351
+    dlat = 10.0 / 6_378_137.0 * 180 / np.pi
+    path = tmp_path / "global.tlog"
+    with TlogWriter(path) as w:
+        for i in range(200):
+            t, ms = 1_700_000_000_000_000 + i * 100_000, 1000 + i * 100
+            w.write(t, 1, 1, "HEARTBEAT", type=1, autopilot=3, base_mode=1, custom_mode=15,
+                    system_status=4, mavlink_version=3)
+            w.write(t, 1, 1, "GLOBAL_POSITION_INT", time_boot_ms=ms, lat=round(lat0 * 1e7),
+                    lon=round(lon0 * 1e7), alt=584_000, relative_alt=50_000, vx=0, vy=0, vz=0,
+                    hdg=0)
+            if i % 4 == 0:
+                w.write(t + 10, 1, 1, "POSITION_TARGET_GLOBAL_INT", time_boot_ms=ms + 5,
+                        coordinate_frame=5, type_mask=0xFFF8, lat_int=round((lat0 + dlat) * 1e7),
+                        lon_int=round(lon0 * 1e7), alt=589.0, vx=0, vy=0, vz=0, afx=0, afy=0,
+                        afz=0, yaw=0, yaw_rate=0)
+    te = tracking_error(read_tlog(path))
+    g = te.global_position
+    assert te.position is None and g is not None and g.quantity is Quantity.GLOBAL_POSITION
+    assert g.stats("north").mean == pytest.approx(-10.0, abs=0.02)
+    assert g.stats("down").mean == pytest.approx(5.0, abs=1e-3)
+    assert g.stats("east").max_abs < 1e-6
+    assert [m.mode for m in g.by_mode] == ["GUIDED"]
+
+
+def test_real_vtol_log_has_a_navigation_target_view(realdata_dir: Path) -> None:
+    te = tracking_error(read_tlog(realdata_dir / "ardupilot_vtol.tlog"))
+    g = te.global_position
+    assert g is not None and g.stats("norm").n > 700
+    assert {"QLOITER", "CIRCLE", "GUIDED", "QLAND"} <= {m.mode for m in g.by_mode}

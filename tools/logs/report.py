@@ -63,8 +63,8 @@ class Report:
     def text_lines(self) -> list[str]:
         """Tracking RMSE/max per quantity, for the terminal."""
         if self.tracking is None:
-            return ["tracking error: no setpoints (POSITION_TARGET_LOCAL_NED / ATTITUDE_TARGET) "
-                    "with their actuals in this log"]
+            return ["tracking error: no setpoints (POSITION_TARGET_LOCAL_NED, ATTITUDE_TARGET, "
+                    "POSITION_TARGET_GLOBAL_INT) with their actuals in this log"]
         lines = []
         for s in self.tracking.series:
             scale, unit = _display(s)
@@ -115,10 +115,15 @@ def _figures(log: Tlog, summary: Summary, tracking: TrackingError | None,
     bands = _bands(summary, sysid)
     figs: list[Figure] = []
     pos = tracking.position if tracking is not None else None
+    glob = tracking.global_position if tracking is not None else None
     ned_labels = ("north", "east", "down")
     if pos is not None:
         track = Track("position vs setpoint (LOCAL_NED)", pos.t - t0, pos.actual, pos.target,
                       ned_labels, "m")
+    elif glob is not None:
+        track = Track("position vs navigation target (GLOBAL_POSITION_INT vs "
+                      "POSITION_TARGET_GLOBAL_INT, NED from first fix)", glob.t - t0,
+                      glob.actual, glob.target, ned_labels, "m")
     elif (lp := log.get("LOCAL_POSITION_NED")) is not None and len(lp):
         actual = np.stack([lp[k].astype(np.float64) for k in ("x", "y", "z")], axis=1)
         track = Track("position (LOCAL_POSITION_NED; no setpoints in log)", lp.t - t0, actual,
@@ -181,7 +186,8 @@ def _fmt(x: float, scale: float = 1.0) -> str:
 def _tracking_html(tracking: TrackingError | None) -> str:
     if tracking is None:
         return ("<p>No setpoints with their actuals in this log (needs POSITION_TARGET_LOCAL_NED"
-                " with LOCAL_POSITION_NED, or ATTITUDE_TARGET with ATTITUDE).</p>")
+                " with LOCAL_POSITION_NED, ATTITUDE_TARGET with ATTITUDE, or "
+                "POSITION_TARGET_GLOBAL_INT with GLOBAL_POSITION_INT).</p>")
     parts = [f"<p>Vehicle system {tracking.sysid}. Error = actual − setpoint, setpoint "
              "interpolated to each actual sample on the vehicle clock.</p>"]
     for s in tracking.series:

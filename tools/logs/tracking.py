@@ -1,7 +1,10 @@
 """Setpoint-vs-actual tracking error from a tlog.
 
 Position and velocity: POSITION_TARGET_LOCAL_NED against LOCAL_POSITION_NED. Attitude and body
-rates: ATTITUDE_TARGET against ATTITUDE. Both sides come from the same system; the target is
+rates: ATTITUDE_TARGET against ATTITUDE. Global position (what ArduPilot reports):
+POSITION_TARGET_GLOBAL_INT against GLOBAL_POSITION_INT, both mapped to north/east/down metres
+around the first fix; that target is the navigation target (waypoint, loiter centre), held
+until the next one rather than interpolated. Both sides come from the same system; the target is
 linearly interpolated to each actual sample on the vehicle's clock (``time_boot_ms``, the log
 time when that clock is unusable), never across a gap longer than ``max_gap_s``. Axes the
 target's ``type_mask`` marks as ignored, and targets in frames other than LOCAL_NED, are not
@@ -31,14 +34,16 @@ class Quantity(Enum):
     """What is tracked."""
 
     POSITION = "position"
+    GLOBAL_POSITION = "global position"
     VELOCITY = "velocity"
     ATTITUDE = "attitude"
     RATES = "body rates"
 
 
-_UNITS = {Quantity.POSITION: "m", Quantity.VELOCITY: "m/s", Quantity.ATTITUDE: "rad",
-          Quantity.RATES: "rad/s"}
-_AXES = {Quantity.POSITION: ("north", "east", "down"), Quantity.VELOCITY: ("vn", "ve", "vd"),
+_UNITS = {Quantity.POSITION: "m", Quantity.GLOBAL_POSITION: "m", Quantity.VELOCITY: "m/s",
+          Quantity.ATTITUDE: "rad", Quantity.RATES: "rad/s"}
+_AXES = {Quantity.POSITION: ("north", "east", "down"),
+         Quantity.GLOBAL_POSITION: ("north", "east", "down"), Quantity.VELOCITY: ("vn", "ve", "vd"),
          Quantity.ATTITUDE: ("roll", "pitch", "yaw"), Quantity.RATES: ("p", "q", "r")}
 
 
@@ -84,7 +89,9 @@ class TrackingSeries:
         SI units of the values (angles in radians).
     axes : tuple of str
     t : numpy.ndarray
-        Log time of each actual sample, seconds since the epoch.
+        Time of each actual sample, seconds since the epoch: the vehicle clock shifted onto
+        the log clock when ``time_boot_ms`` is usable (ground stations may record bursts),
+        else the log time.
     actual, target, error : numpy.ndarray, shape (n, 3)
         ``error = actual - target`` (angles wrapped to ±π); NaN where not compared.
     norm : numpy.ndarray, shape (n,)
@@ -124,12 +131,13 @@ class TrackingError:
     velocity: TrackingSeries | None
     attitude: TrackingSeries | None
     rates: TrackingSeries | None
+    global_position: TrackingSeries | None = None
 
     @property
     def series(self) -> tuple[TrackingSeries, ...]:
         """The quantities present."""
-        return tuple(s for s in (self.position, self.velocity, self.attitude, self.rates)
-                     if s is not None)
+        return tuple(s for s in (self.position, self.global_position, self.velocity,
+                                 self.attitude, self.rates) if s is not None)
 
 
 def _axis_stats(axis: str, e: np.ndarray) -> AxisStats:
@@ -147,18 +155,32 @@ def _all_stats(axes: tuple[str, ...], err: np.ndarray, norm: np.ndarray) -> tupl
     return (*(_axis_stats(a, err[:, i]) for i, a in enumerate(axes)), _axis_stats("norm", norm))
 
 
-def _clock(actual: MessageTable, target: MessageTable) -> tuple[np.ndarray, np.ndarray]:
-    """Sample times (s) on the vehicle clock if usable, else on the log clock."""
+def _boot_clock_usable(t: np.ndarray) -> bool:
+    """A few out-of-order samples are fine; a reboot (a big step back) is not."""
+    if t.shape[0] < 2 or t[-1] <= t[0]:
+        return False
+    d = np.diff(t)
+    back = d < 0
+    return bool(back.mean() < 0.01 and (not back.any() or -d[back].min() < 5.0))
+
+
+def _clock(actual: MessageTable, target: MessageTable) -> tuple[np.ndarray, np.ndarray,
+                                                                  np.ndarray]:
+    """Sample times (s) of actual and target on the vehicle clock (``time_boot_ms``) if usable,
+    else on the log clock (receive times, which a ground station may bunch up); and the
+    actual samples' times on the log clock's epoch (vehicle clock shifted by the median
+    offset), for plots and mode lookup."""
     ta = actual["time_boot_ms"].astype(np.float64) * 1e-3
     tt = target["time_boot_ms"].astype(np.float64) * 1e-3
-    usable = all(x.shape[0] > 1 and np.all(np.diff(x) >= 0) and x[-1] > x[0] for x in (ta, tt))
-    if usable:
-        return ta, tt
-    return actual.t, target.t
+    if _boot_clock_usable(ta) and _boot_clock_usable(tt):
+        return ta, tt, ta + float(np.median(actual.t - ta))
+    return actual.t, target.t, actual.t
 
 
-def _interp(t: np.ndarray, tt: np.ndarray, values: np.ndarray, max_gap_s: float) -> np.ndarray:
-    """Linear interpolation of target columns to times ``t``; NaN outside or across gaps."""
+def _interp(t: np.ndarray, tt: np.ndarray, values: np.ndarray, max_gap_s: float,
+            hold: bool = False) -> np.ndarray:
+    """Linear interpolation (or, with ``hold``, the last value) of target columns to times
+    ``t``; NaN outside the targets' span or across gaps longer than ``max_gap_s``."""
     out = np.full((t.shape[0], values.shape[1]), np.nan)
     if tt.shape[0] < 2:
         return out
@@ -173,6 +195,8 @@ def _interp(t: np.ndarray, tt: np.ndarray, values: np.ndarray, max_gap_s: float)
     gap = tt[ri] - tt[li]
     ok = inside & (gap <= max_gap_s)
     w = np.where(gap > 0, (t - tt[li]) / np.where(gap > 0, gap, 1.0), 0.0)[:, None]
+    if hold:
+        w = np.zeros_like(w)
     out[ok] = ((1 - w) * values[li] + w * values[ri])[ok]
     out[exact_end] = values[-1]
     return out
@@ -243,8 +267,8 @@ def _rotation_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _target_sysid(log: Tlog) -> int | None:
-    for name in ("POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET", "LOCAL_POSITION_NED",
-                 "ATTITUDE"):
+    for name in ("POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET", "POSITION_TARGET_GLOBAL_INT",
+                 "LOCAL_POSITION_NED", "ATTITUDE"):
         table = log.get(name)
         if table is not None and len(table):
             return int(np.bincount(table.sysid).argmax())
@@ -263,7 +287,7 @@ def _position_velocity(log: Tlog, sysid: int, max_gap_s: float) -> tuple[
     act, tgt = act.source(sysid), tgt.source(sysid)
     if len(act) < 1 or len(tgt) < 2:
         return None, None
-    ta, tt = _clock(act, tgt)
+    ta, tt, t_log = _clock(act, tgt)
     mask = tgt["type_mask"].astype(np.int64)
     local = (tgt["coordinate_frame"] == MAV_FRAME_LOCAL_NED)[:, None]
     out = []
@@ -277,7 +301,7 @@ def _position_velocity(log: Tlog, sysid: int, max_gap_s: float) -> tuple[
         if not np.isfinite(target).any():
             out.append(None)
             continue
-        out.append(_series(log, sysid, quantity, act.t, actual, target, angular=False))
+        out.append(_series(log, sysid, quantity, t_log, actual, target, angular=False))
     return out[0], out[1]
 
 
@@ -289,7 +313,7 @@ def _attitude_rates(log: Tlog, sysid: int, max_gap_s: float) -> tuple[
     act, tgt = act.source(sysid), tgt.source(sysid)
     if len(act) < 1 or len(tgt) < 2:
         return None, None
-    ta, tt = _clock(act, tgt)
+    ta, tt, t_log = _clock(act, tgt)
     mask = tgt["type_mask"].astype(np.int64)
     euler = quat_to_euler(tgt["q"])
     euler[:, 2] = np.unwrap(euler[:, 2])       # interpolate yaw without the ±π jump
@@ -303,11 +327,52 @@ def _attitude_rates(log: Tlog, sysid: int, max_gap_s: float) -> tuple[
     rate_target = _interp(ta, tt, rates, max_gap_s)
     rate_actual = np.stack([act[n].astype(np.float64) for n in
                             ("rollspeed", "pitchspeed", "yawspeed")], axis=1)
-    att = (_series(log, sysid, Quantity.ATTITUDE, act.t, att_actual, att_target, angular=True)
+    att = (_series(log, sysid, Quantity.ATTITUDE, t_log, att_actual, att_target, angular=True)
            if np.isfinite(att_target).any() else None)
-    rat = (_series(log, sysid, Quantity.RATES, act.t, rate_actual, rate_target, angular=False)
+    rat = (_series(log, sysid, Quantity.RATES, t_log, rate_actual, rate_target, angular=False)
            if np.isfinite(rate_target).any() else None)
     return att, rat
+
+
+_EARTH_R = 6_378_137.0     # WGS-84 equatorial radius, m (local tangent plane)
+MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 5, 6
+
+
+def _global_position(log: Tlog, sysid: int, max_gap_s: float) -> TrackingSeries | None:
+    act, tgt = log.get("GLOBAL_POSITION_INT"), log.get("POSITION_TARGET_GLOBAL_INT")
+    if act is None or tgt is None:
+        return None
+    act, tgt = act.source(sysid), tgt.source(sysid)
+    fix = (act["lat"] != 0) | (act["lon"] != 0)
+    if not fix.any() or len(tgt) < 2:
+        return None
+    ta, tt, t_log = _clock(act, tgt)
+    lat0 = float(act["lat"][fix][0]) * 1e-7
+    lon0 = float(act["lon"][fix][0]) * 1e-7
+    coslat = np.cos(np.radians(lat0))
+
+    def ned(lat: np.ndarray, lon: np.ndarray, down: np.ndarray) -> np.ndarray:
+        north = np.radians(lat.astype(np.float64) * 1e-7 - lat0) * _EARTH_R
+        east = np.radians(lon.astype(np.float64) * 1e-7 - lon0) * _EARTH_R * coslat
+        return np.stack([north, east, down], axis=1)
+
+    frame = tgt["coordinate_frame"]
+    mask = tgt["type_mask"].astype(np.int64)
+    alt = tgt["alt"].astype(np.float64)
+    target = ned(tgt["lat_int"], tgt["lon_int"], np.where(frame == MAV_FRAME_GLOBAL_INT, -alt,
+                                                          np.nan))
+    rel = frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    actual = ned(act["lat"], act["lon"], -act["alt"].astype(np.float64) * 1e-3)
+    if rel.all():      # relative-altitude targets: compare with the relative altitude
+        target[:, 2] = -alt
+        actual[:, 2] = -act["relative_alt"].astype(np.float64) * 1e-3
+    target[_ignored(mask, POS_IGNORE)] = np.nan
+    target[~np.isin(frame, (MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT))] = np.nan
+    actual[~fix] = np.nan
+    at = _interp(ta, tt, target, 4 * max_gap_s, hold=True)   # a held target; allow drops
+    if not np.isfinite(at).any():
+        return None
+    return _series(log, sysid, Quantity.GLOBAL_POSITION, t_log, actual, at, angular=False)
 
 
 def tracking_error(log: Tlog, sysid: int | None = None,
@@ -334,6 +399,8 @@ def tracking_error(log: Tlog, sysid: int | None = None,
             return None
     pos, vel = _position_velocity(log, sysid, max_gap_s)
     att, rat = _attitude_rates(log, sysid, max_gap_s)
-    if pos is None and vel is None and att is None and rat is None:
+    glob = _global_position(log, sysid, max_gap_s)
+    if pos is None and vel is None and att is None and rat is None and glob is None:
         return None
-    return TrackingError(sysid=sysid, position=pos, velocity=vel, attitude=att, rates=rat)
+    return TrackingError(sysid=sysid, position=pos, velocity=vel, attitude=att, rates=rat,
+                         global_position=glob)
