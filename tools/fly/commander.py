@@ -23,6 +23,7 @@ from tools.fly.link import Link, LinkError, PosSample
 from tools.fly.plan import Plan, Setpoint, SetpointSource, Shape, YawMode, anchor
 from tools.fly.px4 import Cmd, LandedState, Px4Mode, Result
 from tools.fly.runtime import Phase, PhaseClock, Progress, Streamer
+from tools.fly.shapes import transit
 from tools.fly.tracking import EMPTY, ErrorStats, errors, stats
 from tools.fly.urls import Endpoint
 
@@ -47,6 +48,7 @@ class FlyOptions:
     health_timeout_s: float = 20.0
     link_loss_s: float = 2.0
     settle_s: float = 1.0
+    descent_speed_m_s: float = 1.2
     sysid: int = 255
     compid: int = 190
     progress: bool | None = None
@@ -282,6 +284,36 @@ class Commander:
                 link.tel.recording = None
             ts, errs, clock = errors(samples, lambda pt: plan.traj(pt).pos_ned_m, t0, t0 + total)
             self.err_stats = stats(ts, errs, clock)
+        self._descend()
+
+    def _descend(self) -> None:
+        """Still in OFFBOARD: come straight down to the takeoff altitude if far above it.
+
+        Landing from high up at the vehicle's land speed (PX4 MPC_LAND_SPEED 0.7 m/s) is slow;
+        a minimum-jerk descent at ``descent_speed_m_s`` average is much quicker.
+        """
+        last = self.streamer.last
+        if last is None:
+            return
+        n, e, d = last.pos_ned_m
+        target_d = self.ground[2] - self.opts.takeoff_alt_m
+        if d > target_d - 1.0:
+            return
+        leg = transit((n, e, d), (n, e, target_d), self.opts.descent_speed_m_s, last.yaw_rad)
+        with self.phases.run(Phase.DESCEND, f"descending {target_d - d:.1f} m to "
+                                            f"{self.opts.takeoff_alt_m:g} m in OFFBOARD"):
+            t0 = time.monotonic()
+
+            def source(now: float) -> Setpoint:
+                f = leg(now - t0)
+                return Setpoint(f.pos_ned_m, f.vel_ned_m_s, f.acc_ned_m_s2, last.yaw_rad, 0.0)
+
+            self.streamer.set_source(source)
+            while time.monotonic() - t0 < leg.duration_s + 0.5:
+                self._check_link()
+                if self.link.tel.mode is not Px4Mode.OFFBOARD and time.monotonic() - t0 > 1.5:
+                    raise LinkError(f"vehicle left OFFBOARD (now {self.link.mode_name()})")
+                time.sleep(0.05)
 
     def _hold_then_land(self) -> None:
         with self.phases.run(Phase.HOLD, "switching to HOLD"):

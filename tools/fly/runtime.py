@@ -23,6 +23,7 @@ class Phase(Enum):
     TAKEOFF = "takeoff"
     OFFBOARD = "offboard"
     TRACK = "track"
+    DESCEND = "descend"
     UPLOAD = "upload"
     MISSION = "mission"
     HOLD = "hold"
