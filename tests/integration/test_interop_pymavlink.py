@@ -1,0 +1,41 @@
+"""A pymavlink script flies the paper helix through ``flightcore sitl`` (shortened; the full
+helix and the RMSE ratio against the offline run are in bench/bench_interop.py).
+
+SET_POSITION_TARGET_LOCAL_NED at 50 Hz with position, velocity and acceleration feed-forward,
+the helix shifted to start at the takeoff point.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.integration.pymavlink_client import PymavlinkClient, fly_helix, takeoff
+from tests.integration.sitl_harness import SitlVehicle
+
+pytestmark = [pytest.mark.interop, pytest.mark.slow]
+
+HELIX_S = 8.0
+
+
+def test_pymavlink_flies_paper_helix_with_feed_forward() -> None:
+    vehicle = SitlVehicle()
+    vehicle.start()
+    client = PymavlinkClient(vehicle.ports.api_remote, vehicle.ports.sysid)
+    try:
+        client.wait_heartbeat(10.0)
+        takeoff(client, 2.0)
+        result = fly_helix(client, HELIX_S, rate_hz=50.0)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}\n{vehicle.output()}") from exc
+    finally:
+        client.close()
+        vehicle.stop()
+    # the vehicle reported its position throughout (LOCAL_POSITION_NED at the requested 100 Hz)
+    assert result.t_s.size > 0.8 * 100 * HELIX_S, result.t_s.size
+    assert result.setpoints >= 0.95 * 50 * HELIX_S
+    # it followed the helix: 8 s at 5-7 m/s is ~45 m of path; a stale or ignored feed-forward
+    # would leave it metres behind
+    assert result.rmse_m(from_s=2.0) < 0.25, result.rmse_m(from_s=2.0)
+    assert result.max_error_m(from_s=2.0) < 0.5
+    climb = result.start_ned_m[2] - result.pos_ned_m[-1, 2]
+    assert climb == pytest.approx(HELIX_S, abs=0.5)
