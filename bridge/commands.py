@@ -20,6 +20,7 @@ if TYPE_CHECKING:
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 
 FORCE_MAGIC = 21196
+HOME_POSITION_ID = 242
 FRAME_GLOBAL = (0, 5)                  # AMSL altitude
 FRAME_GLOBAL_RELATIVE = (3, 6)         # altitude above home
 
@@ -160,6 +161,8 @@ def request_message(v: Vehicle, cmd: Command) -> int:
     msgid = cmd.p(1)
     if msgid is None or msgid != int(msgid) or int(msgid) not in BUILDERS:
         return DENIED
+    if int(msgid) == HOME_POSITION_ID and not v.ready:
+        return TEMPORARILY_REJECTED              # no home before the vehicle is initialised
     v.request_stream(cmd.link, int(msgid), None)
     return ACCEPTED
 
@@ -172,6 +175,8 @@ def request_autopilot_version(v: Vehicle, cmd: Command) -> int:
 
 
 def get_home(v: Vehicle, cmd: Command) -> int:
+    if not v.ready:
+        return TEMPORARILY_REJECTED
     v.request_stream(cmd.link, 242, None)
     return ACCEPTED
 

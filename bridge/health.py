@@ -65,6 +65,13 @@ class HealthMonitor:
         self.latency = array("d")
         self.misses = 0
 
+    def reset(self) -> None:
+        """Forget the samples so far (start-up is not steady state)."""
+        self.lateness = array("d")
+        self.work = array("d")
+        self.latency = array("d")
+        self.misses = 0
+
     def tick(self, lateness_s: float, work_s: float, missed: bool) -> None:
         self.lateness.append(lateness_s)
         self.work.append(work_s)

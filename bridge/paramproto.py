@@ -89,8 +89,8 @@ def _set_controller(v: Vehicle, i: int, value: float) -> None:
     except (ConfigError, ValueError, TypeError) as exc:
         _refuse(v, i, str(exc))
         return
-    if cascade is None:
-        _refuse(v, i, "controller initialising")
+    if cascade is None:                          # answered once the first design is done
+        v.deferred.append(lambda: _set_controller(v, i, value))
         return
     if i in v.pending_params:
         return                                   # a repeat while the design runs

@@ -30,6 +30,8 @@ from bridge.vehicle import Out, StreamAction, Vehicle, VehicleSetup
 
 INBOX_MAX = 512
 SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET"})
+HOME_POSITION_ID = 242
+SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
 RESYNC_S = 0.5                 # further behind than this: skip ahead (counted as misses)
 
 
@@ -75,6 +77,7 @@ class Runner:
         self.t_start = 0.0
         self.cpu_start = 0.0
         self.wall_s = 0.0
+        self.boot_s = math.nan              # start to controller ready [s]
         self.cpu_s = 0.0
         self.ready_line = (
             f"flightcore sitl: ready sysid={s.sysid} "
@@ -84,7 +87,6 @@ class Runner:
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
         """Start I/O (heartbeats at once), the controller design and the control loop."""
-        sys.setswitchinterval(0.0005)
         self.t_start = time.perf_counter()
         self.cpu_start = time.process_time()
         io = threading.Thread(target=self._io_loop, name="sitl-io", daemon=True)
@@ -138,6 +140,7 @@ class Runner:
         out["vehicle"] = dict(self.vehicle.stats)
         out["links"] = {ln.name: dict(ln.stats) for ln in self.links}
         out["inbox_dropped"] = self.dropped
+        out["boot_s"] = self.boot_s
         return out
 
     # ------------------------------------------------------------------ design
@@ -145,7 +148,16 @@ class Runner:
         from flightcore.cascade import Cascade
         s = self.opts.setup
         cascade = Cascade(s.controller, s.airframe)
-        self.inbox.append(lambda: self.vehicle.attach_cascade(cascade))
+        self.inbox.append(lambda: self._attach(cascade))
+
+    def _attach(self, cascade: Any) -> None:
+        """Control thread: the vehicle gets its cascade; loop health is measured from here."""
+        self.vehicle.attach_cascade(cascade)
+        sys.setswitchinterval(SWITCH_INTERVAL_S)     # hand the GIL to the loop promptly
+        self.health.reset()
+        self.boot_s = time.perf_counter() - self.t_start
+        self.t_start = time.perf_counter()
+        self.cpu_start = time.process_time()
 
     def _designer(self, cascade: Any, config: Any, done: Callable[[Exception | None], None]
                   ) -> None:
@@ -238,6 +250,8 @@ class Runner:
             snap = self.vehicle.snapshot
             for link in links:
                 for mid in link.streams.due(snap.t_s):
+                    if mid == HOME_POSITION_ID and not snap.ready:
+                        continue                     # no home before initialisation
                     self._send(link, BUILDERS[mid](snap))
             if self.tlog is not None:
                 self.tlog.maybe_flush()

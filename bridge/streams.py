@@ -21,7 +21,7 @@ from bridge.vehicle import Snapshot
 GYRO, ACCEL, MAG, BARO, GPS = 0x1, 0x2, 0x4, 0x8, 0x20
 RATE_CTRL, ATT_STAB, YAW_POS, Z_CTRL, XY_CTRL, MOTORS = 0x400, 0x800, 0x1000, 0x2000, 0x4000, \
     0x8000
-AHRS, PREARM = 0x200000, 0x10000000
+AHRS, PREARM, GEOFENCE = 0x200000, 0x10000000, 0x100000
 SENSORS = GYRO | ACCEL | MAG | BARO | GPS | RATE_CTRL | ATT_STAB | YAW_POS | Z_CTRL | XY_CTRL \
     | MOTORS | AHRS | PREARM
 
@@ -68,9 +68,12 @@ def _sys_status(s: Snapshot) -> Any:
     frac = s.battery_frac
     volts = CELLS * (CELL_EMPTY_V + (CELL_FULL_V - CELL_EMPTY_V) * frac)
     current = round(s.thrust_norm * 2000.0) if s.armed else 50        # cA
-    return mav.MAVLink_sys_status_message(SENSORS, SENSORS, SENSORS if s.ready else
-                                          SENSORS & ~PREARM, 250, round(volts * 1000), current,
-                                          round(frac * 100), 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    # Until the first controller design is done the vehicle reports itself uncalibrated (no
+    # gyro/accel/mag/GPS health, no home), so clients waiting for health wait for it.
+    health = (SENSORS if s.ready else SENSORS & ~(PREARM | GYRO | ACCEL | MAG | GPS)) \
+        | GEOFENCE                                                    # no fence, no breach
+    return mav.MAVLink_sys_status_message(SENSORS, SENSORS, health, 250, round(volts * 1000),
+                                          current, round(frac * 100), 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
 def _ext_sys_state(s: Snapshot) -> Any:

@@ -173,6 +173,7 @@ class Vehicle:
         self.mission = MissionProtocol(self)
         self.est = estimate(self.plant.x, self.plant.omega, self.plant.specific_force_frd())
         self.pending_params: set[int] = set()
+        self.deferred: list[Callable[[], None]] = []     # run when the cascade is attached
         w_h = setup.airframe.hover_omega_rad_s * math.sqrt(IDLE_THRUST_FRACTION)
         self.idle_rotors = (w_h, w_h, w_h, w_h)
         self.snapshot = self._snapshot()
@@ -188,7 +189,12 @@ class Vehicle:
         return self.cascade is not None
 
     def attach_cascade(self, cascade: Cascade) -> None:
+        """The first design is done: the vehicle becomes armable, deferred requests run."""
         self.cascade = cascade
+        self.statustext(6, "Controller ready")
+        pending, self.deferred = self.deferred, []
+        for job in pending:
+            job()
 
     def param(self, name: str) -> float:
         return self.params.get(name)
