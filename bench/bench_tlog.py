@@ -26,7 +26,7 @@ def build_tlog(path: Path, target: int = TARGET_MESSAGES) -> int:
     from tools.logs.synth import Protocol, write_synthetic_flight
 
     dia = load_dialect()
-    ids = np.fromiter(dia.by_id, dtype=np.int64)
+    ids = np.sort(np.fromiter(dia.by_id, dtype=np.int64))
     parts, starts, stamps = [], [], []
     offset = 0
     for proto in Protocol:
@@ -35,7 +35,7 @@ def build_tlog(path: Path, target: int = TARGET_MESSAGES) -> int:
         data = base.read_bytes()
         base.unlink()
         index = split_frames(data, len(data), decodes=lambda _: True,
-                             known=lambda m: np.isin(m, ids))
+                             known_ids=ids)
         parts.append(np.frombuffer(data, np.uint8))
         starts.append(index.off - 8 + offset)
         stamps.append(index.t_us.astype(np.int64))

@@ -139,9 +139,21 @@ class _Splitter:
         append = fast.append
         pos, E = self.pos, self.expected
         n0 = len(fast)
+        if pos + 8 > size:
+            return
+        # Top two timestamp bytes of the last good message: a record whose timestamp differs
+        # there (garbage read as a timestamp) goes to the slow path, which decides exactly
+        # whether pymavlink resynchronises.
+        if self.last_good_t is None:
+            r0, r1 = data[pos], data[pos + 1]
+        else:
+            top = int(self.last_good_t * 1e6) >> 48
+            r0, r1 = top >> 8, top & 0xFF
         while True:
             lim = min(size, pos + _CHUNK)
             while pos + 8 + E <= lim:
+                if data[pos] != r0 or data[pos + 1] != r1:
+                    break
                 p = pos + 8
                 b0 = data[p]
                 if b0 == V2:
@@ -438,7 +450,7 @@ def _run(data: ByteSource, size: int, init: _Splitter | None, oracle: FrameOracl
 
 
 def split_frames(data: ByteSource, size: int, *, decodes: FrameOracle,
-                 known: Callable[[np.ndarray], np.ndarray], exact: bool = False,
+                 known_ids: np.ndarray, exact: bool = False,
                  progress: ProgressFn | None = None,
                  index_calls: np.ndarray | None = None) -> FrameIndex:
     """Split tlog bytes into the messages pymavlink's ``recv_match`` loop would return.
@@ -453,8 +465,8 @@ def split_frames(data: ByteSource, size: int, *, decodes: FrameOracle,
         ``decodes(frame_bytes) -> bool``: does a frame decode (known id with a good checksum,
         or an unknown id)? Used for ``mavmmaplog``'s indexing reads, and for every frame when
         ``exact``.
-    known : callable
-        Vectorised ``known(msgids) -> bool array``: ids the dialect defines.
+    known_ids : numpy.ndarray of int64
+        Sorted message ids the dialect defines.
     exact : bool
         Check every frame with ``decodes`` (slow). Otherwise every frame is assumed to decode,
         which is exact unless a bad frame is followed by an implausible timestamp; see
@@ -475,7 +487,7 @@ def split_frames(data: ByteSource, size: int, *, decodes: FrameOracle,
     guess: _Splitter | None = None
     if index_calls is None:
         guess = _run(data, size, None, oracle, decodes, progress)
-        index_calls = mmap_index_calls(data, size, guess.fast_frames(), known)
+        index_calls = mmap_index_calls(data, size, guess.fast_frames(), known_ids)
     init = _Splitter(data, size, decodes, None)
     for ofs in index_calls.tolist():
         init.pos = int(ofs)

@@ -10,8 +10,6 @@ real loop. This module finds those offsets quickly: through runs of back-to-back
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
 from tools.logs.framing import V1, V2, ByteSource
@@ -23,16 +21,32 @@ def _record_layout(arr: np.ndarray, fast_off: np.ndarray) -> tuple[np.ndarray, n
     if fast_off.shape[0] == 0:
         z = np.zeros(0, np.int64)
         return z, z, z
-    magic = arr[fast_off]
-    v2 = magic == V2
-    at = lambda k: arr[np.minimum(fast_off + k, arr.shape[0] - 1)].astype(np.int64)  # noqa: E731
-    length = at(1) + np.where(v2, 20 + 13 * (at(2) & 1), 16)
-    msgid = np.where(v2, at(7) | at(8) << 8 | at(9) << 16, at(5))
+    size = arr.shape[0]
+    safe = int(fast_off[-1]) + 10 <= size       # offsets increase; the last is the largest
+    at = (lambda k: arr[fast_off + k]) if safe else (
+        lambda k: arr[np.minimum(fast_off + k, size - 1)])
+    v2 = at(0) == V2
+    length = at(1).astype(np.int64)
+    length += np.where(v2, 20 + 13 * (at(2) & 1), 16)
+    msgid = at(5).astype(np.int64)
+    if v2.any():
+        hi = at(7).astype(np.int64) | at(8).astype(np.int64) << 8 | at(9).astype(np.int64) << 16
+        np.copyto(msgid, hi, where=v2)
     return fast_off - 8, length, msgid
 
 
+def _first_known(offsets: np.ndarray, types: np.ndarray, known_ids: np.ndarray) -> np.ndarray:
+    """Offsets of the first record of every known type (``offsets`` in walk order)."""
+    pos = np.minimum(np.searchsorted(known_ids, types), known_ids.shape[0] - 1)
+    keep = known_ids[pos] == types
+    slot, where = pos[keep][::-1], offsets[keep][::-1]
+    first = np.full(known_ids.shape[0], -1, dtype=np.int64)
+    first[slot] = where            # reversed: the earliest record is written last and wins
+    return np.sort(first[first >= 0])
+
+
 def mmap_index_calls(data: ByteSource, size: int, fast_off: np.ndarray,
-                     known: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+                     known_ids: np.ndarray) -> np.ndarray:
     """Offsets where ``mavmmaplog.init_arrays`` calls ``recv_msg``, in call order.
 
     Parameters
@@ -44,8 +58,8 @@ def mmap_index_calls(data: ByteSource, size: int, fast_off: np.ndarray,
     fast_off : numpy.ndarray of int64
         Frame offsets found by the fast split (any set of well-formed records helps; the
         result does not depend on it).
-    known : callable
-        Vectorised ``known(msgids) -> bool array``: ids the dialect defines.
+    known_ids : numpy.ndarray of int64
+        Sorted message ids the dialect defines.
 
     Returns
     -------
@@ -99,8 +113,7 @@ def mmap_index_calls(data: ByteSource, size: int, fast_off: np.ndarray,
         parts_type.append(msgid[k0: k1 + 1])
     offsets = np.concatenate(parts_ofs)
     types = np.concatenate(parts_type)
-    order = np.argsort(offsets, kind="stable")              # the walk only moves forward
-    offsets, types = offsets[order], types[order]
-    keep = known(types)
-    _, first = np.unique(types[keep], return_index=True)
-    return np.sort(offsets[keep][first])
+    if single_ofs and segments:
+        order = np.argsort(offsets, kind="stable")          # the walk only moves forward
+        offsets, types = offsets[order], types[order]
+    return _first_known(offsets, types, known_ids)

@@ -245,13 +245,9 @@ def read_tlog(path: str | Path, *, dialect: str = DEFAULT_DIALECT,
             report(0.75 * done / max(total, 1))
     try:
         file_bytes = np.frombuffer(data, dtype=np.uint8, count=size)
-        known_ids = np.fromiter(dia.by_id, dtype=np.int64)
-
-        def known(ids: np.ndarray) -> np.ndarray:
-            return np.isin(ids, known_ids)
-
+        known_ids = np.sort(np.fromiter(dia.by_id, dtype=np.int64))
         decodes = frame_decodes(dia)
-        index = split_frames(data, size, decodes=decodes, known=known,
+        index = split_frames(data, size, decodes=decodes, known_ids=known_ids,
                              progress=split_progress)
         sources = Sources(file_bytes, index.aux)
         hdr = parse_headers(index, sources)
@@ -261,7 +257,7 @@ def read_tlog(path: str | Path, *, dialect: str = DEFAULT_DIALECT,
         resplit = False
         if not resync_decisions_ok(index, status >= Status.BAD_CRC):
             resplit = True
-            index = split_frames(data, size, decodes=decodes, known=known, exact=True,
+            index = split_frames(data, size, decodes=decodes, known_ids=known_ids, exact=True,
                                  progress=split_progress, index_calls=index.index_calls)
             sources = Sources(file_bytes, index.aux)
             hdr = parse_headers(index, sources)
