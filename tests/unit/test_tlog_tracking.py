@@ -65,7 +65,7 @@ def test_attitude_error_equals_injected(flight: tuple[Path, FlightTruth]) -> Non
 
 
 def test_ignored_axes_are_not_compared(flight: tuple[Path, FlightTruth]) -> None:
-    te = tracking_error(read_tlog(flight[0]))
+    te = tracking_error(flight[0])           # a path works too (the demo passes its tlog)
     assert te.rates is None                  # the synthetic ATTITUDE_TARGET ignores body rates
     assert te.velocity is not None and te.velocity.stats("vn").n > 0
 

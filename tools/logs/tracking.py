@@ -16,11 +16,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
+from pathlib import Path
 
 import numpy as np
 
 from tools.logs.modes import is_vehicle, mode_name
-from tools.logs.reader import Tlog
+from tools.logs.reader import Tlog, read_tlog
 from tools.logs.table import MessageTable
 
 MAV_FRAME_LOCAL_NED = 1
@@ -375,14 +376,14 @@ def _global_position(log: Tlog, sysid: int, max_gap_s: float) -> TrackingSeries 
     return _series(log, sysid, Quantity.GLOBAL_POSITION, t_log, actual, at, angular=False)
 
 
-def tracking_error(log: Tlog, sysid: int | None = None,
+def tracking_error(log: Tlog | str | Path, sysid: int | None = None,
                    max_gap_s: float = 0.5) -> TrackingError | None:
     """Setpoint-vs-actual tracking error of one vehicle.
 
     Parameters
     ----------
-    log : Tlog
-        A decoded log.
+    log : Tlog, str or Path
+        A decoded log, or the path of a tlog to read.
     sysid : int, optional
         Vehicle system id (default: the one sending the targets).
     max_gap_s : float
@@ -393,6 +394,8 @@ def tracking_error(log: Tlog, sysid: int | None = None,
     TrackingError or None
         None when the log has neither position nor attitude targets with their actuals.
     """
+    if not isinstance(log, Tlog):
+        log = read_tlog(log)
     if sysid is None:
         sysid = _target_sysid(log)
         if sysid is None:
