@@ -214,8 +214,9 @@ class Runner:
             self.setpoint = None
             msg, link, arrival = sp
             v.handle(msg, link)
-            if self.pending_latency is None:
-                self.pending_latency = arrival
+            # latest setpoint wins: time the one the position step actually uses (timing the
+            # first unused arrival made setpoints streamed before OFFBOARD count as ~0.5 s)
+            self.pending_latency = arrival
         inbox = self.inbox
         while inbox:
             item = inbox.popleft()
