@@ -192,7 +192,10 @@ def summarize(log: Tlog) -> Summary:
                                     sysid=int(st.sysid[i]),
                                     severity=_SEVERITY[sev] if sev < 8 else str(sev),
                                     text=str(st["text"][i])))
-    start = dt.datetime.fromtimestamp(t0 * 1e-6, tz=dt.UTC).isoformat(timespec="seconds")
+    try:
+        start = dt.datetime.fromtimestamp(t0 * 1e-6, tz=dt.UTC).isoformat(timespec="seconds")
+    except (ValueError, OverflowError, OSError):     # garbage timestamps (see warnings)
+        start = f"invalid ({t0} µs)"
     return Summary(
         file=str(log.path), size_bytes=log.size, start_utc=start,
         duration_s=round((t1 - t0) * 1e-6, 6), messages_total=log.messages_total,
