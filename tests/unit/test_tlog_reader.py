@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import struct
 from pathlib import Path
 
@@ -186,3 +187,17 @@ def test_columns_are_numpy_with_wire_types(flights: dict[Protocol, Path]) -> Non
     assert log.events.status.max() == Status.DECODED
     with pytest.raises(TlogError, match="no GPS_RAW_INT"):
         log["GPS_RAW_INT"]
+
+
+def test_random_bytes_never_crash(tmp_path: Path) -> None:
+    """Arbitrary input gives a log (maybe of garbage) or a TlogError, nothing else."""
+    from tools.logs.summary import summarize
+
+    rng = np.random.default_rng(11)
+    path = tmp_path / "random.tlog"
+    for i in range(60):
+        alphabet = np.arange(256) if i % 2 else np.array([0, 1, 0xFD, 0xFE, 0xFF])
+        path.write_bytes(rng.choice(alphabet, int(rng.integers(0, 4000))).astype(np.uint8)
+                         .tobytes())
+        with contextlib.suppress(TlogError):
+            summarize(read_tlog(path))
