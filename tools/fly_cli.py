@@ -34,6 +34,7 @@ def _fly(args: argparse.Namespace) -> int:
         tlog = Path(args.log) if args.log else (
             Path("out") / "flights" / time.strftime("fly_%Y%m%d_%H%M%S.tlog"))
     out = sys.stderr if args.json else sys.stdout
+    _sigterm_as_interrupt()
     opts = FlyOptions(endpoint, args.rate, tlog, args.mission, args.takeoff_alt,
                       args.timeout, args.health_timeout, sysid=args.sysid, compid=args.compid,
                       progress=False if args.no_progress else None)
@@ -45,6 +46,16 @@ def _fly(args: argparse.Namespace) -> int:
     if result.ok:
         return 0
     return 130 if result.reason.startswith("interrupted") else 1
+
+
+def _sigterm_as_interrupt() -> None:
+    """SIGTERM lands the vehicle like Ctrl-C does (never leave it in OFFBOARD unobserved)."""
+    import signal
+
+    def handler(_sig: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
 
 
 def _demo(args: argparse.Namespace) -> int:

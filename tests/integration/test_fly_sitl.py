@@ -135,6 +135,7 @@ def test_waypoint_file_through_the_cli_with_json(tmp_path: Path) -> None:
     with vehicle() as (v, mon):
         tlog = tmp_path / "wp.tlog"
         proc = subprocess.run(_cli(str(DATA / "waypoints.csv"), "--speed-scale", "2",
+                                   "--rate", "30", "--yaw", "path",
                                    "--connect", f"udpin:{LOCALHOST}:{v.ports.api_remote}",
                                    "--log", str(tlog), "--json"),
                               cwd=REPO, capture_output=True, text=True, timeout=120)

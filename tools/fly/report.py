@@ -39,8 +39,9 @@ def render_text(r: FlightResult) -> str:
     lines.append("  phase        time [s]")
     lines += [f"  {name:<12} {t:8.2f}" for name, t in r.phases]
     lines.append(f"  {'total':<12} {r.duration_s:8.2f}")
-    lines.append(f"  landed and disarmed: {'yes' if r.landed else 'NO'}; "
-                 f"setpoints sent: {r.setpoints_sent}")
+    armed = any(name == "arm" for name, _ in r.phases)
+    state = ("yes" if r.landed else "NO") if armed else "vehicle never armed"
+    lines.append(f"  landed and disarmed: {state}; setpoints sent: {r.setpoints_sent}")
     if r.tlog:
         lines.append(f"  tlog: {r.tlog}")
     return "\n".join(lines)
