@@ -23,7 +23,8 @@ class Headers:
         Event is a complete frame (kind FRAME).
     version : numpy.ndarray of uint8
         1 or 2 (0 for non-frames).
-    msgid, payload_len, header_len : numpy.ndarray of int64
+    msgid : numpy.ndarray of int32
+    payload_len, header_len : numpy.ndarray of int16
     seq, sysid, compid : numpy.ndarray of uint8
     signed : numpy.ndarray of bool
     """
@@ -69,9 +70,9 @@ def parse_headers(index: FrameIndex, sources: Sources) -> Headers:
     return Headers(
         frame=frame,
         version=np.where(v2, 2, np.where(v1, 1, 0)).astype(np.uint8),
-        msgid=np.where(frame, msgid, -1),
-        payload_len=h[:, 1].astype(np.int64),
-        header_len=np.where(v2, 10, 6).astype(np.int64),
+        msgid=np.where(frame, msgid, -1).astype(np.int32),
+        payload_len=h[:, 1].astype(np.int16),
+        header_len=np.where(v2, 10, 6).astype(np.int16),
         seq=np.ascontiguousarray(pick[:, 0]) if n else np.zeros(0, np.uint8),
         sysid=np.ascontiguousarray(pick[:, 1]) if n else np.zeros(0, np.uint8),
         compid=np.ascontiguousarray(pick[:, 2]) if n else np.zeros(0, np.uint8),
