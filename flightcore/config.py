@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, fields, replace
 from enum import Enum
-from importlib import resources
 from pathlib import Path
 from typing import Any, Self
 
 from flightcore.errors import ConfigError
-from flightcore.params import build_dataclass, check_finite, read_toml
+from flightcore.params import build_dataclass, check_finite, read_config
 
 
 class ControllerKind(Enum):
@@ -132,13 +130,7 @@ class ControllerConfig:
 
 def load_controller(name: str = "default", path: str | Path | None = None) -> ControllerConfig:
     """Controller ``name`` from ``path`` (default: the shipped ``controllers.toml``)."""
-    if path is None:
-        raw = resources.files("flightcore").joinpath("data/controllers.toml").read_bytes()
-        data = tomllib.loads(raw.decode())
-        where = "controllers.toml"
-    else:
-        data = read_toml(path)
-        where = str(path)
+    data, where = read_config(path, "controllers.toml")
     if name not in data:
         raise ConfigError(f"unknown controller {name!r} (have: {', '.join(sorted(data))})")
     try:

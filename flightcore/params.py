@@ -155,15 +155,18 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{p}: {exc.strerror}") from None
 
 
+def read_config(path: str | Path | None, shipped: str) -> tuple[dict[str, Any], str]:
+    """TOML from ``path``, or the package's ``flightcore/data/<shipped>`` when ``path`` is None;
+    with the name to use in error messages."""
+    if path is None:
+        raw = resources.files("flightcore").joinpath(f"data/{shipped}").read_bytes()
+        return tomllib.loads(raw.decode()), shipped
+    return read_toml(path), str(path)
+
+
 def load_vehicle(path: str | Path | None = None) -> VehicleParams:
     """Load vehicle parameters from ``path`` (default: the shipped Hummingbird)."""
-    if path is None:
-        text = resources.files("flightcore").joinpath("data/hummingbird.toml").read_bytes()
-        data = tomllib.loads(text.decode())
-        where = "hummingbird.toml"
-    else:
-        data = read_toml(path)
-        where = str(path)
+    data, where = read_config(path, "hummingbird.toml")
     unknown = sorted(set(data) - {"vehicle"})
     if unknown:
         raise ConfigError(f"{where}: unknown table(s): {', '.join(unknown)}")
