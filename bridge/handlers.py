@@ -46,8 +46,9 @@ def on_command(v: Vehicle, msg: Any, link: int) -> None:
         v.stats["bad_input"] += 1
         v.stats["bad_command"] += 1
         result = commands.DENIED
-    if result == commands.DENIED:
+    if result == commands.DENIED:                # malformed / out-of-range params: NACK'd
         v.stats["cmd_denied"] += 1
+        v.stats["bad_input"] += 1
     v.send(mav.MAVLink_command_ack_message(cmd.command, result, 0, 0,
                                            msg.get_srcSystem(), msg.get_srcComponent()), link)
 

@@ -167,6 +167,7 @@ class MissionProtocol:
             return
         count = int(msg.count)
         if count > MAX_ITEMS:
+            self.v.stats["bad_input"] += 1
             self._ack(msg, link, NO_SPACE)
             return
         if count == 0:

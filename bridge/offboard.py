@@ -216,3 +216,70 @@ def decode_attitude_target(msg: object, t_s: float) -> AttitudeSetpoint | Reject
     if q is None and mask & 7 == 7:
         return Reject.EMPTY
     return AttitudeSetpoint(q, (rates[0], rates[1], rates[2]), thrust, t_s)
+
+
+class AxisKind(Enum):
+    """How one axis of a position setpoint is flown."""
+
+    POSITION = "position"          # position given (with optional velocity/acceleration)
+    VELOCITY = "velocity"          # velocity given, no position
+    ACCELERATION = "acceleration"  # acceleration only
+    NONE = "none"                  # nothing given: hold where it is
+
+
+def axis_kind(ax: Axis) -> AxisKind:
+    if ax.pos is not None:
+        return AxisKind.POSITION
+    if ax.vel is not None:
+        return AxisKind.VELOCITY
+    if ax.acc is not None:
+        return AxisKind.ACCELERATION
+    return AxisKind.NONE
+
+
+class VelocityShaper:
+    """Reference for axes without a position: a slew-limited velocity and its integral.
+
+    A velocity step goes through an acceleration limit (MPC_ACC_HOR), and the integrated
+    position becomes the position reference, so velocity setpoints are flown with the full
+    position/velocity loop instead of a bare velocity loop that saturates the tilt on a step.
+    Axes with nothing commanded hold the position where they were released.
+    """
+
+    def __init__(self) -> None:
+        self.kinds: tuple[AxisKind, ...] = ()
+        self.p = [0.0, 0.0, 0.0]
+        self.v = [0.0, 0.0, 0.0]
+
+    def reset(self) -> None:
+        self.kinds = ()
+
+    def shape(self, sp: PositionSetpoint, target: PositionTarget, est: Estimate, dt: float,
+              acc_max: float) -> PositionTarget:
+        kinds = tuple(axis_kind(ax) for ax in sp.axes)
+        for i, kind in enumerate(kinds):
+            if not self.kinds or self.kinds[i] is not kind:
+                self.p[i] = est.pos_ned_m[i]
+                self.v[i] = est.vel_ned_m_s[i] if kind is AxisKind.VELOCITY else 0.0
+        self.kinds = kinds
+        if all(k in (AxisKind.POSITION, AxisKind.ACCELERATION) for k in kinds):
+            return target
+        pos = list(target.pos_ned_m or est.pos_ned_m)
+        vel = list(target.vel_ned_m_s or (0.0, 0.0, 0.0))
+        acc = list(target.acc_ned_m_s2 or (0.0, 0.0, 0.0))
+        for i, kind in enumerate(kinds):
+            if kind is AxisKind.VELOCITY:
+                want = vel[i]
+                dv = max(-acc_max * dt, min(acc_max * dt, want - self.v[i]))
+                self.p[i] += (self.v[i] + 0.5 * dv) * dt
+                self.v[i] += dv
+                pos[i], vel[i] = self.p[i], self.v[i]
+                acc[i] += dv / dt
+            elif kind is AxisKind.NONE:
+                pos[i], vel[i] = self.p[i], 0.0
+            if kind in (AxisKind.VELOCITY, AxisKind.NONE):
+                # keep the reference within reach (bounded approach after an obstruction)
+                err = pos[i] - est.pos_ned_m[i]
+                if abs(err) > 2.0:
+                    self.p[i] = pos[i] = est.pos_ned_m[i] + math.copysign(2.0, err)
+        return target._replace(pos_ned_m=_v3(pos), vel_ned_m_s=_v3(vel), acc_ned_m_s2=_v3(acc))

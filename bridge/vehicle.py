@@ -27,6 +27,7 @@ from bridge.offboard import (
     AttitudeSetpoint,
     PositionSetpoint,
     Reject,
+    VelocityShaper,
     decode_attitude_target,
     decode_position_target,
 )
@@ -164,6 +165,7 @@ class Vehicle:
         self.stats: Counter[str] = Counter()
         self.sp: PositionSetpoint | AttitudeSetpoint | None = None
         self.sp_t = -math.inf
+        self.shaper = VelocityShaper()       # reference for velocity-only setpoint axes
         self.sp_fresh = False                 # a setpoint not yet used by a control step
         self.sp_used = False                  # set by the step that first used one
         self.target: PositionTarget | None = None
@@ -368,6 +370,8 @@ class Vehicle:
             P = self.setup.airframe
             return sp.target(t, P.max_thrust_n, P.mass_kg * P.gravity_m_s2)
         target = sp.target(t, est, self.fs.held_yaw, self.param("COM_OF_LOSS_T"))
+        target = self.shaper.shape(sp, target, est, 1.0 / self.config.position_hz,
+                                   self.param("MPC_ACC_HOR"))
         if self.landed is LandedState.ON_GROUND and target.pos_ned_m is not None \
                 and target.pos_ned_m[2] > -0.3 and (target.vel_ned_m_s or (0, 0, 0))[2] >= -0.1:
             return None                      # setpoint on the ground: stay at idle
@@ -396,6 +400,7 @@ class Vehicle:
         fs.phase = Phase.NONE
         fs.hold = hold
         fs.held_yaw = est.euler_rad[2]
+        self.shaper.reset()
         if mode is FlightMode.MISSION:
             auto.mission_enter(self)
 

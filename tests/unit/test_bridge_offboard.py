@@ -1,0 +1,145 @@
+"""Offboard: type_mask semantics, frames, extrapolation, attitude targets, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from bridge.lockstep import Lockstep
+from bridge.modes import FlightMode
+from bridge.offboard import Reject, decode_position_target
+from flightcore.frames import euler_to_quat
+from flightcore.stages import Estimate
+
+NAN, INF = math.nan, math.inf
+POS_YAW = 0x09F8           # MAVSDK position + yaw
+VEL = 0x0DC7               # velocity only, no yaw
+POS_VEL_ACC = 0x0C00       # position + velocity + acceleration, yaw ignored, yaw rate ignored
+EST = Estimate((1.0, 2.0, -3.0), (0.5, 0.0, 0.0), (0.0, 0.0, math.pi / 2), (0.0, 0.0, 0.0))
+
+
+def _msg(mask: int, frame: int = 1, pos=(1.0, 2.0, -3.0), vel=(0.0, 0.0, 0.0),
+         acc=(0.0, 0.0, 0.0), yaw: float = 0.0, rate: float = 0.0):
+    return mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, frame, mask, *pos, *vel,
+                                                             *acc, yaw, rate)
+
+
+def test_decode_masks() -> None:
+    sp = decode_position_target(_msg(POS_YAW, yaw=0.3), 0.0, 0.0)
+    assert not isinstance(sp, Reject)
+    t = sp.target(0.5, EST, 1.0, 1.0)
+    assert t.pos_ned_m == (1.0, 2.0, -3.0) and t.yaw_rad == 0.3
+    assert t.vel_ned_m_s == (0.0, 0.0, 0.0)
+    sp = decode_position_target(_msg(VEL, vel=(1.0, -1.0, 0.5)), 0.0, 0.0)
+    t = sp.target(0.0, EST, 1.0, 1.0)
+    assert t.pos_ned_m == EST.pos_ned_m            # velocity-only: no position error
+    assert t.vel_ned_m_s == (1.0, -1.0, 0.5)
+    assert t.yaw_rad == 1.0                        # yaw held when yaw and yaw rate ignored
+
+
+def test_extrapolation_with_velocity_and_acceleration() -> None:
+    sp = decode_position_target(_msg(POS_VEL_ACC, pos=(0.0, 0.0, -2.0), vel=(1.0, 0.0, 0.0),
+                                     acc=(0.0, 2.0, 0.0)), 10.0, 0.0)
+    t = sp.target(10.5, EST, 0.0, 1.0)
+    assert t.pos_ned_m == pytest.approx((0.5, 0.25, -2.0))
+    assert t.vel_ned_m_s == pytest.approx((1.0, 1.0, 0.0))
+    t_far = sp.target(20.0, EST, 0.0, 1.0)         # capped at the loss horizon
+    assert t_far.pos_ned_m == pytest.approx((1.0, 1.0, -2.0))
+
+
+def test_body_ned_rotates_velocity_by_yaw() -> None:
+    sp = decode_position_target(_msg(VEL, frame=8, vel=(1.0, 0.0, 0.0)), 0.0, math.pi / 2)
+    t = sp.target(0.0, EST, 0.0, 1.0)
+    assert t.vel_ned_m_s == pytest.approx((0.0, 1.0, 0.0), abs=1e-12)
+
+
+@pytest.mark.parametrize(("msg", "why"), [
+    (_msg(POS_YAW, pos=(NAN, 0.0, -1.0)), Reject.NON_FINITE),
+    (_msg(POS_YAW, pos=(INF, 0.0, -1.0)), Reject.NON_FINITE),
+    (_msg(POS_YAW, pos=(1e6, 0.0, -1.0)), Reject.OUT_OF_RANGE),
+    (_msg(VEL, vel=(0.0, 200.0, 0.0)), Reject.OUT_OF_RANGE),
+    (_msg(POS_YAW, yaw=NAN), Reject.NON_FINITE),
+    (_msg(POS_YAW, frame=7), Reject.FRAME),
+    (_msg(POS_YAW, frame=0), Reject.FRAME),
+    (_msg(POS_YAW | 0x200), Reject.FORCE),
+    (_msg(0x0DFF), Reject.EMPTY),
+])
+def test_bad_setpoints_rejected(msg, why) -> None:
+    assert decode_position_target(msg, 0.0, 0.0) is why
+
+
+def test_ignored_fields_may_be_nan() -> None:
+    sp = decode_position_target(_msg(POS_YAW, vel=(NAN, NAN, NAN), acc=(INF, 0, 0), rate=NAN),
+                                0.0, 0.0)
+    assert not isinstance(sp, Reject)
+
+
+def _offboard_hover(sim: Lockstep, z: float = -2.0, seconds: float = 4.0) -> None:
+    sim.position_target(pos=(0.0, 0.0, z))
+    assert sim.command(176, 1, 6, 0) == 0
+    assert sim.command(400, 1) == 0
+    for _ in range(round(seconds / 0.05)):
+        sim.position_target(pos=(0.0, 0.0, z))
+        sim.run(0.05)
+
+
+def test_velocity_setpoints_fly_at_that_velocity() -> None:
+    sim = Lockstep()
+    _offboard_hover(sim)
+    v = sim.vehicle
+    for _ in range(60):
+        sim.position_target(vel=(1.0, 0.0, 0.0), type_mask=VEL)
+        sim.run(0.05)
+    assert v.est.vel_ned_m_s[0] == pytest.approx(1.0, abs=0.05)
+    assert abs(v.est.pos_ned_m[2] + 2.0) < 0.1
+
+
+def test_yaw_rate_setpoint() -> None:
+    sim = Lockstep()
+    _offboard_hover(sim)
+    for _ in range(40):
+        sim.position_target(pos=(0.0, 0.0, -2.0), yaw_rate=0.5, type_mask=0x05F8)
+        sim.run(0.05)
+    assert sim.vehicle.est.rate_frd_rad_s[2] == pytest.approx(0.5, abs=0.05)
+
+
+def test_attitude_target_quaternion_and_thrust() -> None:
+    sim = Lockstep()
+    _offboard_hover(sim)
+    v = sim.vehicle
+    P = v.setup.airframe
+    hover = P.mass_kg * P.gravity_m_s2 / P.max_thrust_n
+    q = euler_to_quat(0.0, 0.0, 0.4)
+    for _ in range(30):
+        sim.send(mav.MAVLink_set_attitude_target_message(0, 1, 1, 7, list(q), 0, 0, 0,
+                                                         hover))
+        sim.run(0.05)
+    assert v.est.euler_rad[2] == pytest.approx(0.4, abs=0.02)
+    assert abs(v.est.vel_ned_m_s[2]) < 0.3
+    for _ in range(10):                                        # body rates only
+        sim.send(mav.MAVLink_set_attitude_target_message(0, 1, 1, 128, [1, 0, 0, 0], 0, 0,
+                                                         0.3, hover))
+        sim.run(0.05)
+    assert v.est.rate_frd_rad_s[2] == pytest.approx(0.3, abs=0.05)
+    assert v.mode is FlightMode.OFFBOARD
+
+
+@pytest.mark.parametrize("bad", [
+    dict(q=[NAN, 0, 0, 0]), dict(q=[2.0, 0, 0, 0]), dict(thrust=1.5), dict(thrust=INF),
+    dict(rate=NAN, mask=128), dict(rate=1e3, mask=128),
+])
+def test_bad_attitude_targets_are_counted_and_ignored(bad: dict) -> None:  # type: ignore[type-arg]
+    sim = Lockstep()
+    _offboard_hover(sim, seconds=3.0)
+    v = sim.vehicle
+    before = v.stats["bad_input"]
+    for _ in range(20):
+        sim.send(mav.MAVLink_set_attitude_target_message(
+            0, 1, 1, bad.get("mask", 7), bad.get("q", [1, 0, 0, 0]), 0, 0, bad.get("rate", 0),
+            bad.get("thrust", 0.2)))
+        sim.position_target(pos=(0.0, 0.0, -2.0))
+        sim.run(0.05)
+    assert v.stats["bad_input"] - before == 20
+    assert math.dist(v.est.pos_ned_m, (0.0, 0.0, -2.0)) < 0.05
