@@ -113,7 +113,7 @@ def to_mavlink(req: CommandRequest, vehicle: VehicleStatus) -> MavCommand:
     if vehicle.autopilot_id == MAV_AUTOPILOT_ARDUPILOTMEGA:
         from pymavlink import mavutil
         table = mavutil.mode_mapping_byname(vehicle.vehicle_type_id) or {}
-        for mode in ("LOITER", "HOLD"):
+        for mode in ("HOLD", "LOITER"):       # Rover HOLD, Copter/Plane LOITER
             if mode in table:
                 return MavCommand(req.name, MAV_CMD_DO_SET_MODE,
                                   (1.0, float(table[mode]), 0.0, 0.0, 0.0, 0.0, 0.0))

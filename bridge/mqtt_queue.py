@@ -92,10 +92,12 @@ class RateLimiter:
         if self.interval == 0.0:
             return True
         nxt = self._next.get(key)
-        if nxt is None or now >= nxt:
+        if nxt is None:
+            self._next[key] = now + self.interval
+            return True
+        if now >= nxt - 1e-9:
             # keep the schedule (no drift from jitter), but after a pause start afresh
-            half = now + 0.5 * self.interval
-            self._next[key] = half if nxt is None else max(nxt + self.interval, half)
+            self._next[key] = max(nxt + self.interval, now + 0.5 * self.interval)
             return True
         self.limited += 1
         return False
