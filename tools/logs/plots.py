@@ -83,8 +83,9 @@ def _bands(ax: Any, bands: Sequence[ModeBand], legend: bool) -> None:
         ax.axvspan(b.start, b.end, color=colors[b.mode], alpha=0.13, lw=0)
     if legend and colors:
         handles = [Patch(color=c, alpha=0.35, label=m) for m, c in colors.items()]
-        ax.legend(handles=handles, loc="upper right", fontsize=7, ncols=min(len(handles), 4),
-                  title="mode", title_fontsize=7)
+        # add_artist keeps this legend when the axes gets a second one for its lines
+        ax.add_artist(ax.legend(handles=handles, loc="upper right", fontsize=7,
+                                ncols=min(len(handles), 4), title="mode", title_fontsize=7))
 
 
 def plot_track(track: Track, bands: Sequence[ModeBand]) -> bytes:
