@@ -32,6 +32,8 @@ INBOX_MAX = 512
 SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET"})
 HOME_POSITION_ID = 242
 SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
+RT_PRIORITY_CONTROL = 20      # SCHED_FIFO priorities (the loops sleep nearly all the time)
+RT_PRIORITY_IO = 10
 RESYNC_S = 0.5                 # further behind than this: skip ahead (counted as misses)
 
 
@@ -48,6 +50,7 @@ class RunnerOptions:
     log_path: str | None = None
     duration_s: float | None = None
     spin_us: float = 0.0       # busy-wait this long before a deadline (0 = sleep only)
+    realtime: bool = True      # try SCHED_FIFO for the control and I/O threads (Linux)
 
 
 class Runner:
@@ -78,6 +81,8 @@ class Runner:
         self.cpu_start = 0.0
         self.wall_s = 0.0
         self.boot_s = math.nan              # start to controller ready [s]
+        self.rt_control = False
+        self.rt_io = False
         self.cpu_s = 0.0
         self.ready_line = (
             f"flightcore sitl: ready sysid={s.sysid} "
@@ -141,6 +146,7 @@ class Runner:
         out["links"] = {ln.name: dict(ln.stats) for ln in self.links}
         out["inbox_dropped"] = self.dropped
         out["boot_s"] = self.boot_s
+        out["realtime"] = {"control": self.rt_control, "io": self.rt_io}
         return out
 
     # ------------------------------------------------------------------ design
@@ -171,7 +177,18 @@ class Runner:
         threading.Thread(target=job, name="sitl-redesign", daemon=True).start()
 
     # ------------------------------------------------------------------ control thread
+    def _realtime(self, priority: int) -> bool:
+        """SCHED_FIFO for the calling thread when allowed (else the normal scheduler)."""
+        if not self.opts.realtime or not hasattr(os, "sched_setscheduler"):
+            return False
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, PermissionError):
+            return False
+        return True
+
     def _control_loop(self) -> None:
+        self.rt_control = self._realtime(RT_PRIORITY_CONTROL)
         v = self.vehicle
         period = 1.0 / (v.config.attitude_hz * self.opts.speed)
         spin = self.opts.spin_us * 1e-6
@@ -227,6 +244,7 @@ class Runner:
 
     # ------------------------------------------------------------------ I/O thread
     def _io_loop(self) -> None:
+        self.rt_io = self._realtime(RT_PRIORITY_IO)
         links = self.links
         socks: list[Any] = [*links, self.wake_r]
         speed = self.opts.speed

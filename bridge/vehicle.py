@@ -179,6 +179,7 @@ class Vehicle:
         w_h = setup.airframe.hover_omega_rad_s * math.sqrt(IDLE_THRUST_FRACTION)
         self.idle_rotors = (w_h, w_h, w_h, w_h)
         self.snapshot = self._snapshot()
+        self._dirty = True
 
     # ------------------------------------------------------------------ time and stepping
     @property
@@ -193,6 +194,7 @@ class Vehicle:
     def attach_cascade(self, cascade: Cascade) -> None:
         """The first design is done: the vehicle becomes armable, deferred requests run."""
         self.cascade = cascade
+        self._dirty = True
         self.statustext(6, "Controller ready")
         pending, self.deferred = self.deferred, []
         for job in pending:
@@ -205,6 +207,17 @@ class Vehicle:
         """Advance one attitude period (position stage when due, attitude stage, plant)."""
         t = self.t
         plant = self.plant
+        if self._at_rest():                   # disarmed on the ground: nothing moves
+            self.k += self.rates.attitude_every
+            dirty = self._dirty
+            if self.k >= self.next_pos_k:
+                self.next_pos_k += self.rates.position_every
+                self._position_tick(self.est, t)
+                dirty = True
+            self.mission.tick(self.t)
+            self.snapshot = self._snapshot() if dirty else self.snapshot._replace(t_s=self.t)
+            self._dirty = False
+            return
         est = estimate(plant.x, plant.omega, plant.specific_force_frd(NO_EXO))
         self.est = est
         self.sp_used = False
@@ -228,6 +241,12 @@ class Vehicle:
             self.battery = max(0.0, self.battery - self.rates.attitude_every * dt / 1800.0)
         self.mission.tick(self.t)
         self.snapshot = self._snapshot()
+
+    def _at_rest(self) -> bool:
+        """Disarmed, resting on the ground with stopped rotors (the plant step is a no-op)."""
+        p = self.plant
+        return (not self.armed and p.landed and p.omega == (0.0, 0.0, 0.0, 0.0)
+                and self.landed is LandedState.ON_GROUND)
 
     def _plant_failure(self, status: ExitStatus) -> None:
         self.stats[f"plant_{status.value}"] += 1
@@ -515,6 +534,7 @@ class Vehicle:
     def handle(self, msg: Any, link: int = 0) -> None:
         """Act on one received message (from link index ``link``)."""
         from bridge import handlers
+        self._dirty = True
         handlers.dispatch(self, msg, link)
 
     def accept_setpoint(self, sp: PositionSetpoint | AttitudeSetpoint | Reject,

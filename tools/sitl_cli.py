@@ -44,6 +44,8 @@ def register(subparsers: Any) -> None:
                    help="override the controller's position-loop rate [Hz]")
     p.add_argument("--spin-us", type=float, default=0.0,
                    help="busy-wait this long before each deadline (lower jitter, more CPU)")
+    p.add_argument("--no-realtime", action="store_true",
+                   help="do not ask for SCHED_FIFO priority for the loop threads")
     p.set_defaults(func=run)
 
 
@@ -100,7 +102,8 @@ def build_options(args: argparse.Namespace) -> Any:
     setup = VehicleSetup(cfg, load_vehicle(), sysid=sysid, home=Geo(lat, lon, alt))
     return RunnerOptions(setup, (args.bind, gcs_port), gcs_remote, (args.bind, api_port),
                          api_remote, speed=args.speed, log_path=args.log,
-                         duration_s=args.duration, spin_us=args.spin_us)
+                         duration_s=args.duration, spin_us=args.spin_us,
+                         realtime=not args.no_realtime)
 
 
 def run(args: argparse.Namespace) -> int:
