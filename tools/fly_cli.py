@@ -24,6 +24,8 @@ def _fly(args: argparse.Namespace) -> int:
 
     if not 1.0 <= args.rate <= 500.0:
         raise ConfigError(f"--rate must be 1..500 Hz, got {args.rate:g}")
+    if not 0.2 <= args.descent_speed <= 3.0:
+        raise ConfigError(f"--descent-speed must be 0.2..3 m/s, got {args.descent_speed:g}")
     if not 0.5 <= args.takeoff_alt <= 100.0:
         raise ConfigError(f"--takeoff-alt must be 0.5..100 m, got {args.takeoff_alt:g}")
     shape = resolve(TrajectorySpec(args.trajectory, args.duration, args.speed_scale,
@@ -37,6 +39,7 @@ def _fly(args: argparse.Namespace) -> int:
     _sigterm_as_interrupt()
     opts = FlyOptions(endpoint, args.rate, tlog, args.mission, args.takeoff_alt,
                       args.timeout, args.health_timeout, sysid=args.sysid, compid=args.compid,
+                      descent_speed_m_s=args.descent_speed,
                       progress=False if args.no_progress else None)
     result = Commander(shape, YawMode(args.yaw), opts, out=out).run()
     if args.json:
@@ -101,6 +104,10 @@ def register(subparsers: Any) -> None:
                         "face the direction of travel (default hold)")
     p.add_argument("--takeoff-alt", type=float, default=2.5, metavar="M",
                    help="takeoff altitude above the ground (default %(default)g m)")
+    p.add_argument("--descent-speed", type=float, default=1.0, metavar="M_S",
+                   help="after the trajectory, come down to the takeoff altitude in OFFBOARD "
+                        "at this average speed before LAND, when more than 1 m above it "
+                        "(default %(default)g m/s; peak 1.9x)")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="heartbeat wait (default %(default)g s)")
     p.add_argument("--health-timeout", type=float, default=20.0, metavar="S",
@@ -116,7 +123,7 @@ def register(subparsers: Any) -> None:
         description="The one-command demo: starts `flightcore sitl` as a subprocess, flies a "
                     "shortened paper helix through `flightcore fly` over UDP loopback, stops "
                     "the vehicle and runs the log report on the recorded tlog (table + plots).")
-    d.add_argument("--duration", type=float, default=25.0, metavar="S",
+    d.add_argument("--duration", type=float, default=20.0, metavar="S",
                    help="helix duration (default %(default)g s of the paper's 50 s)")
     d.add_argument("--out", default="out/demo", metavar="DIR",
                    help="output directory (default %(default)s)")

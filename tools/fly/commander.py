@@ -48,7 +48,8 @@ class FlyOptions:
     health_timeout_s: float = 20.0
     link_loss_s: float = 2.0
     settle_s: float = 1.0
-    descent_speed_m_s: float = 1.2
+    descent_speed_m_s: float = 1.0
+    descend_to_m: float | None = None      # default: the takeoff altitude
     sysid: int = 255
     compid: int = 190
     progress: bool | None = None
@@ -296,12 +297,14 @@ class Commander:
         if last is None:
             return
         n, e, d = last.pos_ned_m
-        target_d = self.ground[2] - self.opts.takeoff_alt_m
+        alt = self.opts.descend_to_m or self.opts.takeoff_alt_m
+        target_d = self.ground[2] - alt
         if d > target_d - 1.0:
             return
         leg = transit((n, e, d), (n, e, target_d), self.opts.descent_speed_m_s, last.yaw_rad)
-        with self.phases.run(Phase.DESCEND, f"descending {target_d - d:.1f} m to "
-                                            f"{self.opts.takeoff_alt_m:g} m in OFFBOARD"):
+        with self.phases.run(Phase.DESCEND, f"descending {target_d - d:.1f} m to {alt:g} m at "
+                                            f"{self.opts.descent_speed_m_s:g} m/s average in "
+                                            "OFFBOARD"):
             t0 = time.monotonic()
 
             def source(now: float) -> Setpoint:

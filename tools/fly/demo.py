@@ -101,12 +101,13 @@ def _log_report(tlog: Path, out_dir: Path) -> list[str]:
     return [f"report: {result.html}", *result.text_lines()]
 
 
-def run_demo(duration_s: float = 25.0, out_dir: Path = Path("out/demo"),
+def run_demo(duration_s: float = 20.0, out_dir: Path = Path("out/demo"),
              speed_scale: float = 1.0, progress: bool | None = None) -> int:
     """The whole demo; returns the exit code (0 when the flight was OK)."""
     t_start = time.monotonic()
     out_dir.mkdir(parents=True, exist_ok=True)
-    shape = resolve(TrajectorySpec("paper-helix", duration_s=duration_s, speed_scale=speed_scale))
+    shape = resolve(TrajectorySpec("paper-helix", duration_s=duration_s, speed_scale=speed_scale,
+                                   ramp_s=2.0))
     print(f"demo: paper helix (x = 5t, y = 5 cos t, climb 1 m/s) shortened to {duration_s:g} s "
           f"of the paper's 50 s, flown over MAVLink/UDP loopback at 50 Hz", flush=True)
     gcs, gcs_remote, api, api_remote = _free_ports(4)
@@ -115,7 +116,8 @@ def run_demo(duration_s: float = 25.0, out_dir: Path = Path("out/demo"),
                               "--stats-json", str(out_dir / "vehicle_stats.json")])
     tlog = out_dir / "demo.tlog"
     opts = FlyOptions(parse_url(f"udpin:{LOCALHOST}:{api_remote}"), tlog=tlog,
-                      heartbeat_timeout_s=20.0, progress=progress)
+                      heartbeat_timeout_s=20.0, progress=progress, descent_speed_m_s=1.5,
+                      descend_to_m=1.0)
     result: FlightResult | None = None
     try:
         vehicle.start()
@@ -131,8 +133,10 @@ def run_demo(duration_s: float = 25.0, out_dir: Path = Path("out/demo"),
         print("vehicle:", *health[-8:], sep="\n  ")
     print(render_text(result), flush=True)
     if tlog.is_file():
+        t_rep = time.monotonic()
         with contextlib.suppress(FlightcoreError):
             for line in _log_report(tlog, out_dir / "report"):
                 print(line)
+        print(f"demo: log report in {time.monotonic() - t_rep:.1f} s")
     print(f"demo: done in {time.monotonic() - t_start:.1f} s; outputs in {out_dir}/")
     return 0 if result.ok else 1
