@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO
+from tests.conftest import REPO, require_tool
 from tools.cli import main
 from tools.logs.synth import Protocol, write_synthetic_flight
 
@@ -89,8 +89,8 @@ def test_report_on_real_log_without_setpoints(realdata_dir: Path, tmp_path: Path
 def test_report_opens_in_a_browser(flight: Path, tmp_path: Path) -> None:
     """Headless chromium renders the report; the screenshot shows plots (many colours)."""
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
-    if browser is None:
-        pytest.skip("chromium not installed (apt-get install chromium)")
+    require_tool(browser is not None, "chromium (apt-get install chromium)")
+    assert browser is not None
     from tools.logs.report import write_report
 
     report = write_report(flight, tmp_path)
