@@ -49,7 +49,19 @@ from flightcore.errors import FlightcoreError
 log = logging.getLogger("flightcore.mqtt")
 
 NETWORK_SCHEMES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:", "mcast:")
+PUBLISH_CHUNK = 8      # concurrent publishes (aiomqtt checks pending calls linearly, warns > 10)
 LOG_SUFFIXES = (".tlog", ".bin", ".log", ".px4log", ".ulg")
+
+
+@dataclass(frozen=True, slots=True)
+class Outgoing:
+    """One MQTT publication; ``counts`` is 1 for a MAVLink message, 0 for a derived status."""
+
+    topic: str
+    payload: bytes
+    qos: int
+    retain: bool
+    counts: int
 
 
 class MqttBridgeError(FlightcoreError):
@@ -119,8 +131,11 @@ class BridgeStats:
     """Counters of one run (``as_dict`` for ``--stats-json``)."""
 
     reader: ReaderStats = field(default_factory=ReaderStats)
-    published: int = 0
-    publish_errors: int = 0
+    published: int = 0              # MAVLink messages
+    status_published: int = 0
+    encode_errors: int = 0
+    lost_on_disconnect: int = 0     # handed to the client when the broker went away
+    left_in_queue: int = 0          # still queued (or handed over, unconfirmed) at exit
     queue_dropped: int = 0
     connects: int = 0
     connect_failures: int = 0
@@ -132,9 +147,11 @@ class BridgeStats:
     def as_dict(self) -> dict[str, Any]:
         r = self.reader
         return {"received": r.received, "published": self.published,
+                "status_published": self.status_published,
                 "rate_limited": r.rate_limited, "filtered": r.filtered,
-                "queue_dropped": self.queue_dropped, "bad_data": r.bad_data,
-                "unknown": r.unknown, "publish_errors": self.publish_errors,
+                "queue_dropped": self.queue_dropped, "left_in_queue": self.left_in_queue,
+                "lost_on_disconnect": self.lost_on_disconnect, "bad_data": r.bad_data,
+                "unknown": r.unknown, "encode_errors": self.encode_errors,
                 "connects": self.connects, "connect_failures": self.connect_failures,
                 "commands_forwarded": self.commands_forwarded,
                 "commands_rejected": self.commands_rejected, "wall_s": round(self.wall_s, 3),
@@ -222,7 +239,7 @@ class MqttBridge:
         self._events: DropOldestQueue[Sample] = DropOldestQueue(max(16, opts.queue_size // 4))
         self._telemetry: DropOldestQueue[Sample] = DropOldestQueue(opts.queue_size)
         self._reader: MavlinkReader | None = None
-        self._ever_connected = False
+        self._in_flight = 0
 
     # ----------------------------------------------------------------- topics
     def topic(self, sysid: int, name: str) -> str:
@@ -286,6 +303,8 @@ class MqttBridge:
             self._reader.stop()
             self.stats.wall_s = time.monotonic() - t0
             self.stats.queue_dropped = self._events.dropped + self._telemetry.dropped
+            self.stats.left_in_queue = (len(self._events) + len(self._telemetry)
+                                        + self._in_flight)
             self.stats.vehicles = sorted(self.vehicles)
         if self._reader_error is not None:
             raise MqttBridgeError(f"MAVLink link {opts.mavlink_url} failed: "
@@ -341,7 +360,6 @@ class MqttBridge:
             try:
                 async with self._client(with_will=not probe) as client:
                     connected = True
-                    self._ever_connected = True
                     backoff.reset()
                     if probe:
                         return
@@ -391,18 +409,20 @@ class MqttBridge:
         gone = set(self.vehicles) | ({self.primary} if self.primary is not None else set())
         for sysid in sorted(gone):
             try:
-                await client.publish(self.topic(sysid, "status"),
-                                     encode(offline_payload(sysid, "bridge stopped", time.time())),
-                                     qos=1, retain=True, timeout=2.0)
+                payload = encode(offline_payload(sysid, "bridge stopped", time.time()))
+                await client.publish(self.topic(sysid, "status"), payload, qos=1, retain=True,
+                                     timeout=2.0)
             except aiomqtt.MqttError as exc:
                 log.warning("could not publish offline for sysid %d: %s", sysid, exc)
 
     async def _publish_status(self, client: Any, status: VehicleStatus) -> None:
         await client.publish(self.topic(status.sysid, "status"),
                              encode(status.payload(time.time())), qos=1, retain=True)
-        self.stats.published += 1
+        self.stats.status_published += 1
 
     async def _publish_loop(self, client: Any) -> None:
+        """Publish queued samples in batches, ``PUBLISH_CHUNK`` publications handed to paho at
+        once (order kept, one socket flush for several messages) and awaited together."""
         assert self._wake is not None
         wake = self._wake
         while True:
@@ -411,12 +431,33 @@ class MqttBridge:
             if not batch:
                 await wake.wait()
                 continue
+            out: list[Outgoing] = []
             for sample in batch:
-                await self._publish_sample(client, sample)
+                self._prepare(sample, out)
+            err: BaseException | None = None
+            for i in range(0, len(out), PUBLISH_CHUNK):
+                chunk = out[i:i + PUBLISH_CHUNK]
+                self._in_flight = sum(o.counts for o in chunk)
+                results = await asyncio.gather(
+                    *(client.publish(o.topic, o.payload, qos=o.qos, retain=o.retain)
+                      for o in chunk), return_exceptions=True)
+                self._in_flight = 0
+                for o, r in zip(chunk, results, strict=True):
+                    if isinstance(r, BaseException):
+                        err = err or r
+                        self.stats.lost_on_disconnect += o.counts
+                    elif o.counts:
+                        self.stats.published += 1
+                    else:
+                        self.stats.status_published += 1
+                if err is not None:
+                    self.stats.lost_on_disconnect += sum(o.counts for o in out[i + len(chunk):])
+                    raise err
             if len(self._telemetry):
                 wake.set()      # more left than one batch: go round without sleeping
 
-    async def _publish_sample(self, client: Any, sample: Sample) -> None:
+    def _prepare(self, sample: Sample, out: list[Outgoing]) -> None:
+        """Append the publications for one sample (its status first for an autopilot beat)."""
         msg = sample.msg
         sysid = int(msg.get_srcSystem())
         if sample.name == "HEARTBEAT" and is_autopilot_heartbeat(msg):
@@ -425,18 +466,19 @@ class MqttBridge:
                 log.info("vehicle sysid %d: %s %s, %s", sysid, status.autopilot,
                          status.vehicle_type, status.mode)
             self.vehicles[sysid] = status
-            await self._publish_status(client, status)
+            out.append(Outgoing(self.topic(sysid, "status"),
+                                encode(status.payload(time.time())), 1, True, 0))
         if not sample.publish:
+            self.stats.reader.filtered += 1
             return
         try:
             payload = encode(message_fields(msg, sample.t))
         except (ValueError, TypeError) as exc:     # cannot happen for pymavlink values
-            self.stats.publish_errors += 1
+            self.stats.encode_errors += 1
             log.warning("%s from %d not encodable: %s", sample.name, sysid, exc)
             return
-        await client.publish(self.topic(sysid, sample.name), payload, qos=0,
-                             retain=sample.name == "HEARTBEAT")
-        self.stats.published += 1
+        out.append(Outgoing(self.topic(sysid, sample.name), payload, 0,
+                            sample.name == "HEARTBEAT", 1))
 
     async def _watchdog(self, client: Any) -> None:
         """Mark vehicles ``lost`` when their autopilot heartbeats stop."""

@@ -18,6 +18,7 @@ from bridge.mqtt_queue import DropOldestQueue, RateLimiter
 
 log = logging.getLogger("flightcore.mqtt")
 
+UDP_RCVBUF = 4 << 20
 EVENT_TYPES = frozenset({"HEARTBEAT", "STATUSTEXT", "COMMAND_ACK", "MISSION_ACK",
                          "MISSION_ITEM_REACHED", "PARAM_VALUE", "HOME_POSITION",
                          "AUTOPILOT_VERSION", "EVENT"})
@@ -51,10 +52,19 @@ def open_connection(url: str, *, source_system: int, source_component: int,
     """A pymavlink connection for ``url`` (MAVLink 2 dialect); raises OSError/ValueError."""
     import os
     os.environ.setdefault("MAVLINK20", "1")
+    import socket
+
     from pymavlink import mavutil
-    return mavutil.mavlink_connection(url, source_system=source_system,
+    conn = mavutil.mavlink_connection(url, source_system=source_system,
                                       source_component=source_component, baud=baud,
                                       autoreconnect=True, dialect="ardupilotmega")
+    port = getattr(conn, "port", None)
+    if isinstance(port, socket.socket) and port.type == socket.SOCK_DGRAM:
+        try:   # ride out bursts while the publisher holds the GIL (capped by net.core.rmem_max)
+            port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF)
+        except OSError as exc:
+            log.debug("SO_RCVBUF: %s", exc)
+    return conn
 
 
 class MavlinkReader:

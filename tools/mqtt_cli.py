@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="flightcore mqtt: %(message)s", stream=sys.stderr)
-    for noisy in ("aiomqtt", "paho"):
+    for noisy in ("mqtt", "aiomqtt", "paho"):
         logging.getLogger(noisy).setLevel(logging.ERROR)
     opts = build_options(args)
     try:
