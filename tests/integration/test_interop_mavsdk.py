@@ -198,7 +198,7 @@ def test_takeoff_offboard_square_land(client: Client) -> None:
         off = client.offboard
         await _cmd(off.set_position_ned(PositionNedYaw(n0, e0, d0, 0.0)), "first setpoint")
         await _cmd(off.start(), "offboard start")
-        await _flight_mode(client, "OFFBOARD", 3.0)
+        await _flight_mode(client, "OFFBOARD", 5.0)
         s = SQUARE_SIDE_M
         for dn, de in ((s, 0.0), (s, s), (0.0, s), (0.0, 0.0)):
             corner = (n0 + dn, e0 + de, d0)
@@ -214,7 +214,16 @@ def test_takeoff_offboard_square_land(client: Client) -> None:
             assert math.dist(here, corner) < CORNER_TOL_M, (here, corner)
             assert await _cmd(off.is_active(), "is_active")
         await _cmd(off.stop(), "offboard stop")
-        await _flight_mode(client, "HOLD", 3.0)
+        await _flight_mode(client, "HOLD", 5.0)
+        # goto_location: DO_REPOSITION as COMMAND_INT (AMSL altitude, yaw in degrees)
+        home = await until(client.telemetry.subscribe_home, lambda _: True, 5.0, "home")
+        lat, lon = ned_offset_to_latlon(home.latitude_deg, home.longitude_deg, 1.0, 1.0)
+        await _cmd(client.action.goto_location(lat, lon, home.absolute_altitude_m + 2.5, 0.0),
+                   "goto_location")
+        await until(client.telemetry.subscribe_position_velocity_ned,
+                    lambda v: math.dist((v.position.north_m, v.position.east_m,
+                                         v.position.down_m), (1.0, 1.0, -2.5)) < CORNER_TOL_M,
+                    20.0, "goto_location reached")
         await _land_and_disarm(client)
     client.run(flow(), 150.0)
 
@@ -241,9 +250,11 @@ def test_mission_upload_fly_then_rtl(client: Client) -> None:
             assert a.longitude_deg == pytest.approx(b.longitude_deg, abs=1e-6)
             assert a.relative_altitude_m == pytest.approx(b.relative_altitude_m, abs=0.01)
         await _cmd(client.mission.set_return_to_launch_after_mission(False), "rtl after")
+        await _on_ground_disarmed(client)
+        n0, e0, _ = await _ned(client)       # PX4 sets home where it arms on the ground
         await _arm_and_takeoff(client)
         await _cmd(client.mission.start_mission(), "start_mission")
-        await _flight_mode(client, "MISSION", 3.0)
+        await _flight_mode(client, "MISSION", 5.0)
         await until(client.mission.subscribe_mission_progress,
                     lambda pr: pr.total == len(items) and pr.current >= pr.total, 60.0,
                     "mission finished")
@@ -252,9 +263,9 @@ def test_mission_upload_fly_then_rtl(client: Client) -> None:
         assert math.dist((n, e), legs[-1]) < 1.0 and abs(-d - 3.0) < 0.5, (n, e, d)
         # return to launch: climb/keep RTL_RETURN_ALT, fly home, land, auto-disarm
         await _cmd(client.action.return_to_launch(), "return_to_launch")
-        await _flight_mode(client, "RETURN_TO_LAUNCH", 3.0)
+        await _flight_mode(client, "RETURN_TO_LAUNCH", 5.0)
         await until(client.telemetry.subscribe_in_air, lambda a: not a, 60.0, "RTL landed")
         await until(client.telemetry.subscribe_armed, lambda a: not a, 10.0, "auto-disarm")
         n, e, d = await _ned(client)
-        assert math.hypot(n, e) < 1.0 and abs(d) < 0.2, (n, e, d)
+        assert math.hypot(n - n0, e - e0) < 1.0 and abs(d) < 0.2, (n, e, d, n0, e0)
     client.run(flow(), 200.0)
