@@ -104,7 +104,18 @@ class BridgeOptions:
         Our MAVLink identity for the commands we send.
     client_id : str or None
         MQTT client identifier (None: ``flightcore-mqtt-<random>``).
+    heartbeat : bool or None
+        Send our own 1 Hz HEARTBEAT on the MAVLink side; None: only for ``udpout:``/``udpbcast:``
+        (where the vehicle must hear from us first).
+    backoff_initial_s, backoff_max_s : float
+        Reconnect delays under ``retry``: initial, doubling up to the maximum [s].
     """
+
+    @property
+    def sends_heartbeat(self) -> bool:
+        if self.heartbeat is not None:
+            return self.heartbeat
+        return self.mavlink_url.startswith(("udpout:", "udpbcast:"))
 
     mavlink_url: str
     broker: tuple[str, int]
@@ -122,6 +133,7 @@ class BridgeOptions:
     source_system: int = 254
     source_component: int = 191
     client_id: str | None = None
+    heartbeat: bool | None = None
     backoff_initial_s: float = 0.5
     backoff_max_s: float = 10.0
 
@@ -135,6 +147,7 @@ class BridgeStats:
     status_published: int = 0
     encode_errors: int = 0
     lost_on_disconnect: int = 0     # handed to the client when the broker went away
+    filtered_heartbeats: int = 0    # read for the status only (--types without HEARTBEAT)
     left_in_queue: int = 0          # still queued (or handed over, unconfirmed) at exit
     queue_dropped: int = 0
     connects: int = 0
@@ -148,7 +161,8 @@ class BridgeStats:
         r = self.reader
         return {"received": r.received, "published": self.published,
                 "status_published": self.status_published,
-                "rate_limited": r.rate_limited, "filtered": r.filtered,
+                "rate_limited": r.rate_limited,
+                "filtered": r.filtered + self.filtered_heartbeats,
                 "queue_dropped": self.queue_dropped, "left_in_queue": self.left_in_queue,
                 "lost_on_disconnect": self.lost_on_disconnect, "bad_data": r.bad_data,
                 "unknown": r.unknown, "encode_errors": self.encode_errors,
@@ -290,7 +304,8 @@ class MqttBridge:
             raise MqttBridgeError(f"cannot open MAVLink {opts.mavlink_url}: {exc}") from None
         self._reader = MavlinkReader(conn, self._events, self._telemetry, types=opts.types,
                                      limiter=RateLimiter(opts.rate_hz),
-                                     on_error=self._on_reader_error)
+                                     on_error=self._on_reader_error,
+                                     heartbeat=opts.sends_heartbeat)
         self.stats.reader = self._reader.stats
         self._reader.start()
         timer = (self._loop.call_later(opts.duration_s, self._stop.set)
@@ -393,8 +408,8 @@ class MqttBridge:
             print(self.ready_line, flush=True)
         tasks = [asyncio.create_task(self._publish_loop(client), name="mqtt-publish"),
                  asyncio.create_task(self._watchdog(client), name="mqtt-watchdog")]
-        if self.opts.commands:
-            tasks.append(asyncio.create_task(self._command_loop(client), name="mqtt-commands"))
+        watch = self._command_loop(client) if self.opts.commands else self._watch_broker(client)
+        tasks.append(asyncio.create_task(watch, name="mqtt-incoming"))
         stopper = asyncio.create_task(self._stop.wait(), name="mqtt-stop")
         try:
             done, _ = await asyncio.wait([*tasks, stopper], return_when=asyncio.FIRST_COMPLETED)
@@ -469,7 +484,7 @@ class MqttBridge:
             out.append(Outgoing(self.topic(sysid, "status"),
                                 encode(status.payload(time.time())), 1, True, 0))
         if not sample.publish:
-            self.stats.reader.filtered += 1
+            self.stats.filtered_heartbeats += 1
             return
         try:
             payload = encode(message_fields(msg, sample.t))
@@ -492,6 +507,13 @@ class MqttBridge:
                     lost = status.with_state(LinkState.LOST)
                     self.vehicles[sysid] = lost
                     await self._publish_status(client, lost)
+
+    @staticmethod
+    async def _watch_broker(client: Any) -> None:
+        """Without subscriptions nothing arrives; the iteration raises MqttError when the broker
+        goes away, so a silent MAVLink side still notices (and reconnects under ``retry``)."""
+        async for _ in client.messages:
+            pass
 
     async def _command_loop(self, client: Any) -> None:
         """Forward whitelisted commands from ``<prefix>/+/cmd``; everything else is rejected."""

@@ -19,6 +19,7 @@ from bridge.mqtt_queue import DropOldestQueue, RateLimiter
 log = logging.getLogger("flightcore.mqtt")
 
 UDP_RCVBUF = 4 << 20
+MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE = 18, 8, 4
 EVENT_TYPES = frozenset({"HEARTBEAT", "STATUSTEXT", "COMMAND_ACK", "MISSION_ACK",
                          "MISSION_ITEM_REACHED", "PARAM_VALUE", "HOME_POSITION",
                          "AUTOPILOT_VERSION", "EVENT"})
@@ -82,17 +83,23 @@ class MavlinkReader:
         Per (sysid, name) limit for telemetry types.
     on_error : callable
         Called with the exception if reading fails for good (the thread then ends).
+    heartbeat : bool
+        Send a 1 Hz HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) so that a vehicle on ``udpout:``
+        learns where to send; off by default (a passive tap sends nothing unless commanded).
     """
 
     def __init__(self, conn: Any, events: DropOldestQueue[Sample],
                  telemetry: DropOldestQueue[Sample], *, types: Collection[str] | None,
-                 limiter: RateLimiter, on_error: Callable[[BaseException], None]) -> None:
+                 limiter: RateLimiter, on_error: Callable[[BaseException], None],
+                 heartbeat: bool = False) -> None:
         self.conn = conn
         self.events = events
         self.telemetry = telemetry
         self.types = frozenset(types) if types is not None else None
         self.limiter = limiter
         self.on_error = on_error
+        self.heartbeat = heartbeat
+        self.heartbeats_sent = 0
         self.stats = ReaderStats()
         self.send_lock = threading.Lock()
         self._stop = threading.Event()
@@ -120,8 +127,15 @@ class MavlinkReader:
                                             *params)
 
     def _run(self) -> None:
+        next_hb = time.monotonic()
         try:
             while not self._stop.is_set():
+                if self.heartbeat and time.monotonic() >= next_hb:
+                    next_hb += 1.0
+                    with self.send_lock:
+                        self.conn.mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER,
+                                                     MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE)
+                    self.heartbeats_sent += 1
                 msg = self.conn.recv_match(blocking=True, timeout=0.2)
                 if msg is not None:
                     self._handle(msg)

@@ -31,6 +31,9 @@ def register(subparsers: Any) -> None:
                         "HEARTBEAT, STATUSTEXT, COMMAND_ACK and other events are never limited")
     p.add_argument("--types", default=None, metavar="MSG,...",
                    help="publish only these messages (status is derived regardless)")
+    p.add_argument("--heartbeat", action=argparse.BooleanOptionalAction, default=None,
+                   help="send a 1 Hz HEARTBEAT on the MAVLink side (default: only for udpout:, "
+                        "where the vehicle must hear from us before it sends)")
     p.add_argument("--sysid", type=int, default=None,
                    help="vehicle the last will is for (default: first autopilot HEARTBEAT)")
     p.add_argument("--retry", action="store_true",
@@ -86,7 +89,7 @@ def build_options(args: argparse.Namespace) -> Any:
                          rate_hz=args.rate, types=types, retry=args.retry,
                          commands=args.commands, duration_s=args.duration, sysid=args.sysid,
                          queue_size=args.queue, link_timeout_s=args.link_timeout,
-                         keepalive_s=args.keepalive, baud=args.baud)
+                         keepalive_s=args.keepalive, baud=args.baud, heartbeat=args.heartbeat)
     check_options(opts)
     return opts
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
 import time
@@ -203,3 +204,15 @@ def test_commands_whitelist(broker: Mosquitto, tap: MqttTap) -> None:
     hold_cmd = next(c for c in vehicle.commands if c.command == 176)
     assert (hold_cmd.param1, hold_cmd.param2, hold_cmd.param3) == (1.0, 4.0, 3.0)
     assert "rejected" in "".join(bridge.err)
+
+
+def test_mavlink_port_in_use_is_one_clear_error(broker: Mosquitto) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        port = busy.getsockname()[1]
+        proc = subprocess.run([sys.executable, "-m", "tools.cli", "mqtt", "--connect",
+                               f"udpin:127.0.0.1:{port}", "--broker", broker.broker],
+                              cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "cannot open MAVLink" in lines[0], proc.stderr

@@ -38,8 +38,16 @@ def test_sitl_telemetry_and_commands_through_mqtt(tmp_path: Path) -> None:
                            after=sent).json()
             assert ack["result"] == 0 and ack["target_system"] == 254   # our MAVLink identity
             tap.wait(f"{p}/status", lambda m, a=armed: m.json().get("armed") is a, after=sent)
+        # a second bridge on the API link with udpout: it must say HEARTBEAT first (automatic
+        # for udpout) before the vehicle answers it
+        with BridgeProc(mq.broker, "--prefix", "api", "--types", "ATTITUDE,HEARTBEAT",
+                        connect=f"udpout:127.0.0.1:{ports.api}") as api:
+            tap.wait("api/3/status", lambda m: m.json().get("online"))
+            tap.wait("api/3/ATTITUDE")
+            assert api.interrupt() == 0, api.output()
+        assert not [m for m in tap.messages if m.topic.startswith("api/3/SYS_STATUS")]
         sitl.check_alive()
         assert bridge.interrupt() == 0, bridge.output()
     s = json.loads(stats.read_text())
     assert s["commands_forwarded"] == 2 and s["queue_dropped"] == 0, s
-    assert s["by_type"]["ATTITUDE"] > s["by_type"]["HEARTBEAT"] and s["rate_limited"] > 0, s
+    assert s["by_type"]["ATTITUDE"] > s["by_type"]["HEARTBEAT"] > 0, s

@@ -273,11 +273,11 @@ class BridgeProc:
     """``flightcore mqtt`` as a subprocess (``python -m tools.cli mqtt ...``)."""
 
     def __init__(self, broker: str, *extra: str, mav_port: int | None = None,
-                 stats: Path | None = None) -> None:
+                 stats: Path | None = None, connect: str | None = None) -> None:
         self.mav_port = mav_port or free_udp_port()
         self.stats_path = stats
-        self.cmd = [sys.executable, "-m", "tools.cli", "mqtt",
-                    "--connect", f"udpin:{LOCALHOST}:{self.mav_port}", "--broker", broker,
+        self.cmd = [sys.executable, "-m", "tools.cli", "mqtt", "--connect",
+                    connect or f"udpin:{LOCALHOST}:{self.mav_port}", "--broker", broker,
                     "-v", *extra]
         if stats is not None:
             self.cmd += ["--stats-json", str(stats)]
