@@ -9,6 +9,7 @@ sends the telemetry streams from the latest vehicle snapshot.
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import os
 import select
@@ -82,6 +83,7 @@ class Runner:
         self.wall_s = 0.0
         self.boot_s = math.nan              # start to controller ready [s]
         self.rt_control = False
+        self.reanchor = False
         self.rt_io = False
         self.cpu_s = 0.0
         self.ready_line = (
@@ -160,10 +162,10 @@ class Runner:
         """Control thread: the vehicle gets its cascade; loop health is measured from here."""
         self.vehicle.attach_cascade(cascade)
         sys.setswitchinterval(SWITCH_INTERVAL_S)     # hand the GIL to the loop promptly
-        self.health.reset()
+        gc.collect()
+        gc.freeze()            # start-up objects (numpy, scipy, control) leave the GC's scans
         self.boot_s = time.perf_counter() - self.t_start
-        self.t_start = time.perf_counter()
-        self.cpu_start = time.process_time()
+        self.reanchor = True       # the loop restarts its deadlines and its health record
 
     def _designer(self, cascade: Any, config: Any, done: Callable[[Exception | None], None]
                   ) -> None:
@@ -205,6 +207,12 @@ class Runner:
                 while perf() < deadline:
                     pass
             wake = perf()
+            if self.reanchor:      # steady state starts now (after design and GC freeze)
+                self.reanchor = False
+                t0, k, deadline = wake, 0, wake
+                health.reset()
+                self.t_start = wake
+                self.cpu_start = time.process_time()
             lateness = wake - deadline
             if lateness > RESYNC_S:
                 skipped = int(lateness / period)
@@ -212,10 +220,10 @@ class Runner:
                 health.misses += skipped
                 lateness -= skipped * period
             self._drain_inbox(v)
-            v.tick()
+            v.tick(perf)
             end = perf()
             if v.sp_used and self.pending_latency is not None:
-                health.setpoint_latency(end - self.pending_latency)
+                health.setpoint_latency(v.actuation_time - self.pending_latency)
                 self.pending_latency = None
             if v.outbox:
                 self.outq.extend(v.outbox)

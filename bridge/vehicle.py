@@ -157,6 +157,9 @@ class Vehicle:
         self.config = cfg
         self.k = 0
         self.next_pos_k = 0
+        self.last_pos_k = -1
+        self.pos_dt = 1.0 / cfg.position_hz    # time since the previous position step [s]
+        self.actuation_time = 0.0
         self.mode = FlightMode.HOLD
         self.armed = False
         self.landed = LandedState.ON_GROUND
@@ -203,15 +206,21 @@ class Vehicle:
     def param(self, name: str) -> float:
         return self.params.get(name)
 
-    def tick(self) -> None:
-        """Advance one attitude period (position stage when due, attitude stage, plant)."""
+    def tick(self, clock: Callable[[], float] | None = None) -> None:
+        """Advance one attitude period (position stage when due, attitude stage, plant).
+
+        ``clock`` (wall time) stamps ``actuation_time`` when a fresh setpoint first reaches
+        the rotor commands (setpoint-to-actuation latency).
+        """
         t = self.t
         plant = self.plant
         if self._at_rest():                   # disarmed on the ground: nothing moves
             self.k += self.rates.attitude_every
             dirty = self._dirty
             if self.k >= self.next_pos_k:
-                self.next_pos_k += self.rates.position_every
+                self.pos_dt = 1.0 / self.config.position_hz
+                self.last_pos_k = self.k
+                self.next_pos_k = self.k + self.rates.position_every
                 self._position_tick(self.est, t)
                 dirty = True
             self.mission.tick(self.t)
@@ -221,8 +230,14 @@ class Vehicle:
         est = estimate(plant.x, plant.omega, plant.specific_force_frd(NO_EXO))
         self.est = est
         self.sp_used = False
-        if self.k >= self.next_pos_k:
-            self.next_pos_k += self.rates.position_every
+        # The position stage runs at its rate, and at once on a fresh offboard setpoint (then
+        # rephased), so a setpoint reaches the rotors within one control period.
+        fresh = self.sp_fresh and self.armed and self.mode is FlightMode.OFFBOARD
+        if self.k >= self.next_pos_k or fresh:
+            self.pos_dt = (self.k - self.last_pos_k) * self.dt if self.last_pos_k >= 0 \
+                else 1.0 / self.config.position_hz
+            self.last_pos_k = self.k
+            self.next_pos_k = self.k + self.rates.position_every
             self._position_tick(est, t)
         if not self.armed:
             u: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
@@ -231,6 +246,8 @@ class Vehicle:
         else:
             u = self.cascade.attitude_step(est, t)
         self.u = u
+        if self.sp_used and clock is not None:
+            self.actuation_time = clock()
         dt = self.dt
         for _ in range(self.rates.attitude_every):
             if plant.step(u, NO_EXO, dt) is not ExitStatus.OK:
@@ -279,10 +296,23 @@ class Vehicle:
         if isinstance(target, AttitudeTarget):
             self.cascade.set_attitude_target(target)
         else:
-            self.cascade.position_step(target, est, t)
+            self._position_step(target, est, t)
         if self.sp_fresh and self.mode is FlightMode.OFFBOARD:
             self.sp_fresh = False
             self.sp_used = True
+
+    def _position_step(self, target: PositionTarget, est: Estimate, t: float) -> None:
+        """Cascade position step; the integral advances by the true time since the last step
+        (the cascade assumes 1/position_hz; steps come early on fresh setpoints)."""
+        cas = self.cascade
+        assert cas is not None
+        before = cas.memory.integral_ned_m_s
+        cas.position_step(target, est, t)
+        scale = self.pos_dt * self.config.position_hz
+        if scale != 1.0:
+            after = cas.memory.integral_ned_m_s
+            cas.memory = cas.memory._replace(integral_ned_m_s=tuple(
+                b + (a - b) * scale for a, b in zip(after, before, strict=True)))
 
     def _detect_landing(self, est: Estimate, t: float) -> None:
         fs = self.fs
@@ -293,7 +323,7 @@ class Vehicle:
                 fs.ground_time_s = 0.0
                 self.landed = LandedState.IN_AIR
         else:
-            fs.ground_time_s = fs.ground_time_s + 1.0 / self.config.position_hz \
+            fs.ground_time_s = fs.ground_time_s + self.pos_dt \
                 if self.plant.landed else 0.0
             if fs.ground_time_s >= LAND_DETECT_S:
                 self.landed = LandedState.ON_GROUND
@@ -389,7 +419,7 @@ class Vehicle:
             P = self.setup.airframe
             return sp.target(t, P.max_thrust_n, P.mass_kg * P.gravity_m_s2)
         target = sp.target(t, est, self.fs.held_yaw, self.param("COM_OF_LOSS_T"))
-        target = self.shaper.shape(sp, target, est, 1.0 / self.config.position_hz,
+        target = self.shaper.shape(sp, target, est, max(self.pos_dt, self.dt),
                                    self.param("MPC_ACC_HOR"))
         if self.landed is LandedState.ON_GROUND and target.pos_ned_m is not None \
                 and target.pos_ned_m[2] > -0.3 and (target.vel_ned_m_s or (0, 0, 0))[2] >= -0.1:
