@@ -21,6 +21,7 @@ from tests.conftest import require_tool
 from tests.integration.sitl_harness import LOCALHOST, REPO, SitlVehicle, mavproxy_path
 
 pytestmark = [pytest.mark.interop, pytest.mark.slow]
+PREARM_CHECK = 0x10000000            # MAV_SYS_STATUS_PREARM_CHECK
 
 
 class MavProxy:
@@ -143,9 +144,26 @@ def test_mavproxy_fetches_parameters(session: tuple[SitlVehicle, MavProxy]) -> N
         _fail_with_vehicle(vehicle, exc)
 
 
+def _wait_armable(mp: MavProxy, timeout_s: float = 30.0) -> None:
+    """Poll ``status SYS_STATUS`` until the PREARM_CHECK health bit is set (as a pilot waits for
+    the pre-arm checks; the vehicle refuses to arm while its controller is being designed)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        m = mp.send("status SYS_STATUS")
+        try:
+            got = mp.expect(r"SYS_STATUS \{.*onboard_control_sensors_health : (\d+)", 1.0, m)
+        except AssertionError:
+            continue
+        if int(got[1]) & PREARM_CHECK:
+            return
+        time.sleep(0.5)
+    raise AssertionError(f"pre-arm checks not healthy within {timeout_s} s\n" + mp.text())
+
+
 def test_mavproxy_arms_takes_off_lands_disarms(session: tuple[SitlVehicle, MavProxy]) -> None:
     vehicle, mp = session
     try:
+        _wait_armable(mp)
         m = mp.send("arm throttle")
         mp.expect(r"\bARMED\b", 10.0, m)
         m = mp.send("disarm")
