@@ -4,12 +4,9 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from typing import Any
 
 import pytest
-
-os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from bridge.mqtt_codec import (
