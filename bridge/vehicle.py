@@ -199,6 +199,8 @@ class Vehicle:
         self.cascade = cascade
         self._dirty = True
         self.statustext(6, "Controller ready")
+        for link in (0, 1):                   # home is known from now on: announce it
+            self.request_stream(link, 242, None)
         pending, self.deferred = self.deferred, []
         for job in pending:
             job()

@@ -98,7 +98,7 @@ def test_streams_present(sitl: Sitl) -> None:
             "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME_POSITION", "GPS_RAW_INT",
             "ALTITUDE", "BATTERY_STATUS"}
     seen: dict[str, int] = {}
-    end = time.monotonic() + 4.0
+    end = time.monotonic() + 15.0             # HOME_POSITION comes once the design is done
     while time.monotonic() < end and not want <= set(seen):
         m = sitl.conn.recv_match(blocking=True, timeout=0.2)
         if m is not None:
