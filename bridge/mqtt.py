@@ -29,7 +29,7 @@ import contextlib
 import logging
 import time
 import uuid
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -237,11 +237,15 @@ class MqttBridge:
     ----------
     opts : BridgeOptions
         See there.
+    on_ready : callable or None
+        Called once with the ready line when the first session starts publishing.
     """
 
-    def __init__(self, opts: BridgeOptions) -> None:
+    def __init__(self, opts: BridgeOptions,
+                 on_ready: Callable[[str], None] | None = None) -> None:
         check_options(opts)
         self.opts = opts
+        self.on_ready = on_ready
         self.stats = BridgeStats()
         self.vehicles: dict[int, VehicleStatus] = {}
         self.primary: int | None = opts.sysid
@@ -405,7 +409,8 @@ class MqttBridge:
             self.ready_line = (f"flightcore mqtt: ready mavlink={self.opts.mavlink_url} "
                                f"broker={self.opts.broker[0]}:{self.opts.broker[1]} "
                                f"prefix={self.opts.prefix} sysid={self.primary}")
-            print(self.ready_line, flush=True)
+            if self.on_ready is not None:
+                self.on_ready(self.ready_line)
         tasks = [asyncio.create_task(self._publish_loop(client), name="mqtt-publish"),
                  asyncio.create_task(self._watchdog(client), name="mqtt-watchdog")]
         watch = self._command_loop(client) if self.opts.commands else self._watch_broker(client)
@@ -450,13 +455,13 @@ class MqttBridge:
             for sample in batch:
                 self._prepare(sample, out)
             err: BaseException | None = None
+            self._in_flight = sum(o.counts for o in out)    # drained, not yet confirmed
             for i in range(0, len(out), PUBLISH_CHUNK):
                 chunk = out[i:i + PUBLISH_CHUNK]
-                self._in_flight = sum(o.counts for o in chunk)
                 results = await asyncio.gather(
                     *(client.publish(o.topic, o.payload, qos=o.qos, retain=o.retain)
                       for o in chunk), return_exceptions=True)
-                self._in_flight = 0
+                self._in_flight -= sum(o.counts for o in chunk)
                 for o, r in zip(chunk, results, strict=True):
                     if isinstance(r, BaseException):
                         err = err or r
@@ -466,7 +471,8 @@ class MqttBridge:
                     else:
                         self.stats.status_published += 1
                 if err is not None:
-                    self.stats.lost_on_disconnect += sum(o.counts for o in out[i + len(chunk):])
+                    self.stats.lost_on_disconnect += self._in_flight
+                    self._in_flight = 0
                     raise err
             if len(self._telemetry):
                 wake.set()      # more left than one batch: go round without sleeping
@@ -549,11 +555,12 @@ class MqttBridge:
                                  encode(result_payload(time.time(), sysid, req, True)), qos=1)
 
 
-def run_bridge(opts: BridgeOptions) -> BridgeStats:
-    """Run ``MqttBridge(opts)`` on a fresh event loop; SIGINT/SIGTERM stop it cleanly."""
+def run_bridge(opts: BridgeOptions,
+               on_ready: Callable[[str], None] | None = None) -> BridgeStats:
+    """Run ``MqttBridge(opts, on_ready)`` on a fresh event loop; SIGINT/SIGTERM stop it cleanly."""
     import signal
 
-    bridge = MqttBridge(opts)
+    bridge = MqttBridge(opts, on_ready)
 
     async def main() -> BridgeStats:
         loop = asyncio.get_running_loop()

@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     except ImportError:
         raise FlightcoreError("aiomqtt is not installed (pip install 'flightcore[mqtt]')") \
             from None
-    stats = run_bridge(opts)
+    stats = run_bridge(opts, on_ready=lambda line: print(line, flush=True))
     print(f"flightcore mqtt: {stats.line()}", flush=True)
     if args.stats_json:
         try:

@@ -81,6 +81,7 @@ def test_topics_json_retained_and_clean_stop(broker: Mosquitto, tap: MqttTap,
     assert final.json()["reason"] == "bridge stopped" and final.json()["t"] > 0
     s = json.loads(stats.read_text())
     assert s["rate_limited"] > 0 and s["queue_dropped"] == 0 and s["connects"] == 1
+    assert_accounted(s)
     assert s["by_type"]["ATTITUDE"] > s["published"] / 4
     assert "flightcore mqtt: received" in "".join(bridge.out)
 
@@ -141,9 +142,9 @@ def test_retry_waits_for_broker_and_survives_restart(tmp_path: Path) -> None:
     require_mosquitto()
     port = free_tcp_port()
     stats = tmp_path / "stats.json"
-    with BridgeProc(f"127.0.0.1:{port}", "--retry", stats=stats) as bridge, \
+    with BridgeProc(f"127.0.0.1:{port}", "--retry", "--queue", "10", stats=stats) as bridge, \
             FakeVehicle(bridge.mav_port, attitude_hz=20.0):
-        time.sleep(1.0)                                  # bridge is retrying, MAVLink reading
+        time.sleep(1.5)               # bridge is retrying, MAVLink reading, queue overflowing
         assert bridge.proc is not None and bridge.proc.poll() is None, bridge.output()
         with Mosquitto(port) as mq, MqttTap(mq.port) as tap:
             tap.wait(f"{P}/status", lambda m: m.json()["online"], timeout_s=30.0)
@@ -157,6 +158,15 @@ def test_retry_waits_for_broker_and_survives_restart(tmp_path: Path) -> None:
     assert rc == 0, bridge.output()
     s = json.loads(stats.read_text())
     assert s["connects"] >= 2 and s["connect_failures"] >= 1, s
+    assert s["queue_dropped"] > 0, s         # oldest dropped while no broker, reader unblocked
+    assert_accounted(s)
+
+
+def assert_accounted(s: dict) -> None:
+    """Every message the reader decoded is published, limited, filtered, dropped or lost."""
+    fates = ("published", "rate_limited", "filtered", "queue_dropped", "lost_on_disconnect",
+             "left_in_queue", "encode_errors")
+    assert s["received"] == sum(s[k] for k in fates), s
 
 
 def test_commands_are_off_by_default(broker: Mosquitto, tap: MqttTap) -> None:
