@@ -9,6 +9,7 @@ ratio. Target (issue 2): >= 50x real time on the plain-float path.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 
@@ -82,13 +83,22 @@ def main() -> None:
 
     sc, cfg = load_scenario("paper-nominal"), load_controller("default")
     run(sc, cfg, P)                                     # warm-up (imports, gain design)
-    factors = [run(sc, cfg, P).metrics.realtime_factor for _ in range(3)]
+    factors, cpu_factors = [], []
+    for _ in range(3):
+        cpu0 = time.process_time()
+        m = run(sc, cfg, P).metrics
+        cpu_factors.append(m.sim_time_s / (time.process_time() - cpu0))
+        factors.append(m.realtime_factor)
     rtf = max(factors)
     print(f"plant RK4 step, plain floats : {float_step * 1e6:7.2f} us")
     print(f"plant RK4 step, tiny numpy   : {numpy_step * 1e6:7.2f} us   (baseline, same run)")
     print(f"ratio numpy / floats         : {numpy_step / float_step:7.1f} x")
     print(f"full cascade lockstep (paper-nominal, default, 1 kHz plant): real-time factor "
-          f"{rtf:.1f}x (best of {', '.join(f'{v:.1f}' for v in factors)}; target >= 50x)")
+          f"{rtf:.1f}x wall clock (runs: {', '.join(f'{v:.1f}' for v in factors)}; "
+          f"target >= 50x)")
+    print(f"  same runs on process CPU time (what other load cannot inflate): "
+          f"{max(cpu_factors):.1f}x ({', '.join(f'{v:.1f}' for v in cpu_factors)}); "
+          f"load average now {os.getloadavg()[0]:.2f}")
     budget_numpy = 1.0 / (1.0 / rtf - float_step * 1000 + numpy_step * 1000)
     print(f"same loop with the numpy plant (estimated from the step costs): {budget_numpy:.1f}x")
 
