@@ -10,7 +10,7 @@ velocity and acceleration (PX4 holds it), so a 50 Hz stream tracks like the offl
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 from typing import NamedTuple
 
@@ -39,6 +39,8 @@ MAX_POS_M = 1.0e4          # |position| accepted [m]
 MAX_VEL_M_S = 50.0         # |velocity| accepted [m/s]
 MAX_ACC_M_S2 = 50.0        # |acceleration| accepted [m/s^2]
 MAX_RATE_RAD_S = 20.0      # |body or yaw rate| accepted [rad/s]
+MAX_JERK = 200.0           # clamp on the estimated jerk [m/s^3]
+MAX_JERK_DT_S = 0.25       # setpoints further apart give no jerk estimate [s]
 
 
 class Reject(Enum):
@@ -69,6 +71,24 @@ class PositionSetpoint:
     yaw_rate_rad_s: float | None
     type_mask: int
     t_s: float                       # vehicle time of arrival [s]
+    jerk: Vec3 = (0.0, 0.0, 0.0)     # estimated from successive accelerations [m/s^3]
+
+    def with_jerk_from(self, prev: PositionSetpoint | AttitudeSetpoint | None
+                       ) -> PositionSetpoint:
+        """This setpoint with the jerk estimated from ``prev`` (finite difference of the
+        acceleration feed-forward; zero when either lacks it or they are far apart)."""
+        if not isinstance(prev, PositionSetpoint):
+            return self
+        dt = self.t_s - prev.t_s
+        if not 0.0 < dt <= MAX_JERK_DT_S:
+            return self
+        j = []
+        for a, b in zip(self.axes, prev.axes, strict=True):
+            if a.acc is None or b.acc is None:
+                j.append(0.0)
+            else:
+                j.append(max(-MAX_JERK, min(MAX_JERK, (a.acc - b.acc) / dt)))
+        return replace(self, jerk=(j[0], j[1], j[2]))
 
     def target(self, t_s: float, est: Estimate, held_yaw: float, horizon_s: float
                ) -> PositionTarget:
@@ -83,22 +103,24 @@ class PositionSetpoint:
         acc: list[float] = []
         for i, ax in enumerate(self.axes):
             a = ax.acc if ax.acc is not None else 0.0
+            j = self.jerk[i]
             v0 = ax.vel
+            moving = v0 is not None or ax.acc is not None
             if ax.pos is not None:
                 v = v0 if v0 is not None else 0.0
-                pos.append(ax.pos + v * dt + 0.5 * a * dt * dt if v0 is not None or ax.acc
-                           is not None else ax.pos)
-                vel.append(v + a * dt if v0 is not None or ax.acc is not None else 0.0)
+                pos.append(ax.pos + (v + (0.5 * a + j * dt / 6.0) * dt) * dt if moving
+                           else ax.pos)
+                vel.append(v + (a + 0.5 * j * dt) * dt if moving else 0.0)
             elif v0 is not None:
                 pos.append(est.pos_ned_m[i])
-                vel.append(v0 + a * dt)
+                vel.append(v0 + (a + 0.5 * j * dt) * dt)
             elif ax.acc is not None:
                 pos.append(est.pos_ned_m[i])
                 vel.append(est.vel_ned_m_s[i])
             else:
                 pos.append(est.pos_ned_m[i])
                 vel.append(0.0)
-            acc.append(a)
+            acc.append(a + j * dt)
         if self.yaw_rad is not None:
             rate = self.yaw_rate_rad_s or 0.0
             yaw: float | None = self.yaw_rad + rate * dt
@@ -106,7 +128,7 @@ class PositionSetpoint:
             yaw = None
         else:
             yaw = held_yaw
-        return PositionTarget(_v3(pos), _v3(vel), _v3(acc), (0.0, 0.0, 0.0), yaw,
+        return PositionTarget(_v3(pos), _v3(vel), _v3(acc), self.jerk, yaw,
                               self.yaw_rate_rad_s)
 
 

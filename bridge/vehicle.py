@@ -99,6 +99,11 @@ class VehicleSetup:
     compid: int = 1
     home: Geo = ZURICH
     plant_hz: int = 1000
+    plant: VehicleParams | None = None   # the simulated airframe if it differs from the model
+
+    @property
+    def plant_params(self) -> VehicleParams:
+        return self.plant if self.plant is not None else self.airframe
 
 
 class Phase(Enum):
@@ -149,7 +154,7 @@ class Vehicle:
         cfg = setup.controller
         self.rates = Rates(setup.plant_hz, cfg.position_hz, cfg.attitude_hz)
         self.dt = 1.0 / setup.plant_hz
-        self.plant = Plant(setup.airframe, rest_state(), (0.0, 0.0, 0.0, 0.0))
+        self.plant = Plant(setup.plant_params, rest_state(), (0.0, 0.0, 0.0, 0.0))
         self.cascade = cascade
         self.designer = designer or _sync_designer
         self.params = ParamStore(VEHICLE_PARAMS + controller_params(cfg))
@@ -273,8 +278,8 @@ class Vehicle:
             x = self.plant.x
             yaw = x[10] if math.isfinite(x[10]) else 0.0
             n, e = (x[0], x[2]) if math.isfinite(x[0] + x[2]) else (0.0, 0.0)
-            self.plant = Plant(self.setup.airframe, rest_state(pos_ned_m=(n, e, 0.0),
-                                                               yaw_rad=yaw))
+            self.plant = Plant(self.setup.plant_params, rest_state(pos_ned_m=(n, e, 0.0),
+                                                                   yaw_rad=yaw))
             self.statustext(2, f"Crash: {status.value}, vehicle reset")
             self._disarm("crash")
         else:
@@ -575,6 +580,8 @@ class Vehicle:
             self.stats[f"bad_{kind}_{sp.name.lower()}"] += 1
             self.stats["bad_input"] += 1
             return
+        if isinstance(sp, PositionSetpoint):
+            sp = sp.with_jerk_from(self.sp)
         self.sp = sp
         self.sp_t = self.t
         self.sp_fresh = True

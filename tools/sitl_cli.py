@@ -44,6 +44,9 @@ def register(subparsers: Any) -> None:
                    help="override the controller's position-loop rate [Hz]")
     p.add_argument("--spin-us", type=float, default=0.0,
                    help="busy-wait this long before each deadline (lower jitter, more CPU)")
+    p.add_argument("--scenario", default=None, metavar="NAME|FILE",
+                   help="simulate the plant of this scenario (mass/drag/... as in "
+                        "'flightcore sim'); the controller keeps the nominal model")
     p.add_argument("--no-realtime", action="store_true",
                    help="do not ask for SCHED_FIFO priority for the loop threads")
     p.set_defaults(func=run)
@@ -99,7 +102,15 @@ def build_options(args: argparse.Namespace) -> Any:
                            else args.gcs_port)
     api_port = _check_port("--api-port", API_BIND + n if args.api_port is None
                            else args.api_port)
-    setup = VehicleSetup(cfg, load_vehicle(), sysid=sysid, home=Geo(lat, lon, alt))
+    airframe = load_vehicle()
+    plant = None
+    if args.scenario is not None:
+        from sitl.scenario import load_scenario
+        sc = load_scenario(args.scenario)
+        if sc.plant_hz != 1000:
+            raise FlightcoreError(f"scenario {args.scenario}: plant_hz must be 1000 here")
+        plant = sc.plant_params(airframe)
+    setup = VehicleSetup(cfg, airframe, sysid=sysid, home=Geo(lat, lon, alt), plant=plant)
     return RunnerOptions(setup, (args.bind, gcs_port), gcs_remote, (args.bind, api_port),
                          api_remote, speed=args.speed, log_path=args.log,
                          duration_s=args.duration, spin_us=args.spin_us,
