@@ -52,18 +52,24 @@ def _fly(args: argparse.Namespace) -> int:
 
 
 def _sigterm_as_interrupt() -> None:
-    """SIGTERM lands the vehicle like Ctrl-C does (never leave it in OFFBOARD unobserved)."""
+    """SIGINT and SIGTERM land the vehicle (never leave it in OFFBOARD unobserved).
+
+    SIGINT is installed explicitly: a process started in the background by a non-interactive
+    shell inherits SIGINT ignored, and Python then never raises KeyboardInterrupt.
+    """
     import signal
 
     def handler(_sig: int, _frame: object) -> None:
         raise KeyboardInterrupt
 
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, handler)
 
 
 def _demo(args: argparse.Namespace) -> int:
     from tools.fly.demo import run_demo
 
+    _sigterm_as_interrupt()
     if not 5.0 <= args.duration <= 50.0:
         raise ConfigError(f"--duration must be 5..50 s, got {args.duration:g}")
     return run_demo(args.duration, Path(args.out), progress=False if args.no_progress else None)

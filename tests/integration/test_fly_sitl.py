@@ -105,7 +105,7 @@ def _fly_in_process(name: str, tmp: Path, **spec: Any) -> tuple[FlightResult, bo
 
 BUILTINS = [("paper-helix", {"duration_s": 4.0}), ("circle", {"duration_s": 5.0}),
             ("figure-eight", {"duration_s": 6.0, "speed_scale": 1.0}),
-            ("square", {"duration_s": 6.0}), ("hover", {"duration_s": 2.0}),
+            ("square", {"duration_s": 8.0}), ("hover", {"duration_s": 2.0}),
             ("line", {"duration_s": 4.0})]
 
 
@@ -167,8 +167,9 @@ def test_mission_path_uploads_and_flies_auto_mission(tmp_path: Path) -> None:
 
 
 def _start_fly(args: list[str]) -> tuple[subprocess.Popen[str], list[str], threading.Event]:
+    env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONFAULTHANDLER="1")
     proc = subprocess.Popen(args, cwd=REPO, text=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+                            stderr=subprocess.STDOUT, env=env)
     lines: list[str] = []
     tracking = threading.Event()
 
@@ -182,6 +183,16 @@ def _start_fly(args: list[str]) -> tuple[subprocess.Popen[str], list[str], threa
     return proc, lines, tracking
 
 
+def _wait(proc: subprocess.Popen[str], lines: list[str], timeout_s: float) -> int:
+    """Exit code of ``proc``; on a hang dump its threads (faulthandler, SIGABRT) and fail."""
+    try:
+        return proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        time.sleep(2.0)
+        pytest.fail(f"fly did not exit within {timeout_s} s:\n" + "".join(lines))
+
+
 def test_ctrl_c_holds_lands_and_disarms(tmp_path: Path) -> None:
     with vehicle() as (v, mon):
         proc, lines, tracking = _start_fly(_cli(
@@ -191,7 +202,7 @@ def test_ctrl_c_holds_lands_and_disarms(tmp_path: Path) -> None:
             assert tracking.wait(60), "".join(lines)
             time.sleep(1.5)
             proc.send_signal(signal.SIGINT)
-            rc = proc.wait(60)
+            rc = _wait(proc, lines, 60)
         finally:
             if proc.poll() is None:
                 proc.kill()
@@ -266,7 +277,7 @@ def test_lost_downlink_stops_the_stream_and_the_vehicle_lands(tmp_path: Path) ->
             relay.cut_downlink()
             t_cut = time.monotonic()
             assert mon.wait_down(60.0), "".join(lines)
-            rc = proc.wait(60)
+            rc = _wait(proc, lines, 60)
         finally:
             if proc.poll() is None:
                 proc.kill()

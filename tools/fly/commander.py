@@ -81,11 +81,15 @@ class Commander:
         self.link = Link(opts.endpoint, sysid=opts.sysid, compid=opts.compid, tlog=opts.tlog)
         self.phases = PhaseClock(self._say)
         self.streamer = Streamer(self.link, opts.rate_hz)
-        self.progress = Progress(enabled=opts.progress)
+        self.progress = Progress(enabled=opts.progress,
+                                 log=None if opts.progress is False else self._say_plain)
         self.plan: Plan | None = None
         self.err_stats: ErrorStats = EMPTY
         self.extra: dict[str, float] = {}
         self.ground: Vec3 = (0.0, 0.0, 0.0)
+
+    def _say_plain(self, text: str) -> None:
+        print(text, file=self.out, flush=True)
 
     def _say(self, text: str) -> None:
         self.progress.finish()
@@ -140,9 +144,11 @@ class Commander:
             ok = True
         except KeyboardInterrupt:
             reason = "interrupted (Ctrl-C)"
-            self._say(f"fly: {reason}: holding and landing (Ctrl-C again to stop waiting)")
             if armed_once:
+                self._say(f"fly: {reason}: holding and landing (Ctrl-C again to stop waiting)")
                 self._recover_safely()
+            else:
+                self._say(f"fly: {reason}")
         except FlightcoreError as exc:
             reason = str(exc)
             self._say(f"fly: error: {reason}")
@@ -168,9 +174,10 @@ class Commander:
                 raise LinkError(f"no vehicle heartbeat on {ep} within "
                                 f"{self.opts.heartbeat_timeout_s:g} s (is the vehicle running "
                                 "and sending to this address?)")
+            # raise (never lower) the rates that feed tracking error and landing detection
+            # (PX4's GCS link sends both at 1 Hz; its API link at 30 and 5 Hz)
             for msg_id, hz in ((px4.MSG_LOCAL_POSITION_NED, 50.0),
-                               (px4.MSG_EXTENDED_SYS_STATE, 5.0),
-                               (px4.MSG_GLOBAL_POSITION_INT, 10.0), (px4.MSG_SYS_STATUS, 2.0)):
+                               (px4.MSG_EXTENDED_SYS_STATE, 5.0)):
                 self.link.request_interval(msg_id, hz)
         self._say(f"fly: vehicle sysid {self.link.tel.sysid} compid {self.link.tel.compid}, "
                   f"mode {self.link.mode_name()}")
@@ -218,27 +225,29 @@ class Commander:
         link = self.link
         with self.phases.run(Phase.ARM, "arming"):
             if link.command(Cmd.COMPONENT_ARM_DISARM, 1, check=False) is not Result.ACCEPTED:
-                link.set_mode(Px4Mode.HOLD, check=False)
+                link.set_mode(Px4Mode.HOLD, check=False, confirm_s=2.0)
                 link.command(Cmd.COMPONENT_ARM_DISARM, 1)
-            if not link.wait_for(lambda: link.tel.armed, 3.0):
-                raise LinkError("vehicle accepted ARM but its heartbeat does not show armed")
+            # PX4 is armed when it ACKs; the heartbeat (1 Hz) is checked during takeoff
         alt = self.opts.takeoff_alt_m
         target_d = self.ground[2] - alt
         with self.phases.run(Phase.TAKEOFF, f"taking off to {alt:g} m"):
             link.command(Cmd.NAV_TAKEOFF, math.nan, 0, 0, math.nan, math.nan, math.nan,
                          self._home_amsl_m() + alt)
-            deadline = time.monotonic() + alt / 0.5 + 15.0
-            steady_since = math.inf
+            t_cmd = time.monotonic()
+            deadline = t_cmd + alt / 0.5 + 15.0
+            steady_since, seen_armed = math.inf, False
             while True:
                 self._check_link()
                 m = link.tel.get("LOCAL_POSITION_NED")
                 now = time.monotonic()
                 at_alt = m is not None and abs(m.z - target_d) < 0.3 and abs(m.vz) < 0.3
                 steady_since = min(steady_since, now) if at_alt else math.inf
-                if now - steady_since > 0.5:
+                if now - steady_since > 0.5 and link.tel.armed:
                     break
-                if not link.tel.armed:
-                    raise LinkError("vehicle disarmed during takeoff")
+                seen_armed |= link.tel.armed
+                if not link.tel.armed and (seen_armed or now - t_cmd > 3.0):
+                    raise LinkError("vehicle disarmed during takeoff" if seen_armed else
+                                    "vehicle accepted ARM but its heartbeat does not show armed")
                 if now > deadline:
                     raise LinkError(f"takeoff did not reach {alt:g} m in time")
                 time.sleep(0.05)
@@ -270,7 +279,7 @@ class Commander:
                 self._check_link()
                 mode = link.tel.mode
                 left_since = min(left_since, t) if mode is not Px4Mode.OFFBOARD else math.inf
-                if t - left_since > 1.5:
+                if t - left_since > 2.5:      # heartbeats (mode) come at 1 Hz
                     self.streamer.stop()
                     raise LinkError(f"vehicle left OFFBOARD (now {link.mode_name()})")
                 item = link.tel.latest.get("LOCAL_POSITION_NED")
@@ -336,7 +345,7 @@ class Commander:
                     link.set_mode(Px4Mode.LAND)
             height = max(self.ground[2] - self._pos()[2], 0.0)
             deadline = time.monotonic() + height / 0.4 + 20.0
-            landed_at = math.inf
+            landed_at, disarm_sent = math.inf, False
             while link.tel.armed:
                 self._check_link()
                 now = time.monotonic()
@@ -344,7 +353,10 @@ class Commander:
                 on_ground = ls is LandedState.ON_GROUND if ls is not None else (
                     abs(self._pos()[2] - self.ground[2]) < 0.2)
                 landed_at = min(landed_at, now) if on_ground else math.inf
-                if now - landed_at > 5.0:      # PX4 auto-disarms 2 s after landing
+                if now - landed_at > 0.5 and not disarm_sent:   # down: disarm (PX4 would
+                    disarm_sent = True                           # after COM_DISARM_LAND)
+                    link.command(Cmd.COMPONENT_ARM_DISARM, 0, check=False)
+                if now - landed_at > 5.0:
                     link.command(Cmd.COMPONENT_ARM_DISARM, 0, check=False)
                     landed_at = now
                 if now > deadline:

@@ -56,7 +56,9 @@ class VehicleProcess:
         repo = Path(__file__).resolve().parents[2]
         self.proc = subprocess.Popen(self.cmd, cwd=repo, env=env, text=True,
                                      stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, bufsize=1)
+                                     stderr=subprocess.STDOUT, bufsize=1,
+                                     start_new_session=True)   # Ctrl-C goes to us only:
+        # the commander lands the vehicle first, then we stop it
         threading.Thread(target=self._drain, daemon=True).start()
         end = time.monotonic() + timeout_s
         while not self.ready.wait(0.05):
@@ -139,4 +141,6 @@ def run_demo(duration_s: float = 20.0, out_dir: Path = Path("out/demo"),
                 print(line)
         print(f"demo: log report in {time.monotonic() - t_rep:.1f} s")
     print(f"demo: done in {time.monotonic() - t_start:.1f} s; outputs in {out_dir}/")
-    return 0 if result.ok else 1
+    if result.ok:
+        return 0
+    return 130 if result.reason.startswith("interrupted") else 1

@@ -247,12 +247,20 @@ class Link:
         p = [*params, *([NAN] * (7 - len(params)))]
         self.send("command_long_send", *self.target, int(cmd), 0, *p)
 
-    def set_mode(self, mode: Px4Mode, *, confirm_s: float = 3.0, check: bool = True) -> bool:
-        """DO_SET_MODE to ``mode`` and wait until the heartbeat shows it (``confirm_s`` [s])."""
+    def set_mode(self, mode: Px4Mode, *, confirm_s: float = 0.0, check: bool = True) -> bool:
+        """DO_SET_MODE to ``mode``; True when ACCEPTED (PX4 has switched when it ACKs).
+
+        With ``confirm_s`` > 0 also wait until the heartbeat shows the mode (heartbeats come at
+        1 Hz, so this costs up to a second; the flight loops check the mode themselves).
+        """
         main, sub = mode.value
         base = px4.MAV_MODE_FLAG_CUSTOM | (px4.MAV_MODE_FLAG_ARMED if self.tel.armed else 0)
-        self.command(Cmd.DO_SET_MODE, base, main, sub, check=check,
-                     what=f"{mode.name} (DO_SET_MODE {main}/{sub})")
+        res = self.command(Cmd.DO_SET_MODE, base, main, sub, check=check,
+                           what=f"{mode.name} (DO_SET_MODE {main}/{sub})")
+        if res is not Result.ACCEPTED and not check:
+            return False
+        if confirm_s <= 0.0:
+            return True
         ok = self.wait_for(lambda: self.tel.mode is mode, confirm_s)
         if check and not ok:
             raise LinkError(f"vehicle did not enter {mode.name} within {confirm_s:g} s "

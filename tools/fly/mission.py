@@ -129,12 +129,14 @@ def fly_mission(cmdr: Commander) -> tuple[ErrorStats, dict[str, float]]:
             link.tel.recording = samples
         link.set_mode(Px4Mode.MISSION)
         t0 = time.monotonic()
+        max_err = 0.0
         while True:
             cmdr._check_link()
             t = time.monotonic() - t0
             pos = cmdr._pos()
             err = path_distance(pos, polyline)
-            cmdr.progress.update(f"{plan.label} (mission)", t, plan.duration_s, err, err)
+            max_err = max(max_err, err)
+            cmdr.progress.update(f"{plan.label} (mission)", t, plan.duration_s, err, max_err)
             near = math.dist(pos, final) < 0.6
             current = link.tel.get("MISSION_CURRENT")
             done_seq = last_seq in link.tel.reached or (

@@ -120,16 +120,24 @@ class Progress:
 
     WIDTH = 28
 
-    def __init__(self, out: TextIO = sys.stderr, enabled: bool | None = None) -> None:
+    def __init__(self, out: TextIO = sys.stderr, enabled: bool | None = None,
+                 log: Callable[[str], None] | None = None, log_every_s: float = 5.0) -> None:
         self.out = out
         self.enabled = out.isatty() if enabled is None else enabled
+        self._log = log
+        self._log_every_s = log_every_s
         self._last = 0.0
+        self._last_log = time.monotonic()
         self._shown = False
 
     def update(self, label: str, t_s: float, total_s: float, err_m: float, max_m: float) -> None:
-        if not self.enabled:
-            return
         now = time.monotonic()
+        if not self.enabled:
+            if self._log is not None and now - self._last_log >= self._log_every_s:
+                self._last_log = now
+                self._log(f"fly: {label}: {t_s:5.1f}/{total_s:.1f} s, error {err_m:.2f} m "
+                          f"(max {max_m:.2f} m)")
+            return
         if now - self._last < 0.1:
             return
         self._last = now
