@@ -146,9 +146,9 @@ class BridgeStats:
     published: int = 0              # MAVLink messages
     status_published: int = 0
     encode_errors: int = 0
-    lost_on_disconnect: int = 0     # handed to the client when the broker went away
+    unconfirmed: int = 0            # handed to the client, session ended before confirmation
     filtered_heartbeats: int = 0    # read for the status only (--types without HEARTBEAT)
-    left_in_queue: int = 0          # still queued (or handed over, unconfirmed) at exit
+    left_in_queue: int = 0          # still queued at exit
     queue_dropped: int = 0
     connects: int = 0
     connect_failures: int = 0
@@ -164,7 +164,7 @@ class BridgeStats:
                 "rate_limited": r.rate_limited,
                 "filtered": r.filtered + self.filtered_heartbeats,
                 "queue_dropped": self.queue_dropped, "left_in_queue": self.left_in_queue,
-                "lost_on_disconnect": self.lost_on_disconnect, "bad_data": r.bad_data,
+                "unconfirmed": self.unconfirmed, "bad_data": r.bad_data,
                 "unknown": r.unknown, "encode_errors": self.encode_errors,
                 "connects": self.connects, "connect_failures": self.connect_failures,
                 "commands_forwarded": self.commands_forwarded,
@@ -257,7 +257,6 @@ class MqttBridge:
         self._events: DropOldestQueue[Sample] = DropOldestQueue(max(16, opts.queue_size // 4))
         self._telemetry: DropOldestQueue[Sample] = DropOldestQueue(opts.queue_size)
         self._reader: MavlinkReader | None = None
-        self._in_flight = 0
 
     # ----------------------------------------------------------------- topics
     def topic(self, sysid: int, name: str) -> str:
@@ -322,8 +321,7 @@ class MqttBridge:
             self._reader.stop()
             self.stats.wall_s = time.monotonic() - t0
             self.stats.queue_dropped = self._events.dropped + self._telemetry.dropped
-            self.stats.left_in_queue = (len(self._events) + len(self._telemetry)
-                                        + self._in_flight)
+            self.stats.left_in_queue = len(self._events) + len(self._telemetry)
             self.stats.vehicles = sorted(self.vehicles)
         if self._reader_error is not None:
             raise MqttBridgeError(f"MAVLink link {opts.mavlink_url} failed: "
@@ -454,26 +452,24 @@ class MqttBridge:
             out: list[Outgoing] = []
             for sample in batch:
                 self._prepare(sample, out)
-            err: BaseException | None = None
-            self._in_flight = sum(o.counts for o in out)    # drained, not yet confirmed
-            for i in range(0, len(out), PUBLISH_CHUNK):
-                chunk = out[i:i + PUBLISH_CHUNK]
-                results = await asyncio.gather(
-                    *(client.publish(o.topic, o.payload, qos=o.qos, retain=o.retain)
-                      for o in chunk), return_exceptions=True)
-                self._in_flight -= sum(o.counts for o in chunk)
-                for o, r in zip(chunk, results, strict=True):
-                    if isinstance(r, BaseException):
-                        err = err or r
-                        self.stats.lost_on_disconnect += o.counts
-                    elif o.counts:
-                        self.stats.published += 1
-                    else:
-                        self.stats.status_published += 1
-                if err is not None:
-                    self.stats.lost_on_disconnect += self._in_flight
-                    self._in_flight = 0
-                    raise err
+            pending = sum(o.counts for o in out)       # drained, not yet confirmed
+            try:
+                for i in range(0, len(out), PUBLISH_CHUNK):
+                    chunk = out[i:i + PUBLISH_CHUNK]
+                    results = await asyncio.gather(
+                        *(client.publish(o.topic, o.payload, qos=o.qos, retain=o.retain)
+                          for o in chunk), return_exceptions=True)
+                    errors = [r for r in results if isinstance(r, BaseException)]
+                    for o, r in zip(chunk, results, strict=True):
+                        if isinstance(r, BaseException):
+                            continue
+                        pending -= o.counts
+                        self.stats.published += o.counts
+                        self.stats.status_published += 1 - o.counts
+                    if errors:
+                        raise errors[0]
+            finally:     # broker lost, or the session cancelled (stop, other task failed)
+                self.stats.unconfirmed += pending
             if len(self._telemetry):
                 wake.set()      # more left than one batch: go round without sleeping
 
@@ -523,7 +519,10 @@ class MqttBridge:
 
     async def _command_loop(self, client: Any) -> None:
         """Forward whitelisted commands from ``<prefix>/+/cmd``; everything else is rejected."""
-        await client.subscribe(f"{self.opts.prefix}/+/cmd", qos=1)
+        topic = f"{self.opts.prefix}/+/cmd"
+        await client.subscribe(topic, qos=1)
+        log.warning("commands enabled: anyone who may publish on %s can arm, land, RTL, hold "
+                    "(restrict it with broker ACLs)", topic)
         async for message in client.messages:
             parts = str(message.topic).split("/")
             try:

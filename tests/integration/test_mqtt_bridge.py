@@ -164,7 +164,7 @@ def test_retry_waits_for_broker_and_survives_restart(tmp_path: Path) -> None:
 
 def assert_accounted(s: dict) -> None:
     """Every message the reader decoded is published, limited, filtered, dropped or lost."""
-    fates = ("published", "rate_limited", "filtered", "queue_dropped", "lost_on_disconnect",
+    fates = ("published", "rate_limited", "filtered", "queue_dropped", "unconfirmed",
              "left_in_queue", "encode_errors")
     assert s["received"] == sum(s[k] for k in fates), s
 
