@@ -84,6 +84,7 @@ class Runner:
         self.boot_s = math.nan              # start to controller ready [s]
         self.rt_control = False
         self.reanchor = False
+        self.clock_ref = (time.perf_counter(), 0.0)
         self.rt_io = False
         self.cpu_s = 0.0
         self.ready_line = (
@@ -219,7 +220,9 @@ class Runner:
                 k += skipped
                 health.misses += skipped
                 lateness -= skipped * period
-            self._drain_inbox(v)
+                deadline += skipped * period
+            self.clock_ref = (deadline, v.t)      # wall <-> vehicle time, for TIMESYNC
+            self._drain_inbox(v, deadline)
             v.tick(perf)
             end = perf()
             if v.sp_used and self.pending_latency is not None:
@@ -233,12 +236,12 @@ class Runner:
             health.tick(lateness, end - wake, end > deadline + period)
             k += 1
 
-    def _drain_inbox(self, v: Vehicle) -> None:
+    def _drain_inbox(self, v: Vehicle, tick_wall: float) -> None:
         sp = self.setpoint
         if sp is not None:
             self.setpoint = None
             msg, link, arrival = sp
-            v.handle(msg, link)
+            v.handle(msg, link, (tick_wall - arrival) * self.opts.speed)
             # latest setpoint wins: time the one the position step actually uses (timing the
             # first unused arrival made setpoints streamed before OFFBOARD count as ~0.5 s)
             self.pending_latency = arrival
@@ -293,13 +296,28 @@ class Runner:
         for msg in msgs:
             if self.tlog is not None and msg.get_type() != "BAD_DATA":
                 self.tlog.write(bytes(msg.get_msgbuf()))
+            arrival = getattr(msg, "fc_arrival", now)     # kernel receive stamp (link.py)
+            if msg.get_type() == "TIMESYNC" and msg.tc1 == 0:
+                self._timesync(link, msg, arrival)
+                continue
             if msg.get_type() in SETPOINT_TYPES:
-                self.setpoint = (msg, index, now)
+                self.setpoint = (msg, index, arrival)
                 continue
             if len(self.inbox) >= INBOX_MAX:
                 self.dropped += 1
                 continue
             self.inbox.append((msg, index))
+
+    def sim_time(self, wall: float) -> float:
+        """Vehicle time [s] at perf_counter ``wall`` (from the last tick's deadline)."""
+        ref_wall, ref_sim = self.clock_ref
+        return ref_sim + (wall - ref_wall) * self.opts.speed
+
+    def _timesync(self, link: Link, msg: Any, arrival: float) -> None:
+        """TIMESYNC answered here, at once, with the vehicle clock at arrival [ns]."""
+        from pymavlink.dialects.v20 import common as mav
+        tc1 = int(self.sim_time(arrival) * 1e9)
+        self._send(link, mav.MAVLink_timesync_message(tc1, msg.ts1))
 
     def _flush_outq(self) -> None:
         q = self.outq

@@ -56,6 +56,7 @@ DEFAULT_RATES: dict[int, tuple[float, float]] = {
     85: (1.5, 10.0),        # POSITION_TARGET_LOCAL_NED
     83: (2.0, 10.0),        # ATTITUDE_TARGET
     42: (1.0, 1.0),         # MISSION_CURRENT
+    331: (0.0, 30.0),       # ODOMETRY (us timestamps: for precise tracking measurements)
 }
 
 
@@ -81,7 +82,7 @@ def _ext_sys_state(s: Snapshot) -> Any:
 
 
 def _boot_ms(s: Snapshot) -> int:
-    return int(s.t_s * 1000.0) & 0xFFFFFFFF
+    return int(s.t_s * 1000.0 + 0.5) & 0xFFFFFFFF
 
 
 def _local_position(s: Snapshot) -> Any:
@@ -154,8 +155,9 @@ def _altitude(s: Snapshot) -> Any:
 
 def _position_target(s: Snapshot) -> Any:
     t = s.target
+    boot_ms = int(s.target_t_s * 1000.0 + 0.5) & 0xFFFFFFFF       # when the target applied
     if t is None:
-        return mav.MAVLink_position_target_local_ned_message(_boot_ms(s), 1, 0x0FFF, *(
+        return mav.MAVLink_position_target_local_ned_message(boot_ms, 1, 0x0DFF, *(
             [0.0] * 11))
     mask = 0
     p = t.pos_ned_m or (0.0, 0.0, 0.0)
@@ -172,7 +174,7 @@ def _position_target(s: Snapshot) -> Any:
     if t.yaw_rate_rad_s is None:
         mask |= 2048
     return mav.MAVLink_position_target_local_ned_message(
-        _boot_ms(s), 1, mask, *p, *v, *a, t.yaw_rad or 0.0, t.yaw_rate_rad_s or 0.0)
+        boot_ms, 1, mask, *p, *v, *a, t.yaw_rad or 0.0, t.yaw_rate_rad_s or 0.0)
 
 
 def _attitude_target(s: Snapshot) -> Any:
@@ -202,11 +204,24 @@ def _autopilot_version(s: Snapshot) -> Any:
         0x26AC, 0x0011, uid, [0] * 18)
 
 
+def _odometry(s: Snapshot) -> Any:
+    """Pose in LOCAL_NED, velocity in BODY_FRD (MAVLink convention for child_frame_id)."""
+    from flightcore.frames import euler_to_dcm
+    R = euler_to_dcm(*s.euler_rad)
+    v = s.vel_ned_m_s
+    vb = (R[0] * v[0] + R[3] * v[1] + R[6] * v[2], R[1] * v[0] + R[4] * v[1] + R[7] * v[2],
+          R[2] * v[0] + R[5] * v[1] + R[8] * v[2])
+    nan21 = [math.nan] + [0.0] * 20
+    return mav.MAVLink_odometry_message(int(s.t_s * 1e6 + 0.5), 1, 12, *s.pos_ned_m,
+                                        list(s.q_ned_frd), *vb, *s.rate_frd_rad_s, nan21,
+                                        nan21, 0, 6, 100)
+
+
 BUILDERS: dict[int, Callable[[Snapshot], Any]] = {
     0: _heartbeat, 1: _sys_status, 245: _ext_sys_state, 32: _local_position,
     33: _global_position, 30: _attitude, 31: _attitude_quaternion, 242: _home_position,
     24: _gps_raw, 147: _battery, 141: _altitude, 85: _position_target, 83: _attitude_target,
-    42: _mission_current, 148: _autopilot_version,
+    42: _mission_current, 148: _autopilot_version, 331: _odometry,
 }
 
 

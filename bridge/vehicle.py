@@ -79,6 +79,7 @@ class Snapshot(NamedTuple):
     origin: Geo
     home_ned_m: tuple[float, float, float]
     target: PositionTarget | None
+    target_t_s: float                  # vehicle time the target is for [s]
     att_target: AttitudeTarget
     thrust_norm: float
     battery_frac: float
@@ -165,6 +166,7 @@ class Vehicle:
         self.last_pos_k = -1
         self.pos_dt = 1.0 / cfg.position_hz    # time since the previous position step [s]
         self.actuation_time = 0.0
+        self._rx_age = 0.0
         self.mode = FlightMode.HOLD
         self.armed = False
         self.landed = LandedState.ON_GROUND
@@ -177,6 +179,7 @@ class Vehicle:
         self.sp_fresh = False                 # a setpoint not yet used by a control step
         self.sp_used = False                  # set by the step that first used one
         self.target: PositionTarget | None = None
+        self.target_t = 0.0
         self.u: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.home_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.battery = 1.0
@@ -234,8 +237,7 @@ class Vehicle:
             self.snapshot = self._snapshot() if dirty else self.snapshot._replace(t_s=self.t)
             self._dirty = False
             return
-        est = estimate(plant.x, plant.omega, plant.specific_force_frd(NO_EXO))
-        self.est = est
+        est = self.est                        # the state now (estimated at the last tick end)
         self.sp_used = False
         # The position stage runs at its rate, and at once on a fresh offboard setpoint (then
         # rephased), so a setpoint reaches the rotors within one control period.
@@ -261,10 +263,12 @@ class Vehicle:
                 self._plant_failure(plant.status)
                 break
         self.k += self.rates.attitude_every
+        plant = self.plant                    # (replaced after a crash)
+        self.est = estimate(plant.x, plant.omega, plant.specific_force_frd(NO_EXO))
         if self.armed:
             self.battery = max(0.0, self.battery - self.rates.attitude_every * dt / 1800.0)
         self.mission.tick(self.t)
-        self.snapshot = self._snapshot()
+        self.snapshot = self._snapshot()      # state and time both at the end of the tick
 
     def _at_rest(self) -> bool:
         """Disarmed, resting on the ground with stopped rotors (the plant step is a no-op)."""
@@ -292,6 +296,7 @@ class Vehicle:
         self._offboard_loss(t)
         target = self._mode_target(est, t)
         fs = self.fs
+        self.target_t = t
         if target is None or not self.armed or self.cascade is None:
             fs.idle = True
             self.target = target
@@ -568,11 +573,17 @@ class Vehicle:
     def send(self, msg: Any, link: int | None) -> None:
         self.outbox.append(Out(msg, link))
 
-    def handle(self, msg: Any, link: int = 0) -> None:
-        """Act on one received message (from link index ``link``)."""
+    def handle(self, msg: Any, link: int = 0, age_s: float = 0.0) -> None:
+        """Act on one received message (from link index ``link``).
+
+        ``age_s`` is how long before the current vehicle time it arrived (the runner hands
+        messages over at the next tick); setpoints are stamped with their arrival time.
+        """
         from bridge import handlers
         self._dirty = True
+        self._rx_age = min(max(age_s, 0.0), 0.1)
         handlers.dispatch(self, msg, link)
+        self._rx_age = 0.0
 
     def accept_setpoint(self, sp: PositionSetpoint | AttitudeSetpoint | Reject,
                         kind: str) -> None:
@@ -583,16 +594,17 @@ class Vehicle:
         if isinstance(sp, PositionSetpoint):
             sp = sp.with_jerk_from(self.sp)
         self.sp = sp
-        self.sp_t = self.t
+        self.sp_t = sp.t_s
         self.sp_fresh = True
         self.stats[f"rx_{kind}"] += 1
 
     def on_position_target(self, msg: Any) -> None:
-        self.accept_setpoint(decode_position_target(msg, self.t, self.est.euler_rad[2]),
-                             "position_target")
+        self.accept_setpoint(decode_position_target(msg, self.t - self._rx_age,
+                                                    self.est.euler_rad[2]), "position_target")
 
     def on_attitude_target(self, msg: Any) -> None:
-        self.accept_setpoint(decode_attitude_target(msg, self.t), "attitude_target")
+        self.accept_setpoint(decode_attitude_target(msg, self.t - self._rx_age),
+                             "attitude_target")
 
     # ------------------------------------------------------------------ telemetry
     def _snapshot(self) -> Snapshot:
@@ -604,7 +616,7 @@ class Vehicle:
         return Snapshot(self.t, est.pos_ned_m, est.vel_ned_m_s, est.euler_rad,
                         est.rate_frd_rad_s, euler_to_quat(*est.euler_rad), self.armed,
                         self.mode, self.landed, self.ready, self.setup.home, self.home_ned,
-                        tgt, att, thrust, self.battery, self.mission.current,
+                        tgt, self.target_t, att, thrust, self.battery, self.mission.current,
                         len(self.mission.items), self.mission.done, self.setup.sysid,
                         self.setup.compid)
 
