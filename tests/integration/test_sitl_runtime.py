@@ -1,0 +1,75 @@
+"""Real-time runner behaviour over UDP: --speed, --duration, SIGTERM, ports answered."""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import time
+from pathlib import Path
+
+from tests.integration.test_sitl_pymavlink import Sitl
+
+
+def test_speed_runs_k_times_real_time(tmp_path: Path) -> None:
+    s = Sitl(tmp_path, "--speed", "4")
+    try:
+        a = s.latest("ATTITUDE")
+        w0 = time.monotonic()
+        time.sleep(2.0)
+        b = s.latest("ATTITUDE")
+        w1 = time.monotonic()
+        ratio = (b.time_boot_ms - a.time_boot_ms) / 1000.0 / (w1 - w0)
+        assert 2.5 < ratio < 5.0, ratio
+    finally:
+        s.close()
+
+
+def test_duration_exits_by_itself_with_stats(tmp_path: Path) -> None:
+    s = Sitl(tmp_path, "--duration", "3")
+    out, _ = s.proc.communicate(timeout=30)
+    assert s.proc.returncode == 0
+    assert "deadline misses" in out and "setpoint-to-actuation" in out
+    stats = json.loads(s.stats.read_text())
+    for key in ("rate_hz", "jitter_p50_us", "jitter_p99_us", "jitter_max_us", "deadline_misses",
+                "latency_p99_us", "cpu_percent"):
+        assert key in stats
+    assert s.tlog.stat().st_size > 0
+    s.conn.close()
+
+
+def test_sigterm_is_a_clean_shutdown(tmp_path: Path) -> None:
+    s = Sitl(tmp_path)
+    time.sleep(0.5)
+    s.proc.send_signal(signal.SIGTERM)
+    out, err = s.proc.communicate(timeout=30)
+    assert s.proc.returncode == 0, err
+    assert "jitter" in out and s.stats.exists()
+    data = s.tlog.read_bytes()
+    assert len(data) > 100 and data[8] == 0xFD         # record: uint64 stamp + MAVLink 2 packet
+    s.conn.close()
+
+
+def test_gcs_link_answers_whoever_talks_to_it(tmp_path: Path) -> None:
+    from pymavlink.dialects.v20 import common as mav
+    s = Sitl(tmp_path)
+    try:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(0.5)
+        link = mav.MAVLink(None, srcSystem=255, srcComponent=230)
+        sock.sendto(bytes(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(link)),
+                    ("127.0.0.1", s.gcs_port))
+        parser = mav.MAVLink(None)
+        got = set()
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and "HEARTBEAT" not in got:
+            try:
+                data = sock.recv(65535)
+            except TimeoutError:
+                continue
+            got.update(m.get_type() for m in parser.parse_buffer(data) or [])
+        assert "HEARTBEAT" in got
+        sock.close()
+    finally:
+        s.close()
