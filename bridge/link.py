@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import errno
 import socket
+import struct
+import sys
+import time
 from collections import Counter
 from typing import Any
 
@@ -17,6 +20,11 @@ from bridge.streams import LinkKind, StreamTable
 
 MAX_DATAGRAMS_PER_POLL = 256
 Addr = tuple[str, int]
+# Linux SO_TIMESTAMPNS (== SCM_TIMESTAMPNS): the kernel stamps each datagram on arrival with
+# CLOCK_REALTIME (struct timespec), so setpoint arrival times carry no I/O-thread wake-up, GIL
+# or parsing delay (each 0.1-1 ms here, i.e. mm of error at helix speeds). Not in `socket`.
+SO_TIMESTAMPNS = 35 if sys.platform == "linux" else None
+_TIMESPEC = struct.Struct("@qq")
 
 
 class Link:
@@ -42,6 +50,13 @@ class Link:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind(bind)
         self.sock.setblocking(False)
+        self.kernel_stamps = False
+        if SO_TIMESTAMPNS is not None:
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+                self.kernel_stamps = True
+            except OSError:
+                pass
         self.bind_addr: Addr = self.sock.getsockname()[:2]
         self.peer: Addr = remote
         self.default_remote: Addr = remote
@@ -54,11 +69,22 @@ class Link:
         return self.sock.fileno()
 
     def recv(self) -> list[Any]:
-        """Parse every waiting datagram; returns the messages (bad data included)."""
+        """Parse every waiting datagram; returns the messages (bad data included).
+
+        Each message gets ``fc_arrival``: its datagram's arrival on the ``time.perf_counter``
+        clock [s] (the kernel's receive stamp when available, else the time it was read).
+        """
         out: list[Any] = []
         for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
-                data, addr = self.sock.recvfrom(65535)
+                data, anc, _flags, addr = self.sock.recvmsg(65535, 64)
+                arrival = time.perf_counter()
+                for level, kind, cdata in anc:
+                    if (level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS
+                            and len(cdata) >= _TIMESPEC.size):
+                        sec, nsec = _TIMESPEC.unpack_from(cdata)
+                        age = time.time() - (sec + nsec * 1e-9)
+                        arrival -= min(max(age, 0.0), 1.0)
             except BlockingIOError:
                 break
             except OSError as exc:           # ICMP port unreachable from an earlier send
@@ -73,6 +99,8 @@ class Link:
                 continue
             if msgs:
                 self.peer = (addr[0], addr[1])
+            for m in msgs:
+                m.fc_arrival = arrival
             out.extend(msgs)
         return out
 
