@@ -7,9 +7,11 @@ acceleration feed-forward and yaw (type_mask 0x0800: only yaw rate ignored), DO_
 and records LOCAL_POSITION_NED (requested at 100 Hz with SET_MESSAGE_INTERVAL).
 
 Tracking error is measured against the commanded trajectory at the same instant: a sample taken
-at vehicle time ``time_boot_ms`` is placed on this process's monotonic clock with the offset
-``min(receive time - time_boot)`` over all samples (the least-delayed sample bounds the clock
-offset; both processes share CLOCK_MONOTONIC on one machine).
+at vehicle time ``time_boot_ms`` is placed on this process's monotonic clock with the vehicle
+clock offset measured by TIMESYNC (tc1 = vehicle time at arrival, the exchange with the smallest
+one-way bound, see ``clock_offset``, before and after the flight; their difference is reported as
+drift). Without a
+TIMESYNC answer it falls back to ``min(receive time - time_boot)`` over the samples.
 """
 
 from __future__ import annotations
@@ -52,6 +54,8 @@ class HelixResult:
         Worst lateness of a setpoint against its 1/rate_hz schedule [s].
     start_ned_m : tuple
         Where the (shifted) helix started [m].
+    clock : str
+        How vehicle time was placed on the local clock.
     """
 
     t_s: np.ndarray
@@ -61,6 +65,7 @@ class HelixResult:
     send_late_max_s: float
     start_ned_m: tuple[float, float, float]
     duration_s: float
+    clock: str = ""                   # how vehicle time was mapped onto the local clock
 
     def error_m(self) -> np.ndarray:
         return np.linalg.norm(self.pos_ned_m - self.ref_ned_m, axis=1)
@@ -91,6 +96,7 @@ class PymavlinkClient:
         self.prearm_ok = False
         self._acks: list[Any] = []
         self._params: dict[str, float] = {}
+        self._timesync: list[tuple[int, int, float]] = []     # ts1 [ns], tc1 [ns], receive [s]
 
     def close(self) -> None:
         self.conn.close()
@@ -119,6 +125,8 @@ class PymavlinkClient:
             self.prearm_ok = bool(msg.onboard_control_sensors_health & PREARM_CHECK)
         elif kind == "COMMAND_ACK":
             self._acks.append(msg)
+        elif kind == "TIMESYNC" and msg.tc1 != 0:
+            self._timesync.append((msg.ts1, msg.tc1, now))
         elif kind == "PARAM_VALUE":
             self._params[msg.param_id] = msg.param_value
 
@@ -170,6 +178,37 @@ class PymavlinkClient:
             t_ms & 0xFFFFFFFF, self.sysid, 1, MAV_FRAME_LOCAL_NED, TYPE_MASK_PVA_YAW,
             pos[0], pos[1], pos[2], vel[0], vel[1], vel[2], acc[0], acc[1], acc[2], yaw, 0.0)
 
+    def clock_offset(self, exchanges: int = 20, timeout_s: float = 3.0) -> tuple[float, float]:
+        """(vehicle-to-local clock offset [s], worst round trip [s]) from TIMESYNC: local
+        monotonic time = vehicle time + offset.
+
+        The vehicle stamps tc1 at the kernel's arrival time of our request, so the one-way
+        delay to it is only our send call and loopback (~10-30 us) while the way back carries
+        its I/O thread and our parsing: ``t_send - tc1`` is a lower bound of the offset, tight
+        for the fastest exchange, and better than the round-trip midpoint (biased by half the
+        asymmetry, ~0.1 ms = ~1 mm at helix speeds).
+        """
+        best: tuple[float, float] | None = None
+        deadline = time.monotonic() + timeout_s
+        for _ in range(exchanges):
+            self._timesync.clear()
+            t_send = time.monotonic()
+            ts1 = time.monotonic_ns()
+            self.mav.timesync_send(0, ts1)
+            while time.monotonic() < deadline and not any(
+                    r[0] == ts1 for r in self._timesync):
+                self.pump(0.01)
+            for echoed, tc1, t_recv in self._timesync:
+                if echoed == ts1:
+                    offset = t_send - tc1 * 1e-9
+                    rtt = t_recv - t_send
+                    best = (offset, rtt) if best is None else (max(best[0], offset),
+                                                                max(best[1], rtt))
+            time.sleep(0.005)
+        if best is None:
+            raise ClientError("no TIMESYNC answer")
+        return best
+
     def last_position(self) -> tuple[float, float, float]:
         if not self.positions:
             raise ClientError("no LOCAL_POSITION_NED received")
@@ -218,6 +257,10 @@ def fly_helix(client: PymavlinkClient, duration_s: float, rate_hz: float = 50.0,
         client.pump(period)
         if time.monotonic() > hold_until + 5.0:
             raise ClientError("OFFBOARD not shown in HEARTBEAT within 5 s of DO_SET_MODE")
+    try:
+        sync0: tuple[float, float] | None = client.clock_offset()
+    except ClientError:
+        sync0 = None
     n_pos0 = len(client.positions)
     t0 = time.monotonic()
     k, late_max = 0, 0.0
@@ -243,9 +286,16 @@ def fly_helix(client: PymavlinkClient, duration_s: float, rate_hz: float = 50.0,
         client.pump(period)
     client.accept(CMD_SET_MODE, 1.0, 4.0, 3.0)
     samples = np.array(client.positions[n_pos0:], dtype=float)
-    offset = float(np.min(samples[:, 0] - samples[:, 1]))
+    if sync0 is not None:
+        sync1 = client.clock_offset()
+        offset = (sync0[0] + sync1[0]) / 2
+        clock = (f"TIMESYNC (worst rtt {1e6 * max(sync0[1], sync1[1]):.0f} us, drift "
+                 f"{1e6 * (sync1[0] - sync0[0]):+.0f} us over the flight)")
+    else:
+        offset = float(np.min(samples[:, 0] - samples[:, 1]))
+        clock = "least-delayed telemetry sample (no TIMESYNC)"
     t_s = samples[:, 1] + offset - t0
     sel = (t_s >= 0.0) & (t_s <= duration_s)
     t_s = t_s[sel]
     ref = np.array([traj(float(t)).pos_ned_m for t in t_s]).reshape(-1, 3)
-    return HelixResult(t_s, samples[sel, 2:5], ref, k, late_max, start, duration_s)
+    return HelixResult(t_s, samples[sel, 2:5], ref, k, late_max, start, duration_s, clock)
