@@ -1,6 +1,6 @@
 """Issue-3 numbers for ``flightcore sitl`` seen from real MAVLink clients.
 
-``.venv/bin/python -m bench interop`` (about 2 minutes, real time). Prints:
+``.venv/bin/python -m bench interop`` (about 3 minutes, real time). Prints:
 
 - time from spawning ``flightcore sitl`` to its first HEARTBEAT on the GCS port (target <= 1 s;
   includes Python start-up), and to its ready line, over a few starts;
@@ -9,7 +9,9 @@
 - the paper helix over MAVLink (pymavlink, SET_POSITION_TARGET_LOCAL_NED at 50 Hz with velocity
   and acceleration feed-forward, shifted to start at the takeoff point): 3-D RMSE against the
   commanded trajectory at the same instant, and the ratio to the offline lockstep run of the
-  same trajectory with the ``default`` controller computed in this run (target <= 2x);
+  same trajectory with the ``default`` controller computed in this run (target <= 2x), on the
+  paper-nominal plant (``--scenario paper-nominal``, no drag) and on the airframe as flown by
+  plain ``flightcore sitl``;
 - setpoint-to-actuation latency and loop health from the vehicle's ``--stats-json``.
 
 Environment: ``BENCH_HELIX_S`` shortens the helix (default 50 s, the paper's).
@@ -121,26 +123,31 @@ def _idle_cpu() -> tuple[float, dict[str, float], dict[str, float], dict[str, An
     return (c1 - c0) / wall, rates[0], rates[1], v.stats
 
 
-def _offline_rmse(start: tuple[float, float, float], duration_s: float) -> tuple[float, float]:
-    """Offline lockstep run of the same shifted helix, ``default`` controller: (RMSE from
-    METRICS_FROM_S, RMSE all) [m]."""
+def _offline_rmse(start: tuple[float, float, float], duration_s: float,
+                  scenario: str | None) -> tuple[float, float]:
+    """Offline lockstep run of the same shifted helix with the ``default`` controller, on the
+    plant of ``scenario`` (None: the airframe as flown by plain ``flightcore sitl``), from rest
+    at the start point like the MAVLink flight: (RMSE from METRICS_FROM_S, RMSE all) [m]."""
+    from dataclasses import replace
+
     from flightcore.config import load_controller
     from flightcore.params import load_vehicle
     from sitl.runner import run
-    from sitl.scenario import parse_scenario
+    from sitl.scenario import load_scenario, parse_scenario
     from tests.integration.pymavlink_client import helix_from
-    sc = parse_scenario("interop-helix", {"scenario": {
-        "duration_s": duration_s, "trajectory": "paper-helix", "metrics_from_s": METRICS_FROM_S,
-        "plant_hz": 1000, "initial_pos_ned_m": list(start)}})
+    base = (load_scenario(scenario) if scenario is not None else
+            parse_scenario("airframe", {"scenario": {"duration_s": duration_s}}))
+    sc = replace(base, duration_s=duration_s, trajectory_name="paper-helix",
+                 metrics_from_s=METRICS_FROM_S, plant_hz=1000, initial_pos_ned_m=start)
     res = run(sc, load_controller("default"), load_vehicle(), controller_name="default",
               trajectory=helix_from(start, duration_s))
     return res.metrics.rmse_m, res.metrics.rmse_all_m
 
 
-def _helix() -> tuple[Any, dict[str, Any] | None]:
+def _helix(scenario: str | None) -> tuple[Any, dict[str, Any] | None]:
     from tests.integration.pymavlink_client import PymavlinkClient, fly_helix, takeoff
     from tests.integration.sitl_harness import SitlVehicle
-    v = SitlVehicle()
+    v = SitlVehicle(extra_args=["--scenario", scenario] if scenario else [])
     v.start(timeout_s=30.0)
     client = PymavlinkClient(v.ports.api_remote, v.ports.sysid)
     try:
@@ -186,17 +193,20 @@ def main() -> None:
     print("  idle vehicle --stats-json:")
     _print_stats(idle_stats, "    ")
 
-    result, stats = _helix()
-    off_from, off_all = _offline_rmse(result.start_ned_m, HELIX_S)
-    mav_from, mav_all = result.rmse_m(METRICS_FROM_S), result.rmse_m(0.0)
-    ratio = mav_from / off_from if off_from > 0 else math.inf
-    print(f"paper helix {HELIX_S:.0f} s over MAVLink (50 Hz P+V+A setpoints, pymavlink), "
-          f"{result.t_s.size} LOCAL_POSITION_NED samples, {result.setpoints} setpoints "
-          f"(worst send lateness {1000 * result.send_late_max_s:.1f} ms):")
-    print(f"  3-D RMSE t>={METRICS_FROM_S:.0f} s: MAVLink {1000 * mav_from:.2f} mm, offline "
-          f"default {1000 * off_from:.2f} mm -> ratio {ratio:.2f}x (target <= 2x)")
-    print(f"  3-D RMSE whole run: MAVLink {1000 * mav_all:.2f} mm, offline "
-          f"{1000 * off_all:.2f} mm; MAVLink max error t>={METRICS_FROM_S:.0f} s "
-          f"{1000 * result.max_error_m(METRICS_FROM_S):.2f} mm")
-    print("  helix vehicle --stats-json (setpoint-to-actuation latency, loop health):")
-    _print_stats(stats, "    ")
+    for scenario, what in (("paper-nominal", "paper-nominal plant (no drag, as "
+                                             "'flightcore sim paper-nominal')"),
+                           (None, "airframe plant with its drag (plain 'flightcore sitl')")):
+        result, stats = _helix(scenario)
+        off_from, off_all = _offline_rmse(result.start_ned_m, HELIX_S, scenario)
+        mav_from, mav_all = result.rmse_m(METRICS_FROM_S), result.rmse_m(0.0)
+        ratio = mav_from / off_from if off_from > 0 else math.inf
+        print(f"paper helix {HELIX_S:.0f} s over MAVLink, {what}: pymavlink, 50 Hz P+V+A "
+              f"setpoints, {result.t_s.size} LOCAL_POSITION_NED samples, {result.setpoints} "
+              f"setpoints (worst send lateness {1000 * result.send_late_max_s:.1f} ms)")
+        print(f"  3-D RMSE t>={METRICS_FROM_S:.0f} s: MAVLink {1000 * mav_from:.2f} mm, offline "
+              f"default {1000 * off_from:.2f} mm -> ratio {ratio:.2f}x (target <= 2x)")
+        print(f"  3-D RMSE whole run (from rest into a 5 m/s reference): MAVLink "
+              f"{1000 * mav_all:.1f} mm, offline {1000 * off_all:.1f} mm; MAVLink max error "
+              f"t>={METRICS_FROM_S:.0f} s {1000 * result.max_error_m(METRICS_FROM_S):.2f} mm")
+        print("  vehicle --stats-json (setpoint-to-actuation latency, loop health):")
+        _print_stats(stats, "    ")
