@@ -80,12 +80,18 @@ class Cascade:
         """Forget integrators and estimates (e.g. on arming)."""
         self.memory = PositionMemory()
 
-    def position_step(self, target: PositionTarget, est: Estimate, t: float) -> AttitudeTarget:
+    def position_step(self, target: PositionTarget, est: Estimate, t: float,
+                      dt: float | None = None) -> AttitudeTarget:
+        """One position-loop step at time ``t`` [s].
+
+        ``dt`` is the time since the previous step [s] (default ``1/position_hz``); pass the
+        true value when steps are not evenly spaced (e.g. run early on a fresh setpoint).
+        """
         # The integrator also freezes while the mixer saturates (anti-windup on the real limit).
         mem = self.memory._replace(saturated=True) if self._mixer_saturated else self.memory
         self._mixer_saturated = False
-        out = position_stage(target, est, mem, self.gains, self.model,
-                             1.0 / self.config.position_hz, t)
+        step = 1.0 / self.config.position_hz if dt is None else dt
+        out = position_stage(target, est, mem, self.gains, self.model, step, t)
         self.memory = out.memory
         self.att_target = out.target
         return out.target
