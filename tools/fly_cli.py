@@ -26,6 +26,8 @@ def _fly(args: argparse.Namespace) -> int:
         raise ConfigError(f"--rate must be 1..500 Hz, got {args.rate:g}")
     if not 0.2 <= args.descent_speed <= 3.0:
         raise ConfigError(f"--descent-speed must be 0.2..3 m/s, got {args.descent_speed:g}")
+    if not 0.5 <= args.link_loss <= 30.0 or not 0.0 <= args.link_wait <= 600.0:
+        raise ConfigError("--link-loss must be 0.5..30 s and --link-wait 0..600 s")
     if not 0.5 <= args.takeoff_alt <= 100.0:
         raise ConfigError(f"--takeoff-alt must be 0.5..100 m, got {args.takeoff_alt:g}")
     shape = resolve(TrajectorySpec(args.trajectory, args.duration, args.speed_scale,
@@ -39,6 +41,7 @@ def _fly(args: argparse.Namespace) -> int:
     _sigterm_as_interrupt()
     opts = FlyOptions(endpoint, args.rate, tlog, args.mission, args.takeoff_alt,
                       args.timeout, args.health_timeout, sysid=args.sysid, compid=args.compid,
+                      link_loss_s=args.link_loss, link_wait_s=args.link_wait,
                       descent_speed_m_s=args.descent_speed,
                       progress=False if args.no_progress else None)
     result = Commander(shape, YawMode(args.yaw), opts, out=out).run()
@@ -118,6 +121,12 @@ def register(subparsers: Any) -> None:
                    help="heartbeat wait (default %(default)g s)")
     p.add_argument("--health-timeout", type=float, default=20.0, metavar="S",
                    help="wait for healthy sensors and a position (default %(default)g s)")
+    p.add_argument("--link-loss", type=float, default=2.0, metavar="S",
+                   help="no telemetry this long = link lost: stop streaming, ask for HOLD and "
+                        "LAND (default %(default)g s)")
+    p.add_argument("--link-wait", type=float, default=15.0, metavar="S",
+                   help="after a link loss keep asking for HOLD/LAND and wait this long for "
+                        "the link (default %(default)g s)")
     p.add_argument("--sysid", type=int, default=255, help="our MAVLink system id (default 255)")
     p.add_argument("--compid", type=int, default=190,
                    help="our MAVLink component id (default 190, MAV_COMP_ID_MISSIONPLANNER)")

@@ -131,7 +131,7 @@ def _cli(*args: str) -> list[str]:
             "--timeout", "20", "--no-progress"]
 
 
-def test_waypoint_file_through_the_cli_with_json(tmp_path: Path) -> None:
+def _waypoint_cli(tmp_path: Path) -> None:
     with vehicle() as (v, mon):
         tlog = tmp_path / "wp.tlog"
         proc = subprocess.run(_cli(str(DATA / "waypoints.csv"), "--speed-scale", "2",
@@ -150,7 +150,7 @@ def test_waypoint_file_through_the_cli_with_json(tmp_path: Path) -> None:
     assert counts["SET_POSITION_TARGET_LOCAL_NED"] > 100 and counts["LOCAL_POSITION_NED"] > 100
 
 
-def test_mission_path_uploads_and_flies_auto_mission(tmp_path: Path) -> None:
+def _mission_cli(tmp_path: Path) -> None:
     with vehicle() as (v, mon):
         proc = subprocess.run(_cli(str(DATA / "waypoints.json"), "--mission", "--json",
                                    "--connect", f"udpout:{LOCALHOST}:{v.ports.api}",
@@ -164,6 +164,15 @@ def test_mission_path_uploads_and_flies_auto_mission(tmp_path: Path) -> None:
         mission_mode = (4 << 16) | (4 << 24)
         assert mission_mode in mon.modes
         assert mon.wait_down(15.0)
+
+
+def test_waypoint_file_cli_json_and_mission_path(tmp_path: Path) -> None:
+    """A CSV file in OFFBOARD (udpin, --rate 30, --yaw path) and a JSON file as a mission
+    (udpout to the vehicle's port), on two vehicles at once."""
+    with ThreadPoolExecutor(2) as pool:
+        futures = [pool.submit(_waypoint_cli, tmp_path), pool.submit(_mission_cli, tmp_path)]
+        for f in futures:
+            f.result(timeout=200)
 
 
 def _start_fly(args: list[str]) -> tuple[subprocess.Popen[str], list[str], threading.Event]:
@@ -270,7 +279,7 @@ def test_lost_downlink_stops_the_stream_and_the_vehicle_lands(tmp_path: Path) ->
     try:
         proc, lines, tracking = _start_fly(_cli(
             "circle", "--duration", "60", "--connect", f"udpin:{LOCALHOST}:{fly_port}",
-            "--log", str(tmp_path / "l.tlog")))
+            "--log", str(tmp_path / "l.tlog"), "--link-wait", "6"))
         try:
             assert tracking.wait(60), "".join(lines)
             time.sleep(1.5)

@@ -64,7 +64,7 @@ class FakePx4:
             self.armed = msg.param1 == 1
             self._ack(msg, 0)
         elif c == 22:
-            self.mode, self.target_d = Px4Mode.TAKEOFF, -2.5
+            self.mode, self.target_d = Px4Mode.TAKEOFF, -1.0
             self._ack(msg, 0)
         elif c == 21:
             self.mode = Px4Mode.LAND
@@ -135,7 +135,7 @@ class FakePx4:
 def _fly(port: int, name: str, tmp_path: Path, **kw: Any) -> Commander:
     shape = resolve(TrajectorySpec(name, duration_s=kw.pop("duration_s", 3.0), ramp_s=0.5))
     opts = FlyOptions(parse_url(f"udpin:127.0.0.1:{port}"), tlog=tmp_path / "f.tlog",
-                      heartbeat_timeout_s=10.0, progress=False, **kw)
+                      heartbeat_timeout_s=10.0, progress=False, takeoff_alt_m=1.0, **kw)
     return Commander(shape, YawMode.HOLD, opts, out=open(os.devnull, "w"))
 
 

@@ -47,6 +47,7 @@ class FlyOptions:
     heartbeat_timeout_s: float = 10.0
     health_timeout_s: float = 20.0
     link_loss_s: float = 2.0
+    link_wait_s: float = 15.0      # after a loss: keep asking for HOLD/LAND this long
     settle_s: float = 1.0
     descent_speed_m_s: float = 1.0
     descend_to_m: float | None = None      # default: the takeoff altitude
@@ -372,7 +373,7 @@ class Commander:
         try:
             if self.link.age_s() > self.opts.link_loss_s:
                 self.streamer.stop()
-                self._wait_for_link()
+                self._wait_for_link(self.opts.link_wait_s)
             if self.link.tel.armed:
                 self._hold_then_land()
         except KeyboardInterrupt:
@@ -383,7 +384,7 @@ class Commander:
         finally:
             self.streamer.stop()
 
-    def _wait_for_link(self, timeout_s: float = 15.0) -> None:
+    def _wait_for_link(self, timeout_s: float) -> None:
         """Ask for HOLD and LAND once a second while waiting for telemetry to come back."""
         self._say("fly: link lost: stream stopped; asking the vehicle to hold and land")
         end = time.monotonic() + timeout_s
