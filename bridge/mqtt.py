@@ -104,6 +104,12 @@ class BridgeOptions:
         Our MAVLink identity for the commands we send.
     client_id : str or None
         MQTT client identifier (None: ``flightcore-mqtt-<random>``).
+    username, password : str or None
+        MQTT credentials (the CLI takes the password from the environment, not argv).
+    tls : bool
+        TLS to the broker, verified against the system CAs or ``cafile``.
+    cafile : str or None
+        CA bundle (PEM) for the broker's certificate; implies ``tls``.
     heartbeat : bool or None
         Send our own 1 Hz HEARTBEAT on the MAVLink side; None: only for ``udpout:``/``udpbcast:``
         (where the vehicle must hear from us first).
@@ -133,6 +139,10 @@ class BridgeOptions:
     source_system: int = 254
     source_component: int = 191
     client_id: str | None = None
+    username: str | None = None
+    password: str | None = None
+    tls: bool = False
+    cafile: str | None = None
     heartbeat: bool | None = None
     backoff_initial_s: float = 0.5
     backoff_max_s: float = 10.0
@@ -360,8 +370,17 @@ class MqttBridge:
                                 encode(offline_payload(self.primary, "bridge connection lost")),
                                 qos=1, retain=True)
         cid = self.opts.client_id or f"flightcore-mqtt-{uuid.uuid4().hex[:12]}"
+        tls_context = None
+        if self.opts.tls or self.opts.cafile:
+            import ssl
+            try:
+                tls_context = ssl.create_default_context(cafile=self.opts.cafile)
+            except (OSError, ssl.SSLError) as exc:
+                raise MqttBridgeError(f"--cafile {self.opts.cafile}: {exc}") from None
         return aiomqtt.Client(host, port, identifier=cid, will=will,
-                              keepalive=self.opts.keepalive_s, timeout=10.0)
+                              username=self.opts.username, password=self.opts.password,
+                              tls_context=tls_context, keepalive=self.opts.keepalive_s,
+                              timeout=10.0)
 
     async def _connect_loop(self, *, probe: bool) -> None:
         """Connect (with backoff under ``retry``) and run sessions until stopped.
@@ -387,8 +406,11 @@ class MqttBridge:
             except aiomqtt.MqttError as exc:
                 what = (f"lost the MQTT broker {host}:{port}: {exc}" if connected else
                         f"cannot connect to the MQTT broker {host}:{port}: {exc}")
+                refused = _connack_refusal(exc) if not connected else None
                 if not connected:
                     self.stats.connect_failures += 1
+                if refused is not None:      # the broker answered "no": retrying cannot help
+                    raise MqttBridgeError(f"{what} ({refused})") from None
                 if not self.opts.retry:
                     raise MqttBridgeError(what + ("" if connected else
                                                   " (is it running? --retry keeps trying)")
@@ -552,6 +574,21 @@ class MqttBridge:
                      cmd.command)
             await client.publish(self.topic(sysid, "cmd/result"),
                                  encode(result_payload(time.time(), sysid, req, True)), qos=1)
+
+
+def _connack_refusal(exc: BaseException) -> str | None:
+    """A hint when the broker refused the CONNECT (credentials, ACL, client id), else None."""
+    rc = getattr(exc, "rc", None)
+    code = getattr(rc, "value", rc)
+    if not isinstance(code, int):
+        return None
+    if code in (4, 5, 134, 135):      # MQTT 3.1.1 bad credentials / not authorised, MQTT 5 too
+        return "check --username and $FLIGHTCORE_MQTT_PASSWORD"
+    if code in (2, 133):
+        return "client identifier rejected"
+    if code in (1, 132):
+        return "protocol version not supported by the broker"
+    return None
 
 
 def run_bridge(opts: BridgeOptions,

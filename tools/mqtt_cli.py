@@ -5,12 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from typing import Any
 
 from flightcore.errors import FlightcoreError
 
 DEFAULT_CONNECT = "udpin:127.0.0.1:14550"
+PASSWORD_ENV = "FLIGHTCORE_MQTT_PASSWORD"
 
 
 def register(subparsers: Any) -> None:
@@ -25,6 +27,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--baud", type=int, default=57600, help="serial baud rate")
     p.add_argument("--broker", default="127.0.0.1:1883", metavar="HOST:PORT",
                    help="MQTT broker (default %(default)s)")
+    p.add_argument("--username", default=None,
+                   help=f"MQTT user name; the password is read from ${PASSWORD_ENV}")
+    p.add_argument("--tls", action="store_true", help="TLS to the broker (system CAs)")
+    p.add_argument("--cafile", default=None, metavar="PEM",
+                   help="CA bundle for the broker certificate (implies --tls)")
     p.add_argument("--prefix", default="flightcore", help="topic prefix (default %(default)s)")
     p.add_argument("--rate", type=float, default=10.0, metavar="HZ",
                    help="max rate per telemetry topic, 0 = no limit (default %(default)s); "
@@ -85,11 +92,18 @@ def build_options(args: argparse.Namespace) -> Any:
         raise FlightcoreError("--link-timeout must be > 0")
     if args.keepalive < 1:
         raise FlightcoreError("--keepalive must be >= 1")
+    password = os.environ.get(PASSWORD_ENV) or None
+    if password is not None and not args.username:
+        raise FlightcoreError(f"${PASSWORD_ENV} is set but --username is not")
+    if args.cafile is not None and not os.path.isfile(args.cafile):
+        raise FlightcoreError(f"--cafile {args.cafile}: no such file")
     opts = BridgeOptions(args.connect, parse_broker(args.broker), prefix=args.prefix,
                          rate_hz=args.rate, types=types, retry=args.retry,
                          commands=args.commands, duration_s=args.duration, sysid=args.sysid,
                          queue_size=args.queue, link_timeout_s=args.link_timeout,
-                         keepalive_s=args.keepalive, baud=args.baud, heartbeat=args.heartbeat)
+                         keepalive_s=args.keepalive, baud=args.baud, heartbeat=args.heartbeat,
+                         username=args.username, password=password, tls=args.tls,
+                         cafile=args.cafile)
     check_options(opts)
     return opts
 

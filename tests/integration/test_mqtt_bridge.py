@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -12,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO, free_udp_port
+from tests.conftest import REPO, free_udp_port, require_tool
 from tests.integration.test_mqtt_support import (
     PX4_AUTO_LOITER,
     BridgeProc,
@@ -226,3 +228,31 @@ def test_mavlink_port_in_use_is_one_clear_error(broker: Mosquitto) -> None:
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot open MAVLink" in lines[0], proc.stderr
+
+
+def test_broker_credentials(tmp_path: Path) -> None:
+    require_mosquitto()
+    require_tool(shutil.which("mosquitto_passwd") is not None, "mosquitto_passwd")
+    pw = tmp_path / "passwd"
+    subprocess.run(["mosquitto_passwd", "-b", "-c", str(pw), "drone", "s3cret"], check=True,
+                   capture_output=True, timeout=30)
+    port = free_tcp_port()
+    conf = tmp_path / "mosquitto.conf"
+    conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous false\npassword_file {pw}\n"
+                    "user root\n")
+    with Mosquitto(port, conf) as mq:
+        proc = subprocess.run([sys.executable, "-m", "tools.cli", "mqtt", "--connect",
+                               f"udpin:127.0.0.1:{free_udp_port()}", "--broker", mq.broker,
+                               "--username", "drone", "--retry"], cwd=REPO,
+                              capture_output=True, text=True, timeout=60,
+                              env=dict(os.environ, FLIGHTCORE_MQTT_PASSWORD="nope"))
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "cannot connect to the MQTT broker" in lines[0], lines
+        assert "--username" in lines[0]          # a refusal is final, even with --retry
+        assert "s3cret" not in proc.stderr and "nope" not in proc.stderr
+        with MqttTap(mq.port, auth=("drone", "s3cret")) as tap, \
+                BridgeProc(mq.broker, "--username", "drone",
+                           env={"FLIGHTCORE_MQTT_PASSWORD": "s3cret"}) as bridge, \
+                FakeVehicle(bridge.mav_port, attitude_hz=20.0):
+            tap.wait(f"{P}/status", lambda m: m.json().get("online"))

@@ -62,13 +62,15 @@ def wait_until(pred: Callable[[], Any], timeout_s: float, what: str,
 class Mosquitto:
     """``mosquitto -p PORT`` (loopback, anonymous) as a subprocess."""
 
-    def __init__(self, port: int | None = None) -> None:
+    def __init__(self, port: int | None = None, config: Path | None = None) -> None:
         self.path = require_mosquitto()
         self.port = port or free_tcp_port()
+        self.config = config           # a config file must hold its own "listener PORT ..."
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self, timeout_s: float = 10.0) -> Mosquitto:
-        self.proc = subprocess.Popen([self.path, "-p", str(self.port)],
+        args = ["-c", str(self.config)] if self.config else ["-p", str(self.port)]
+        self.proc = subprocess.Popen([self.path, *args],
                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                      stderr=subprocess.PIPE)
 
@@ -120,13 +122,16 @@ class Received:
 class MqttTap:
     """A threaded paho subscriber collecting every message under ``topic``."""
 
-    def __init__(self, port: int, topic: str = "#") -> None:
+    def __init__(self, port: int, topic: str = "#",
+                 auth: tuple[str, str] | None = None) -> None:
         import paho.mqtt.client as mqtt
         self.messages: list[Received] = []
         self._lock = threading.Lock()
         self._subscribed = threading.Event()
         self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2,
                                   client_id=f"tap-{os.getpid()}-{id(self)}")
+        if auth is not None:
+            self.client.username_pw_set(*auth)
         self.client.on_message = self._on_message
         self.client.on_subscribe = lambda *a: self._subscribed.set()
         self.client.on_connect = lambda c, *a: c.subscribe(topic, qos=1)
@@ -273,7 +278,9 @@ class BridgeProc:
     """``flightcore mqtt`` as a subprocess (``python -m tools.cli mqtt ...``)."""
 
     def __init__(self, broker: str, *extra: str, mav_port: int | None = None,
-                 stats: Path | None = None, connect: str | None = None) -> None:
+                 stats: Path | None = None, connect: str | None = None,
+                 env: dict[str, str] | None = None) -> None:
+        self.env = env or {}
         self.mav_port = mav_port or free_udp_port()
         self.stats_path = stats
         self.cmd = [sys.executable, "-m", "tools.cli", "mqtt", "--connect",
@@ -287,7 +294,7 @@ class BridgeProc:
         self._threads: list[threading.Thread] = []
 
     def start(self) -> BridgeProc:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **self.env)
         self.proc = subprocess.Popen(self.cmd, cwd=REPO, env=env, text=True,
                                      stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, bufsize=1)

@@ -110,6 +110,14 @@ def test_check_options_accepts_urls() -> None:
         check_options(BridgeOptions(url, ("localhost", 1883), types=("ATTITUDE",)))
 
 
+def test_password_needs_username(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(mqtt_cli.PASSWORD_ENV, "x")
+    with pytest.raises(FlightcoreError, match="--username"):
+        mqtt_cli.build_options(cli())
+    opts = mqtt_cli.build_options(cli("--username", "u", "--tls"))
+    assert (opts.username, opts.password, opts.tls) == ("u", "x", True)
+
+
 def cli(*argv: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser()
     mqtt_cli.register(parser.add_subparsers())
@@ -128,7 +136,7 @@ def test_cli_options() -> None:
 @pytest.mark.parametrize("argv", [("--broker", "host:x"), ("--broker", ":1883"),
                                   ("--broker", "h:70000"), ("--queue", "0"),
                                   ("--types", ","), ("--link-timeout", "0"),
-                                  ("--connect", "nonsense")])
+                                  ("--connect", "nonsense"), ("--cafile", "/no/such.pem")])
 def test_cli_errors(argv: tuple[str, ...]) -> None:
     with pytest.raises(FlightcoreError):
         mqtt_cli.build_options(cli(*argv))
