@@ -29,7 +29,7 @@ import contextlib
 import logging
 import time
 import uuid
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -82,6 +82,8 @@ class BridgeOptions:
         Topic prefix (no wildcards, no leading/trailing ``/``).
     rate_hz : float
         Per-topic limit for telemetry types [Hz]; 0 publishes everything.
+    rate_for : mapping of str to float
+        Per message name limits overriding ``rate_hz`` [Hz] (0 = unlimited).
     types : collection of str or None
         Publish only these message names (None: all).
     retry : bool
@@ -127,6 +129,7 @@ class BridgeOptions:
     broker: tuple[str, int]
     prefix: str = "flightcore"
     rate_hz: float = 10.0
+    rate_for: Mapping[str, float] = field(default_factory=dict)
     types: Collection[str] | None = None
     retry: bool = False
     commands: bool = False
@@ -213,10 +216,13 @@ def check_options(opts: BridgeOptions) -> None:
         raise MqttBridgeError("--duration must be > 0")
     if opts.sysid is not None and not 1 <= opts.sysid <= 255:
         raise MqttBridgeError(f"--sysid must be in 1..255, got {opts.sysid}")
-    if opts.types is not None:
+    if any(not hz >= 0 for hz in opts.rate_for.values()):
+        raise MqttBridgeError(f"--rate-for rates must be >= 0: {dict(opts.rate_for)}")
+    names = set(opts.types or ()) | set(opts.rate_for)
+    if names:
         from pymavlink.dialects.v20 import ardupilotmega as mav
         known = {cls.msgname for cls in mav.mavlink_map.values()}
-        bad = sorted(set(opts.types) - known)
+        bad = sorted(names - known)
         if bad:
             import difflib
             hint = difflib.get_close_matches(bad[0], known, 1)
@@ -316,7 +322,7 @@ class MqttBridge:
         except Exception as exc:  # pymavlink raises OSError, SerialException, ValueError, ...
             raise MqttBridgeError(f"cannot open MAVLink {opts.mavlink_url}: {exc}") from None
         self._reader = MavlinkReader(conn, self._events, self._telemetry, types=opts.types,
-                                     limiter=RateLimiter(opts.rate_hz),
+                                     limiter=RateLimiter(opts.rate_hz, opts.rate_for),
                                      on_error=self._on_reader_error,
                                      heartbeat=opts.sends_heartbeat)
         self.stats.reader = self._reader.stats

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import threading
 from collections import deque
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Mapping
 from typing import Generic, TypeVar
 
 T = TypeVar("T")
@@ -73,31 +73,41 @@ class DropOldestQueue(Generic[T]):
         return len(self._items)
 
 
+def _interval(rate_hz: float) -> float:
+    return 1.0 / rate_hz if rate_hz > 0 else 0.0
+
+
 class RateLimiter:
-    """Per-key average rate limit; ``rate_hz <= 0`` disables it.
+    """Per-key average rate limit; a rate ``<= 0`` disables it.
 
     Parameters
     ----------
     rate_hz : float
         Maximum average rate per key [Hz].
+    overrides : mapping of str to float, optional
+        Other rates for some kinds (message names) [Hz]; 0 = unlimited.
     """
 
-    def __init__(self, rate_hz: float) -> None:
-        self.interval = 1.0 / rate_hz if rate_hz > 0 else 0.0
+    def __init__(self, rate_hz: float, overrides: Mapping[str, float] | None = None) -> None:
+        self.interval = _interval(rate_hz)
+        self.intervals = {k: _interval(v) for k, v in (overrides or {}).items()}
         self._next: dict[Hashable, float] = {}
         self.limited = 0
 
-    def allow(self, key: Hashable, now: float) -> bool:
-        """True if a message for ``key`` at monotonic time ``now`` [s] may pass."""
-        if self.interval == 0.0:
+    def allow(self, key: Hashable, now: float, kind: str | None = None) -> bool:
+        """True if a message for ``key`` (of ``kind``, for overrides) at monotonic time ``now``
+        [s] may pass."""
+        interval = self.intervals.get(kind, self.interval) if kind is not None \
+            else self.interval
+        if interval == 0.0:
             return True
         nxt = self._next.get(key)
         if nxt is None:
-            self._next[key] = now + self.interval
+            self._next[key] = now + interval
             return True
         if now >= nxt - 1e-9:
             # keep the schedule (no drift from jitter), but after a pause start afresh
-            self._next[key] = max(nxt + self.interval, now + 0.5 * self.interval)
+            self._next[key] = max(nxt + interval, now + 0.5 * interval)
             return True
         self.limited += 1
         return False

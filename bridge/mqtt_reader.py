@@ -162,7 +162,7 @@ class MavlinkReader:
         t = float(getattr(msg, "_timestamp", 0.0) or time.time())
         if name in EVENT_TYPES:
             self.events.put(Sample(name, msg, t, now, wanted))
-        elif self.limiter.allow((msg.get_srcSystem(), name), now):
+        elif self.limiter.allow((msg.get_srcSystem(), name), now, name):
             self.telemetry.put(Sample(name, msg, t, now, True))
         else:
             st.rate_limited += 1

@@ -36,6 +36,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--rate", type=float, default=10.0, metavar="HZ",
                    help="max rate per telemetry topic, 0 = no limit (default %(default)s); "
                         "HEARTBEAT, STATUSTEXT, COMMAND_ACK and other events are never limited")
+    p.add_argument("--rate-for", action="append", default=[], metavar="MSG=HZ[,MSG=HZ]",
+                   help="per-message limits overriding --rate, e.g. ATTITUDE=50,SYS_STATUS=1 "
+                        "(0 = no limit; repeatable)")
     p.add_argument("--types", default=None, metavar="MSG,...",
                    help="publish only these messages (status is derived regardless)")
     p.add_argument("--heartbeat", action=argparse.BooleanOptionalAction, default=None,
@@ -86,6 +89,17 @@ def build_options(args: argparse.Namespace) -> Any:
         types = tuple(t.strip().upper() for t in args.types.split(",") if t.strip())
         if not types:
             raise FlightcoreError("--types is empty")
+    rate_for: dict[str, float] = {}
+    for item in (i.strip() for chunk in args.rate_for for i in chunk.split(",")):
+        if not item:
+            continue
+        name, sep, hz = item.partition("=")
+        try:
+            rate_for[name.strip().upper()] = float(hz)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise FlightcoreError(f"--rate-for {item!r}: expected MSG=HZ")
     if args.queue < 1:
         raise FlightcoreError("--queue must be >= 1")
     if not args.link_timeout > 0:
@@ -98,7 +112,7 @@ def build_options(args: argparse.Namespace) -> Any:
     if args.cafile is not None and not os.path.isfile(args.cafile):
         raise FlightcoreError(f"--cafile {args.cafile}: no such file")
     opts = BridgeOptions(args.connect, parse_broker(args.broker), prefix=args.prefix,
-                         rate_hz=args.rate, types=types, retry=args.retry,
+                         rate_hz=args.rate, rate_for=rate_for, types=types, retry=args.retry,
                          commands=args.commands, duration_s=args.duration, sysid=args.sysid,
                          queue_size=args.queue, link_timeout_s=args.link_timeout,
                          keepalive_s=args.keepalive, baud=args.baud, heartbeat=args.heartbeat,

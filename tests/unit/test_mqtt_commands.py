@@ -131,12 +131,18 @@ def test_cli_options() -> None:
     assert opts.rate_hz == 0.0 and opts.retry and not opts.commands
     assert opts.mavlink_url == "udpin:127.0.0.1:14550" and opts.prefix == "flightcore"
     assert mqtt_cli.parse_broker("mqtt.example") == ("mqtt.example", 1883)
+    opts = mqtt_cli.build_options(cli("--rate-for", "attitude=50,SYS_STATUS=0",
+                                      "--rate-for", "GLOBAL_POSITION_INT=2"))
+    assert opts.rate_for == {"ATTITUDE": 50.0, "SYS_STATUS": 0.0, "GLOBAL_POSITION_INT": 2.0}
 
 
 @pytest.mark.parametrize("argv", [("--broker", "host:x"), ("--broker", ":1883"),
                                   ("--broker", "h:70000"), ("--queue", "0"),
                                   ("--types", ","), ("--link-timeout", "0"),
-                                  ("--connect", "nonsense"), ("--cafile", "/no/such.pem")])
+                                  ("--connect", "nonsense"), ("--cafile", "/no/such.pem"),
+                                  ("--rate-for", "ATTITUDE"), ("--rate-for", "ATTITUDE=x"),
+                                  ("--rate-for", "ATTITUDE=-1"), ("--rate-for", "ATITUDE=5"),
+                                  ("--rate-for", "=5")])
 def test_cli_errors(argv: tuple[str, ...]) -> None:
     with pytest.raises(FlightcoreError):
         mqtt_cli.build_options(cli(*argv))

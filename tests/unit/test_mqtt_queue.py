@@ -83,6 +83,15 @@ def test_rate_limit_after_pause_does_not_burst() -> None:
     assert rl.allow("k", 100.05)
 
 
+def test_rate_overrides_per_kind() -> None:
+    rl = RateLimiter(10.0, {"ATTITUDE": 50.0, "SYS_STATUS": 0.0})
+    att = sum(rl.allow((1, "ATTITUDE"), k * 0.01, "ATTITUDE") for k in range(100))
+    pos = sum(rl.allow((1, "LOCAL_POSITION_NED"), k * 0.01, "LOCAL_POSITION_NED")
+              for k in range(100))
+    sys_ = sum(rl.allow((1, "SYS_STATUS"), k * 0.01, "SYS_STATUS") for k in range(100))
+    assert (att, pos, sys_) == (50, 10, 100)
+
+
 def test_rate_zero_disables() -> None:
     rl = RateLimiter(0.0)
     assert all(rl.allow("k", 0.0) for _ in range(100)) and rl.limited == 0
