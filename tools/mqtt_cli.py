@@ -58,7 +58,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--link-timeout", type=float, default=5.0, metavar="S",
                    help='status becomes "lost" after S s without a HEARTBEAT')
     p.add_argument("--keepalive", type=int, default=10, metavar="S",
-                   help="MQTT keepalive; the broker sends the last will ~1.5 S after a crash")
+                   help="MQTT keepalive; a killed bridge gets its last will at once, a silent "
+                        "host or network after ~1.5 S")
     p.add_argument("--stats-json", default=None, metavar="FILE",
                    help="write counters (received, published, dropped, ...) as JSON on exit")
     p.add_argument("-v", "--verbose", action="store_true", help="log every connect/command")
