@@ -70,3 +70,13 @@ def test_px4_custom_modes() -> None:
     for m in Px4Mode:
         assert Px4Mode.from_custom(m.custom_mode) is m
     assert Px4Mode.from_custom(0) is None
+
+
+def test_vehicle_clock_drift_is_followed() -> None:
+    # vehicle clock slips 80 ms over 20 s against ours (0.4 %); jitter on top
+    s = [PosSample(100.0 + i * 0.02 + (0.004 if i % 3 else 0.0), i * 0.02 * 0.996,
+                   (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)) for i in range(1000)]
+    times, clock = sample_times(s)
+    assert clock == "vehicle"
+    for i in (10, 500, 990):
+        assert times[i] == pytest.approx(100.0 + i * 0.02, abs=0.0025)   # drift x window

@@ -24,7 +24,7 @@ from tools.fly.plan import Plan, Setpoint, SetpointSource, Shape, YawMode, ancho
 from tools.fly.px4 import Cmd, LandedState, Px4Mode, Result
 from tools.fly.runtime import Phase, PhaseClock, Progress, Streamer
 from tools.fly.shapes import transit
-from tools.fly.tracking import EMPTY, ErrorStats, errors, stats
+from tools.fly.tracking import EMPTY, ErrorStats, against_targets, errors, stats
 from tools.fly.urls import Endpoint
 
 Vec3 = tuple[float, float, float]
@@ -178,6 +178,7 @@ class Commander:
             # raise (never lower) the rates that feed tracking error and landing detection
             # (PX4's GCS link sends both at 1 Hz; its API link at 30 and 5 Hz)
             for msg_id, hz in ((px4.MSG_LOCAL_POSITION_NED, 50.0),
+                               (px4.MSG_POSITION_TARGET_LOCAL_NED, 50.0),
                                (px4.MSG_EXTENDED_SYS_STATE, 5.0)):
                 self.link.request_interval(msg_id, hz)
         self._say(f"fly: vehicle sysid {self.link.tel.sysid} compid {self.link.tel.compid}, "
@@ -271,8 +272,9 @@ class Commander:
         total = plan.duration_s + self.opts.settle_s
         with self.phases.run(Phase.TRACK, f"flying {plan.label} ({plan.duration_s:.1f} s)"):
             samples: list[PosSample] = []
+            targets: list[PosSample] = []
             with link.tel.lock:
-                link.tel.recording = samples
+                link.tel.recording, link.tel.targets = samples, targets
             t0 = time.monotonic()
             self.streamer.set_source(lambda now: source(now - t0))
             max_err, left_since = 0.0, math.inf
@@ -292,9 +294,13 @@ class Commander:
                 time.sleep(0.05)
             self.progress.finish()
             with link.tel.lock:
-                link.tel.recording = None
+                link.tel.recording = link.tel.targets = None
             ts, errs, clock = errors(samples, lambda pt: plan.traj(pt).pos_ned_m, t0, t0 + total)
             self.err_stats = stats(ts, errs, clock)
+            tgt = against_targets(samples, targets)
+            if tgt.samples:
+                self.extra.update(target_rmse_m=tgt.rmse_m, target_max_error_m=tgt.max_error_m,
+                                  target_samples=float(tgt.samples))
         self._descend()
 
     def _descend(self) -> None:

@@ -54,6 +54,7 @@ class Telemetry:
     custom_mode: int = 0
     latest: dict[str, tuple[Any, float]] = field(default_factory=dict)
     recording: list[PosSample] | None = None
+    targets: list[PosSample] | None = None     # POSITION_TARGET_LOCAL_NED while recording
     reached: set[int] = field(default_factory=set)
 
     @property
@@ -176,6 +177,9 @@ class Link:
             elif name == "LOCAL_POSITION_NED" and tel.recording is not None:
                 tel.recording.append(PosSample(now, msg.time_boot_ms / 1000.0,
                                                (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)))
+            elif name == "POSITION_TARGET_LOCAL_NED" and tel.targets is not None:
+                tel.targets.append(PosSample(now, msg.time_boot_ms / 1000.0,
+                                             (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)))
             elif name == "MISSION_ITEM_REACHED":
                 tel.reached.add(msg.seq)
         if name == "COMMAND_ACK" and msg.target_system in (0, self.sysid):

@@ -36,6 +36,10 @@ def render_text(r: FlightResult) -> str:
         lines.append(f"  {what}: RMSE {e.rmse_m:.3f} m, max {e.max_error_m:.3f} m "
                      f"({e.samples} LOCAL_POSITION_NED samples at {e.rate_hz:.0f} Hz, "
                      f"{e.clock} clock)")
+    if "target_rmse_m" in r.extra:
+        lines.append(f"  vs the vehicle's own POSITION_TARGET_LOCAL_NED (controller only): RMSE "
+                     f"{r.extra['target_rmse_m']:.3f} m, max {r.extra['target_max_error_m']:.3f} m"
+                     f" ({r.extra['target_samples']:.0f} samples)")
     lines.append("  phase        time [s]")
     lines += [f"  {name:<12} {t:8.2f}" for name, t in r.phases]
     lines.append(f"  {'total':<12} {r.duration_s:8.2f}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -35,16 +36,36 @@ class ErrorStats(NamedTuple):
 EMPTY = ErrorStats(math.nan, math.nan, 0, 0.0, "none")
 
 
-def sample_times(samples: Sequence[PosSample]) -> tuple[list[float], str]:
-    """Best estimate of each sample's time on our monotonic clock [s] and which clock it used."""
+def sample_times(samples: Sequence[PosSample], window_s: float = 0.5) -> tuple[list[float], str]:
+    """Best estimate of each sample's time on our monotonic clock [s] and which clock it used.
+
+    The vehicle clock is mapped by the smallest receive delay (t_rx - t_boot) among samples
+    within ``window_s`` [s] of each one: that removes our receive jitter yet follows a vehicle
+    clock that drifts against ours (a real-time loop that slips).
+    """
     if len(samples) < 2:
         return [s.t_rx_s for s in samples], "receipt"
     rx_span = samples[-1].t_rx_s - samples[0].t_rx_s
     boot_span = samples[-1].t_boot_s - samples[0].t_boot_s
     if rx_span <= 0.5 or abs(boot_span / rx_span - 1.0) > 0.02:
         return [s.t_rx_s for s in samples], "receipt"
-    offset = min(s.t_rx_s - s.t_boot_s for s in samples)
-    return [s.t_boot_s + offset for s in samples], "vehicle"
+    delay = [s.t_rx_s - s.t_boot_s for s in samples]
+    times: list[float] = []
+    lo = hi = 0
+    window: deque[int] = deque()          # indices with increasing delay (sliding minimum)
+    n = len(samples)
+    for s in samples:
+        while hi < n and samples[hi].t_rx_s <= s.t_rx_s + window_s:
+            while window and delay[window[-1]] >= delay[hi]:
+                window.pop()
+            window.append(hi)
+            hi += 1
+        while samples[lo].t_rx_s < s.t_rx_s - window_s:
+            lo += 1
+        while window[0] < lo:
+            window.popleft()
+        times.append(s.t_boot_s + delay[window[0]])
+    return times, "vehicle"
 
 
 def errors(samples: Sequence[PosSample], ref_at: Callable[[float], Vec3], t0_s: float,
@@ -85,3 +106,27 @@ def path_distance(p: Vec3, polyline: Sequence[Vec3]) -> float:
         q = tuple(aa + u * c for aa, c in zip(a, ab, strict=True))
         best = min(best, math.dist(p, q))
     return best
+
+
+def against_targets(samples: Sequence[PosSample], targets: Sequence[PosSample]) -> ErrorStats:
+    """Controller-only error: each POSITION_TARGET_LOCAL_NED against LOCAL_POSITION_NED
+    linearly interpolated to the target's ``time_boot_ms`` (both on the vehicle's clock)."""
+    if len(samples) < 2 or not targets:
+        return EMPTY
+    tb = [s.t_boot_s for s in samples]
+    errs: list[float] = []
+    ts: list[float] = []
+    j = 0
+    for tgt in targets:
+        t = tgt.t_boot_s
+        if not tb[0] <= t <= tb[-1]:
+            continue
+        while j + 1 < len(tb) - 1 and tb[j + 1] < t:
+            j += 1
+        a, b = samples[j], samples[j + 1]
+        span = b.t_boot_s - a.t_boot_s
+        u = 0.0 if span <= 0 else min(max((t - a.t_boot_s) / span, 0.0), 1.0)
+        pos = tuple(pa + u * (pb - pa) for pa, pb in zip(a.pos_ned_m, b.pos_ned_m, strict=True))
+        errs.append(math.dist(pos, tgt.pos_ned_m))
+        ts.append(t)
+    return stats(ts, errs, "vehicle")
