@@ -356,3 +356,56 @@ class BridgeProc:
             with contextlib.suppress(AssertionError):
                 self.interrupt()
         self.kill()
+
+
+def bench(n: int = 20000, send_hz: float = 5000.0) -> str:
+    """Blast ``n`` ATTITUDE at ``send_hz`` over UDP into ``flightcore mqtt --rate 0`` and count
+    what a subscriber gets; also the receive -> subscriber latency from the payload's ``t``.
+
+    ``python -m tests.integration.test_mqtt_support [N] [SEND_HZ]`` (needs mosquitto).
+    """
+    import statistics
+    import tempfile
+
+    from pymavlink import mavutil
+    topic = "flightcore/1/ATTITUDE"
+    with tempfile.TemporaryDirectory() as tmp, Mosquitto() as mq, MqttTap(mq.port, topic) as tap:
+        stats = Path(tmp) / "stats.json"
+        with BridgeProc(mq.broker, "--rate", "0", "--queue", str(4 * n), stats=stats) as b:
+            c = mavutil.mavlink_connection(f"udpout:{LOCALHOST}:{b.mav_port}", source_system=1,
+                                           source_component=1, dialect="common")
+            wait_until(lambda: (c.mav.heartbeat_send(2, 12, 29, 0, 3),
+                                any("ready" in x for x in b.out))[1], 20.0, "ready", 0.2)
+            t0 = time.monotonic()
+            for k in range(n):
+                c.mav.attitude_send(k, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
+                ahead = t0 + (k + 1) / send_hz - time.monotonic()
+                if ahead > 0.002:        # sleep in ~2 ms steps: the tap thread needs the GIL
+                    time.sleep(ahead)
+            sent_s = time.monotonic() - t0
+            seen = [-1, time.monotonic()]
+
+            def settled() -> bool:
+                got = len(tap.on(topic))
+                if got != seen[0]:
+                    seen[:] = [got, time.monotonic()]
+                return time.monotonic() - seen[1] > 1.0
+
+            wait_until(settled, 120.0, "the subscriber to settle", 0.1)
+            b.interrupt()
+            c.close()
+        s = json.loads(stats.read_text())
+    msgs = tap.on(topic)
+    span = msgs[-1].at - t0 if msgs else float("nan")
+    wall = time.time() - time.monotonic()       # monotonic -> unix offset (same machine)
+    lat = sorted(m.at + wall - json.loads(m.payload)["t"] for m in msgs)
+    p = (lambda q: 1e3 * lat[min(len(lat) - 1, int(q * len(lat)))]) if lat else (lambda q: 0.0)
+    return (f"sent {n} ATTITUDE in {sent_s:.2f} s ({n / sent_s:.0f}/s); bridge received "
+            f"{s['received'] - s['by_type'].get('HEARTBEAT', 0)}, queue_dropped "
+            f"{s['queue_dropped']}; subscriber got {len(msgs)} within {span:.2f} s of the first "
+            f"send ({len(msgs) / span:.0f}/s); latency receive->subscriber median "
+            f"{statistics.median(lat) * 1e3 if lat else 0:.1f} ms, p99 {p(0.99):.1f} ms")
+
+
+if __name__ == "__main__":
+    print(bench(*(int(a) if i == 0 else float(a) for i, a in enumerate(sys.argv[1:3]))))
