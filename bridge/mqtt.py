@@ -51,6 +51,7 @@ __all__ = ["BridgeOptions", "BridgeStats", "MqttBridge", "MqttBridgeError", "che
 
 log = logging.getLogger("flightcore.mqtt")
 
+WAIT_NAG_S = 5.0       # warn once when no vehicle shows up for this long
 PUBLISH_CHUNK = 8      # concurrent publishes (aiomqtt checks pending calls linearly, warns > 10)
 
 
@@ -194,7 +195,13 @@ class MqttBridge:
     async def _wait_primary(self) -> int | None:
         """The sysid of the first autopilot HEARTBEAT (peeked, the samples stay queued)."""
         assert self._stop is not None
+        nag_at = time.monotonic() + WAIT_NAG_S
         while not self._stop.is_set():
+            if time.monotonic() > nag_at:
+                nag_at = float("inf")
+                log.warning("no autopilot HEARTBEAT on %s after %.0f s, still waiting (is the "
+                            "vehicle sending there? --heartbeat for a link that waits for us)",
+                            self.opts.mavlink_url, WAIT_NAG_S)
             for sample in self._events.snapshot():
                 if sample.name == "HEARTBEAT" and is_autopilot_heartbeat(sample.msg):
                     return int(sample.msg.get_srcSystem())
