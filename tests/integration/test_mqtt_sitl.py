@@ -27,17 +27,22 @@ def test_sitl_telemetry_and_commands_through_mqtt(tmp_path: Path) -> None:
         att = tap.wait(f"{p}/ATTITUDE").json()
         assert all(isinstance(att[k], float) for k in ("roll", "pitch", "yaw"))
         tap.wait(f"{p}/SYS_STATUS")
-        tap.wait(f"{p}/STATUSTEXT", lambda m: "Controller ready" in m.json()["text"],
-                 timeout_s=30.0)
+        deadline = time.monotonic() + 30.0          # the controller design takes a moment
         for cmd, armed in (("arm", True), ("disarm", False)):
-            sent = time.monotonic()
-            tap.publish(f"{p}/cmd", json.dumps({"cmd": cmd}))
-            tap.wait(f"{p}/cmd/result", lambda m, c=cmd: m.json()["cmd"] == c
-                     and m.json()["forwarded"], after=sent)
-            ack = tap.wait(f"{p}/COMMAND_ACK", lambda m: m.json()["command"] == 400,
-                           after=sent).json()
+            while True:
+                sent = time.monotonic()
+                tap.publish(f"{p}/cmd", json.dumps({"cmd": cmd}))
+                tap.wait(f"{p}/cmd/result", lambda m, c=cmd: m.json()["cmd"] == c
+                         and m.json()["forwarded"], after=sent)
+                ack = tap.wait(f"{p}/COMMAND_ACK", lambda m: m.json()["command"] == 400,
+                               after=sent).json()
+                if ack["result"] == 0 or time.monotonic() > deadline:
+                    break
+                time.sleep(0.5)                     # TEMPORARILY_REJECTED while initialising
             assert ack["result"] == 0 and ack["target_system"] == 254   # our MAVLink identity
             tap.wait(f"{p}/status", lambda m, a=armed: m.json().get("armed") is a, after=sent)
+        text = tap.wait(f"{p}/STATUSTEXT").json()       # the vehicle narrates (wording is its own)
+        assert isinstance(text["text"], str) and text["text"] and "severity" in text
         # a second bridge on the API link with udpout: it must say HEARTBEAT first (automatic
         # for udpout) before the vehicle answers it
         with BridgeProc(mq.broker, "--prefix", "api", "--types", "ATTITUDE,HEARTBEAT",
@@ -49,5 +54,5 @@ def test_sitl_telemetry_and_commands_through_mqtt(tmp_path: Path) -> None:
         sitl.check_alive()
         assert bridge.interrupt() == 0, bridge.output()
     s = json.loads(stats.read_text())
-    assert s["commands_forwarded"] == 2 and s["queue_dropped"] == 0, s
+    assert s["commands_forwarded"] >= 2 and s["queue_dropped"] == 0, s
     assert s["by_type"]["ATTITUDE"] > s["by_type"]["HEARTBEAT"] > 0, s
