@@ -30,6 +30,7 @@ HELIX_S = float(os.environ.get("BENCH_HELIX_S", "50"))
 METRICS_FROM_S = 5.0
 HEARTBEAT_TRIALS = 5
 IDLE_S = 10.0
+PREARM_CHECK = 0x10000000             # MAV_SYS_STATUS_PREARM_CHECK
 
 
 def _first_heartbeat_s() -> tuple[float, float]:
@@ -75,6 +76,7 @@ class _Drain:
         self.conns = [mavutil.mavlink_connection(f"udpin:127.0.0.1:{p}") for p in ports]
         self.counts: list[dict[str, int]] = [{} for _ in ports]
         self._stop = threading.Event()
+        self.ready = threading.Event()          # pre-arm checks healthy (controller designed)
         self._threads = [threading.Thread(target=self._run, args=(i,), daemon=True)
                          for i in range(len(ports))]
 
@@ -89,6 +91,9 @@ class _Drain:
             m = c.recv_match(blocking=True, timeout=0.2)
             if m is not None:
                 counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+                if (m.get_type() == "SYS_STATUS"
+                        and m.onboard_control_sensors_health & PREARM_CHECK):
+                    self.ready.set()
 
     def reset(self) -> None:
         for c in self.counts:
@@ -110,7 +115,9 @@ def _idle_cpu() -> tuple[float, dict[str, float], dict[str, float], dict[str, An
     with _Drain((ports.gcs_remote, ports.api_remote)) as drain:
         v.start(timeout_s=30.0)
         try:
-            time.sleep(3.0)                      # gain design and warm-up are not idle
+            if not drain.ready.wait(60.0):       # gain design and warm-up are not idle
+                raise RuntimeError(f"vehicle not ready within 60 s\n{v.output()}")
+            time.sleep(1.0)
             drain.reset()
             c0, w0 = v.cpu_seconds(), time.monotonic()
             time.sleep(IDLE_S)
