@@ -80,3 +80,17 @@ def test_vehicle_clock_drift_is_followed() -> None:
     assert clock == "vehicle"
     for i in (10, 500, 990):
         assert times[i] == pytest.approx(100.0 + i * 0.02, abs=0.0025)   # drift x window
+
+
+def test_timesync_offset_maps_the_vehicle_clock() -> None:
+    from tools.fly.link import ClockSample
+    # vehicle clock = ours - 99.9 s; its streams leave 5 ms after their time stamp
+    s = [PosSample(100.0 + i * 0.02 + 0.005, 0.1 + i * 0.02, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+         for i in range(500)]
+    clock = [ClockSample(100.0 + k, 0.0004, -99.9 + 0.0001) for k in range(10)]
+    clock.append(ClockSample(103.0, 0.05, -99.0))          # slow round trip: not used
+    times, kind = sample_times(s, clock=clock)
+    assert kind == "timesync"
+    assert times[100] == pytest.approx(100.0 + 100 * 0.02, abs=2e-4)
+    times2, kind2 = sample_times(s)
+    assert kind2 == "vehicle" and times2[100] == pytest.approx(100.0 + 100 * 0.02 + 0.005)

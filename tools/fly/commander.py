@@ -295,7 +295,10 @@ class Commander:
             self.progress.finish()
             with link.tel.lock:
                 link.tel.recording = link.tel.targets = None
-            ts, errs, clock = errors(samples, lambda pt: plan.traj(pt).pos_ned_m, t0, t0 + total)
+            with link.tel.lock:
+                clock_samples = list(link.tel.clock)
+            ts, errs, clock = errors(samples, lambda pt: plan.traj(pt).pos_ned_m, t0, t0 + total,
+                                     clock_samples)
             self.err_stats = stats(ts, errs, clock)
             tgt = against_targets(samples, targets)
             if tgt.samples:

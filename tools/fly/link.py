@@ -32,6 +32,15 @@ class LinkError(FlightcoreError):
     """The vehicle did not answer or refused (a flight failure the user can act on)."""
 
 
+class ClockSample(NamedTuple):
+    """One TIMESYNC round trip: our receipt time [s, monotonic], round trip [s], and
+    vehicle clock minus ours [s] (midpoint estimate)."""
+
+    t_s: float
+    rtt_s: float
+    offset_s: float
+
+
 class PosSample(NamedTuple):
     """LOCAL_POSITION_NED as received: receipt time [s, monotonic], vehicle time [s], NED [m]."""
 
@@ -56,6 +65,7 @@ class Telemetry:
     recording: list[PosSample] | None = None
     targets: list[PosSample] | None = None     # POSITION_TARGET_LOCAL_NED while recording
     reached: set[int] = field(default_factory=set)
+    clock: list[ClockSample] = field(default_factory=list)
 
     @property
     def armed(self) -> bool:
@@ -140,6 +150,8 @@ class Link:
             if now >= next_hb:
                 next_hb = now + 1.0
                 self._heartbeat()
+                if self.tel.sysid:
+                    self._timesync_request()
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=0.05)
             except (OSError, ValueError, struct.error):
@@ -156,6 +168,21 @@ class Link:
             self.send("heartbeat_send", 6, 8, 0, 0, 4)   # GCS, autopilot INVALID, active
         except OSError:
             self.rx_errors += 1
+
+    def _timesync_request(self) -> None:
+        """TIMESYNC with tc1 = 0: the vehicle answers with its clock (PX4: boot time, ns)."""
+        try:
+            self.send("timesync_send", 0, time.monotonic_ns())
+        except OSError:
+            self.rx_errors += 1
+
+    def _on_timesync(self, msg: Any, now: float) -> None:
+        if msg.tc1 == 0:
+            return
+        sent = msg.ts1 / 1e9
+        rtt = now - sent
+        if 0.0 <= rtt < 1.0:
+            self.tel.clock.append(ClockSample(now, rtt, msg.tc1 / 1e9 - (sent + now) / 2.0))
 
     def _on_message(self, msg: Any, now: float) -> None:
         name = msg.get_type()
@@ -180,6 +207,8 @@ class Link:
             elif name == "POSITION_TARGET_LOCAL_NED" and tel.targets is not None:
                 tel.targets.append(PosSample(now, msg.time_boot_ms / 1000.0,
                                              (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)))
+            elif name == "TIMESYNC":
+                self._on_timesync(msg, now)
             elif name == "MISSION_ITEM_REACHED":
                 tel.reached.add(msg.seq)
         if name == "COMMAND_ACK" and msg.target_system in (0, self.sysid):

@@ -14,7 +14,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
-from tools.fly.link import PosSample
+from tools.fly.link import ClockSample, PosSample
 
 Vec3 = tuple[float, float, float]
 
@@ -36,12 +36,15 @@ class ErrorStats(NamedTuple):
 EMPTY = ErrorStats(math.nan, math.nan, 0, 0.0, "none")
 
 
-def sample_times(samples: Sequence[PosSample], window_s: float = 0.5) -> tuple[list[float], str]:
+def sample_times(samples: Sequence[PosSample], window_s: float = 0.5,
+                 clock: Sequence[ClockSample] = ()) -> tuple[list[float], str]:
     """Best estimate of each sample's time on our monotonic clock [s] and which clock it used.
 
-    The vehicle clock is mapped by the smallest receive delay (t_rx - t_boot) among samples
-    within ``window_s`` [s] of each one: that removes our receive jitter yet follows a vehicle
-    clock that drifts against ours (a real-time loop that slips).
+    With TIMESYNC round trips (``clock``, RTT under 10 ms) the vehicle's ``time_boot_ms`` is
+    mapped by the offset of the quickest round trip within 3 s ("timesync"). Otherwise by the
+    smallest receive delay (t_rx - t_boot) among samples within ``window_s`` [s] of each one
+    ("vehicle"): that removes our receive jitter and follows a drifting vehicle clock, but
+    counts any constant delay between the vehicle's time stamp and its send as lag.
     """
     if len(samples) < 2:
         return [s.t_rx_s for s in samples], "receipt"
@@ -49,6 +52,14 @@ def sample_times(samples: Sequence[PosSample], window_s: float = 0.5) -> tuple[l
     boot_span = samples[-1].t_boot_s - samples[0].t_boot_s
     if rx_span <= 0.5 or abs(boot_span / rx_span - 1.0) > 0.02:
         return [s.t_rx_s for s in samples], "receipt"
+    good = sorted((c for c in clock if c.rtt_s < 0.01), key=lambda c: c.t_s)
+    if good:
+        out = []
+        for s in samples:
+            near = [c for c in good if abs(c.t_s - s.t_rx_s) <= 3.0] or good
+            best = min(near, key=lambda c: c.rtt_s)
+            out.append(s.t_boot_s - best.offset_s)
+        return out, "timesync"
     delay = [s.t_rx_s - s.t_boot_s for s in samples]
     times: list[float] = []
     lo = hi = 0
@@ -69,12 +80,13 @@ def sample_times(samples: Sequence[PosSample], window_s: float = 0.5) -> tuple[l
 
 
 def errors(samples: Sequence[PosSample], ref_at: Callable[[float], Vec3], t0_s: float,
-           t1_s: float) -> tuple[list[float], list[float], str]:
+           t1_s: float, clock_samples: Sequence[ClockSample] = ()
+           ) -> tuple[list[float], list[float], str]:
     """(plan times [s], errors [m], clock) of samples whose time lies in [t0_s, t1_s].
 
     ``ref_at(plan_time_s)`` gives the commanded position; plan time = clock time - t0_s.
     """
-    times, clock = sample_times(samples)
+    times, clock = sample_times(samples, clock=clock_samples)
     ts: list[float] = []
     errs: list[float] = []
     for s, t in zip(samples, times, strict=True):
