@@ -28,6 +28,8 @@ def _fly(args: argparse.Namespace) -> int:
         raise ConfigError(f"--descent-speed must be 0.2..3 m/s, got {args.descent_speed:g}")
     if not 0.5 <= args.link_loss <= 30.0 or not 0.0 <= args.link_wait <= 600.0:
         raise ConfigError("--link-loss must be 0.5..30 s and --link-wait 0..600 s")
+    if not (1 <= args.sysid <= 255 and 0 <= args.compid <= 255):
+        raise ConfigError("--sysid must be 1..255 and --compid 0..255")
     if not 0.5 <= args.takeoff_alt <= 100.0:
         raise ConfigError(f"--takeoff-alt must be 0.5..100 m, got {args.takeoff_alt:g}")
     shape = resolve(TrajectorySpec(args.trajectory, args.duration, args.speed_scale,
