@@ -155,6 +155,11 @@ class Commander:
             self._say(f"fly: error: {reason}")
             if armed_once:
                 self._recover_safely()
+        except Exception:                      # our bug: still land, then show the traceback
+            if armed_once:
+                self._say("fly: internal error: holding and landing")
+                self._recover_safely()
+            raise
         finally:
             self.streamer.stop()
             self.progress.finish()
