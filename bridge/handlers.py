@@ -76,6 +76,13 @@ def on_position_target(v: Vehicle, msg: Any, link: int) -> None:
     v.on_position_target(msg)
 
 
+def on_global_target(v: Vehicle, msg: Any, link: int) -> None:
+    if not _for_us(v, msg):
+        v.stats["not_for_us"] += 1
+        return
+    v.on_global_target(msg)
+
+
 def on_attitude_target(v: Vehicle, msg: Any, link: int) -> None:
     if not _for_us(v, msg):
         v.stats["not_for_us"] += 1
@@ -131,6 +138,7 @@ HANDLERS: dict[str, Callable[[Vehicle, Any, int], None]] = {
     "SET_MODE": on_set_mode,
     "SET_POSITION_TARGET_LOCAL_NED": on_position_target,
     "SET_ATTITUDE_TARGET": on_attitude_target,
+    "SET_POSITION_TARGET_GLOBAL_INT": on_global_target,
     "TIMESYNC": on_timesync,
     "PING": on_ping,
     "FILE_TRANSFER_PROTOCOL": on_ftp,

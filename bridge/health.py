@@ -14,6 +14,7 @@ class HealthReport:
     target_hz: float
     rate_hz: float
     ticks: int
+    wakeups: int               # loop wake-ups (several ticks per wake-up when idle)
     wall_s: float
     jitter_p50_us: float
     jitter_p99_us: float
@@ -36,7 +37,8 @@ class HealthReport:
     def lines(self) -> list[str]:
         return [
             f"loop: {self.rate_hz:.1f} Hz (target {self.target_hz:.1f}) over {self.wall_s:.1f} s,"
-            f" {self.ticks} ticks, {self.deadline_misses} deadline misses,"
+            f" {self.ticks} ticks in {self.wakeups} wake-ups, {self.deadline_misses} deadline"
+            f" misses,"
             f" CPU {self.cpu_percent:.1f} %",
             f"jitter: p50 {self.jitter_p50_us:.0f} us, p99 {self.jitter_p99_us:.0f} us,"
             f" max {self.jitter_max_us:.0f} us; tick work p99 {self.work_p99_us:.0f} us",
@@ -64,6 +66,7 @@ class HealthMonitor:
         self.work = array("d")
         self.latency = array("d")
         self.misses = 0
+        self.ticks = 0
 
     def reset(self) -> None:
         """Forget the samples so far (start-up is not steady state)."""
@@ -71,11 +74,14 @@ class HealthMonitor:
         self.work = array("d")
         self.latency = array("d")
         self.misses = 0
+        self.ticks = 0
 
-    def tick(self, lateness_s: float, work_s: float, missed: bool) -> None:
+    def tick(self, lateness_s: float, work_s: float, missed: bool, ticks: int = 1) -> None:
+        """One wake-up of the loop that ran ``ticks`` control ticks (more when idle)."""
         self.lateness.append(lateness_s)
         self.work.append(work_s)
         self.misses += missed
+        self.ticks += ticks
 
     def setpoint_latency(self, seconds: float) -> None:
         self.latency.append(seconds)
@@ -84,10 +90,10 @@ class HealthMonitor:
         lat = sorted(x * 1e6 for x in self.lateness)
         work = sorted(x * 1e6 for x in self.work)
         sp = sorted(x * 1e6 for x in self.latency)
-        n = len(lat)
+        n = self.ticks
         return HealthReport(
             target_hz=self.target_hz * speed, rate_hz=n / wall_s if wall_s > 0 else math.nan,
-            ticks=n, wall_s=wall_s,
+            ticks=n, wakeups=len(lat), wall_s=wall_s,
             jitter_p50_us=_pct(lat, 0.5), jitter_p99_us=_pct(lat, 0.99),
             jitter_max_us=lat[-1] if lat else math.nan,
             work_p50_us=_pct(work, 0.5), work_p99_us=_pct(work, 0.99),

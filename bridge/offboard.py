@@ -305,3 +305,60 @@ class VelocityShaper:
                 if abs(err) > 2.0:
                     self.p[i] = pos[i] = est.pos_ned_m[i] + math.copysign(2.0, err)
         return target._replace(pos_ned_m=_v3(pos), vel_ned_m_s=_v3(vel), acc_ned_m_s2=_v3(acc))
+
+
+class LocalFields(NamedTuple):
+    """SET_POSITION_TARGET_LOCAL_NED fields (what ``decode_position_target`` reads)."""
+
+    coordinate_frame: int
+    type_mask: int
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+    afx: float
+    afy: float
+    afz: float
+    yaw: float
+    yaw_rate: float
+
+
+FRAME_GLOBAL_INT = 5
+FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+
+
+def global_to_local(msg: object, origin: object, home_alt_m: float) -> LocalFields | Reject:
+    """SET_POSITION_TARGET_GLOBAL_INT to LOCAL_NED fields (frames GLOBAL_INT and
+    GLOBAL_RELATIVE_ALT_INT; latitude and longitude must both be used or both ignored)."""
+    from bridge.geo import Geo, to_ned
+    m = msg
+    frame = int(m.coordinate_frame)                            # type: ignore[attr-defined]
+    if frame not in (FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT):
+        return Reject.FRAME
+    mask = int(m.type_mask)                                    # type: ignore[attr-defined]
+    lat_used, lon_used, alt_used = (not mask & 1), (not mask & 2), (not mask & 4)
+    if lat_used != lon_used:
+        return Reject.EMPTY
+    assert isinstance(origin, Geo)
+    x = y = z = 0.0
+    alt = float(m.alt)                                         # type: ignore[attr-defined]
+    if alt_used:
+        if not math.isfinite(alt):
+            return Reject.NON_FINITE
+        if frame == FRAME_GLOBAL_RELATIVE_ALT_INT:
+            alt += home_alt_m
+    else:
+        alt = origin.alt_m
+    if lat_used:
+        lat = int(m.lat_int) * 1e-7                            # type: ignore[attr-defined]
+        lon = int(m.lon_int) * 1e-7                            # type: ignore[attr-defined]
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return Reject.OUT_OF_RANGE
+        x, y, z = to_ned(origin, lat, lon, alt)
+    else:
+        z = origin.alt_m - alt
+    return LocalFields(FRAME_LOCAL_NED, mask, x, y, z, float(m.vx), float(m.vy),  # type: ignore
+                       float(m.vz), float(m.afx), float(m.afy), float(m.afz),  # type: ignore
+                       float(m.yaw), float(m.yaw_rate))                        # type: ignore

@@ -30,7 +30,8 @@ from bridge.tlog import TlogWriter
 from bridge.vehicle import Out, StreamAction, Vehicle, VehicleSetup
 
 INBOX_MAX = 512
-SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET"})
+SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET",
+                            "SET_POSITION_TARGET_GLOBAL_INT"})
 HOME_POSITION_ID = 242
 SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
 RT_PRIORITY_CONTROL = 20      # SCHED_FIFO priorities (the loops sleep nearly all the time)
@@ -195,6 +196,7 @@ class Runner:
         v = self.vehicle
         period = 1.0 / (v.config.attitude_hz * self.opts.speed)
         spin = self.opts.spin_us * 1e-6
+        idle_batch = max(1, v.rates.position_every // v.rates.attitude_every)
         health = self.health
         t0 = time.perf_counter()
         k = 0
@@ -223,7 +225,12 @@ class Runner:
                 deadline += skipped * period
             self.clock_ref = (deadline, v.t)      # wall <-> vehicle time, for TIMESYNC
             self._drain_inbox(v, deadline)
-            v.tick(perf)
+            # Disarmed at rest with nothing to do: run a position period of ticks per wake-up
+            # (the plant is not stepped then), so idle costs little CPU.
+            batch = idle_batch if (v.at_rest() and not self.inbox and self.setpoint is None
+                                   and not v.outbox) else 1
+            for _ in range(batch):
+                v.tick(perf)
             end = perf()
             if v.sp_used and self.pending_latency is not None:
                 health.setpoint_latency(v.actuation_time - self.pending_latency)
@@ -233,8 +240,8 @@ class Runner:
                 v.outbox.clear()
                 with contextlib.suppress(OSError):
                     self.wake_w.send(b"x")
-            health.tick(lateness, end - wake, end > deadline + period)
-            k += 1
+            health.tick(lateness, end - wake, end > deadline + batch * period, batch)
+            k += batch
 
     def _drain_inbox(self, v: Vehicle, tick_wall: float) -> None:
         sp = self.setpoint

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from typing import Any, NamedTuple
 
@@ -224,7 +224,7 @@ class Vehicle:
         """
         t = self.t
         plant = self.plant
-        if self._at_rest():                   # disarmed on the ground: nothing moves
+        if self.at_rest():                   # disarmed on the ground: nothing moves
             self.k += self.rates.attitude_every
             dirty = self._dirty
             if self.k >= self.next_pos_k:
@@ -270,7 +270,7 @@ class Vehicle:
         self.mission.tick(self.t)
         self.snapshot = self._snapshot()      # state and time both at the end of the tick
 
-    def _at_rest(self) -> bool:
+    def at_rest(self) -> bool:
         """Disarmed, resting on the ground with stopped rotors (the plant step is a no-op)."""
         p = self.plant
         return (not self.armed and p.landed and p.omega == (0.0, 0.0, 0.0, 0.0)
@@ -502,6 +502,11 @@ class Vehicle:
         fs.landed_t = self.t
         if self.landed is LandedState.ON_GROUND:
             self.home_ned = self.est.pos_ned_m
+        if self.mode is FlightMode.TAKEOFF and fs.segment is not None:
+            # a takeoff commanded while disarmed starts now, from here
+            fs.segment = replace(fs.segment, start=self.est.pos_ned_m, t0_s=self.t)
+        elif self.mode is FlightMode.MISSION:
+            auto.mission_restart(self)
         self.statustext(6, "Armed")
         return None
 
@@ -601,6 +606,16 @@ class Vehicle:
     def on_position_target(self, msg: Any) -> None:
         self.accept_setpoint(decode_position_target(msg, self.t - self._rx_age,
                                                     self.est.euler_rad[2]), "position_target")
+
+    def on_global_target(self, msg: Any) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT: converted to LOCAL_NED, then as the local one."""
+        from bridge.offboard import global_to_local
+        local = global_to_local(msg, self.setup.home, self.home_geo().alt_m)
+        if isinstance(local, Reject):
+            self.accept_setpoint(local, "global_target")
+            return
+        self.accept_setpoint(decode_position_target(local, self.t - self._rx_age,
+                                                    self.est.euler_rad[2]), "global_target")
 
     def on_attitude_target(self, msg: Any) -> None:
         self.accept_setpoint(decode_attitude_target(msg, self.t - self._rx_age),

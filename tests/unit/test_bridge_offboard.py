@@ -143,3 +143,18 @@ def test_bad_attitude_targets_are_counted_and_ignored(bad: dict) -> None:  # typ
         sim.run(0.05)
     assert v.stats["bad_input"] - before == 20
     assert math.dist(v.est.pos_ned_m, (0.0, 0.0, -2.0)) < 0.05
+
+
+def test_global_int_setpoint_flies_to_lat_lon() -> None:
+    sim = Lockstep()
+    _offboard_hover(sim)
+    lat = 47.397742 + 3.0 / 111319.49
+    for _ in range(120):
+        sim.send(mav.MAVLink_set_position_target_global_int_message(
+            0, 1, 1, 6, 0x09F8, round(lat * 1e7), round(8.545594 * 1e7), 2.5, 0, 0, 0, 0, 0, 0,
+            0.0, 0.0))
+        sim.run(0.05)
+    assert math.dist(sim.vehicle.est.pos_ned_m, (3.0, 0.0, -2.5)) < 0.1
+    sim.send(mav.MAVLink_set_position_target_global_int_message(
+        0, 1, 1, 3, 0x09F8, 0, 0, 2.5, 0, 0, 0, 0, 0, 0, 0.0, 0.0))       # float frame: no
+    assert sim.vehicle.stats["bad_global_target_frame"] == 1

@@ -312,3 +312,15 @@ def test_mission_with_land_item_disarms(sim: Lockstep) -> None:
     assert [m.seq for m in sim.messages("MISSION_ITEM_REACHED")] == [0, 1, 2]
     p = sim.vehicle.est.pos_ned_m
     assert math.hypot(p[0] - 3.0, p[1]) < 0.3 and abs(p[2]) < 0.05
+
+
+def test_takeoff_commanded_disarmed_starts_on_arming(sim: Lockstep) -> None:
+    v = sim.vehicle
+    assert sim.command(22, *[NAN] * 7) == ACCEPTED
+    sim.run(5.0)
+    assert v.mode is FlightMode.TAKEOFF and not v.armed
+    sim.command(400, 1)
+    sim.run(0.5)
+    assert -v.est.pos_ned_m[2] < 1.0                      # climbing, not jumping to 2.5 m
+    assert sim.run_until(lambda v: v.mode is FlightMode.HOLD, 10.0)
+    assert abs(v.est.pos_ned_m[2] + 2.5) < 0.1
