@@ -30,6 +30,10 @@ def test_pymavlink_flies_paper_helix_with_feed_forward() -> None:
     finally:
         client.close()
         vehicle.stop()
+    # SIGINT is a clean shutdown that writes --stats-json, which counted our setpoints
+    assert vehicle.returncode == 0, vehicle.output()
+    assert vehicle.stats is not None, vehicle.output()
+    assert vehicle.stats["vehicle"].get("rx_position_target", 0) >= result.setpoints
     # the vehicle reported its position throughout (LOCAL_POSITION_NED at the requested 100 Hz)
     assert result.t_s.size > 0.8 * 100 * HELIX_S, result.t_s.size
     assert result.setpoints >= 0.95 * 50 * HELIX_S
