@@ -108,15 +108,13 @@ class Runner:
         self.threads.append(ctl)
 
     def wait(self) -> None:
-        """Block until stopped (signal, --duration or ``request_stop``)."""
-        deadline = None if self.opts.duration_s is None else \
-            time.monotonic() + self.opts.duration_s
-        while not self.stop.is_set():
-            timeout = 0.2 if deadline is None else max(0.0, min(0.2, deadline - time.monotonic()))
-            if self.stop.wait(timeout):
-                break
-            if deadline is not None and time.monotonic() >= deadline:
-                self.stop.set()
+        """Block until stopped (signal, --duration or ``request_stop``).
+
+        One wait without periodic wake-ups: a main thread that woke (and took the GIL) at a
+        normal priority could be preempted while holding it and stall the control loop.
+        """
+        self.stop.wait(self.opts.duration_s)
+        self.stop.set()
 
     def request_stop(self) -> None:
         self.stop.set()
