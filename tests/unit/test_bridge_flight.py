@@ -116,3 +116,24 @@ def test_rtl_returns_home_and_lands() -> None:
     p = v.est.pos_ned_m
     assert math.hypot(p[0], p[1]) < 0.2
     assert v.mode is FlightMode.HOLD
+
+
+@pytest.mark.parametrize(("action", "mode"), [(4, FlightMode.LAND), (3, FlightMode.RTL),
+                                              (5, FlightMode.HOLD)])
+def test_offboard_loss_action_param(action: int, mode: FlightMode) -> None:
+    sim = Lockstep()
+    v = sim.vehicle
+    v.params.set(v.params.index["COM_OBL_RC_ACT"], action)
+    v.params.set(v.params.index["COM_OF_LOSS_T"], 0.5)
+    sim.position_target(pos=(0.0, 0.0, -2.0))
+    sim.command(SET_MODE, 1, 6, 0)
+    sim.command(ARM, 1)
+    for _ in range(60):
+        sim.position_target(pos=(0.0, 0.0, -2.0))
+        sim.run(0.05)
+    sim.run(0.4)
+    assert v.mode is FlightMode.OFFBOARD
+    sim.run(0.3)
+    assert v.mode is mode
+    texts = [m.text for m in sim.messages("STATUSTEXT")]
+    assert any("offboard lost" in t for t in texts)

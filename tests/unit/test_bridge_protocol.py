@@ -324,3 +324,22 @@ def test_takeoff_commanded_disarmed_starts_on_arming(sim: Lockstep) -> None:
     assert -v.est.pos_ned_m[2] < 1.0                      # climbing, not jumping to 2.5 m
     assert sim.run_until(lambda v: v.mode is FlightMode.HOLD, 10.0)
     assert abs(v.est.pos_ned_m[2] + 2.5) < 0.1
+
+
+def test_mission_upload_with_float_items_mavproxy_style(sim: Lockstep) -> None:
+    sim.send(mav.MAVLink_mission_count_message(1, 1, 2, 0))
+    for seq, (lat, lon) in enumerate(((47.3978, 8.5456), (47.3979, 8.5457))):
+        sim.send(mav.MAVLink_mission_item_message(1, 1, seq, 3, 16, 0, 1, 0, 0, 0, NAN, lat,
+                                                  lon, 5.0, 0))
+    assert sim.messages("MISSION_ACK")[-1].type == 0
+    items = sim.vehicle.mission.items
+    assert items[1].x == round(47.3979 * 1e7) and items[1].y == round(8.5457 * 1e7)
+
+
+def test_mission_duplicate_item_is_re_requested(sim: Lockstep) -> None:
+    sim.send(mav.MAVLink_mission_count_message(1, 1, 2, 0))
+    sim.send(_item(0, 1, 0, 3))
+    sim.send(_item(0, 1, 0, 3))                       # a retransmission
+    assert [r.seq for r in sim.messages("MISSION_REQUEST_INT")] == [0, 1, 1]
+    sim.send(_item(1, 2, 0, 3))
+    assert sim.messages("MISSION_ACK")[-1].type == 0
