@@ -333,7 +333,8 @@ def test_mission_upload_with_float_items_mavproxy_style(sim: Lockstep) -> None:
                                                   lon, 5.0, 0))
     assert sim.messages("MISSION_ACK")[-1].type == 0
     items = sim.vehicle.mission.items
-    assert items[1].x == round(47.3979 * 1e7) and items[1].y == round(8.5457 * 1e7)
+    # MISSION_ITEM carries float32 degrees (~0.5 m resolution here)
+    assert abs(items[1].lat_deg - 47.3979) < 1e-5 and abs(items[1].lon_deg - 8.5457) < 1e-5
 
 
 def test_mission_duplicate_item_is_re_requested(sim: Lockstep) -> None:
