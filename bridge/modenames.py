@@ -1,4 +1,8 @@
-"""Flight-mode names from HEARTBEAT (PX4 and ArduPilot), plus autopilot/vehicle type names."""
+"""Flight-mode names from HEARTBEAT (PX4 and ArduPilot), plus autopilot/vehicle type names.
+
+One table for the whole project: the MQTT bridge, the log tools and the GCS commander name
+modes through this module. Unknown modes read as pymavlink's ``mode_string_v10`` does.
+"""
 
 from __future__ import annotations
 
@@ -13,13 +17,15 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 # PX4 custom_mode = main << 16 | sub << 24 (px4_custom_mode.h); names as PX4's commander.
 PX4_MAIN: MappingProxyType[int, str] = MappingProxyType({
     1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
-    7: "STABILIZED", 8: "RATTITUDE", 9: "AUTO.PRECLAND",
+    7: "STABILIZED", 8: "RATTITUDE", 9: "SIMPLE", 10: "TERMINATION",
 })
 PX4_AUTO_SUB: MappingProxyType[int, str] = MappingProxyType({
     1: "AUTO.READY", 2: "AUTO.TAKEOFF", 3: "AUTO.LOITER", 4: "AUTO.MISSION", 5: "AUTO.RTL",
     6: "AUTO.LAND", 7: "AUTO.RTGS", 8: "AUTO.FOLLOW_TARGET", 9: "AUTO.PRECLAND",
     10: "AUTO.VTOL_TAKEOFF",
 })
+PX4_POSCTL_SUB: MappingProxyType[int, str] = MappingProxyType({1: "POSCTL.ORBIT",
+                                                              2: "POSCTL.SLOW"})
 
 _COPTER = MappingProxyType({
     0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL",
@@ -71,8 +77,10 @@ def px4_mode_name(custom_mode: int) -> str:
     """PX4 mode name of a HEARTBEAT ``custom_mode`` (``main << 16 | sub << 24``)."""
     main = (custom_mode >> 16) & 0xFF
     sub = (custom_mode >> 24) & 0xFF
-    if main == 4:
+    if main == 4 and sub:
         return PX4_AUTO_SUB.get(sub, f"AUTO.{sub}")
+    if main == 3 and sub in PX4_POSCTL_SUB:
+        return PX4_POSCTL_SUB[sub]
     return PX4_MAIN.get(main, f"PX4({main}.{sub})")
 
 
@@ -81,6 +89,9 @@ def px4_custom_mode(name: str) -> int:
     for sub, sub_name in PX4_AUTO_SUB.items():
         if sub_name == name:
             return 4 << 16 | sub << 24
+    for sub, sub_name in PX4_POSCTL_SUB.items():
+        if sub_name == name:
+            return 3 << 16 | sub << 24
     for main, main_name in PX4_MAIN.items():
         if main_name == name:
             return main << 16

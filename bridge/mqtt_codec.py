@@ -20,19 +20,10 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
+from bridge.modenames import MAV_AUTOPILOT_INVALID, MAV_MODE_FLAG_SAFETY_ARMED, mode_name
+
 META_KEYS = ("t", "sysid", "compid")
 
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_INVALID = 8
-MAV_AUTOPILOT_PX4 = 12
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-
-PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
-            7: "STABILIZED", 8: "RATTITUDE", 9: "SIMPLE", 10: "TERMINATION"}
-PX4_AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
-                7: "RTGS", 8: "FOLLOW_TARGET", 9: "PRECLAND", 10: "VTOL_TAKEOFF"}
-PX4_POSCTL_SUB = {1: "ORBIT", 2: "SLOW"}
 
 
 def _clean(value: Any) -> Any:
@@ -123,34 +114,6 @@ class LinkState(StrEnum):
     ONLINE = "online"          # autopilot heartbeats arriving
     LOST = "lost"              # no autopilot heartbeat for the link timeout (bridge still up)
     OFFLINE = "offline"        # the bridge stopped (or died: the broker's last will)
-
-
-def px4_mode_name(custom_mode: int) -> str:
-    """PX4 mode name from HEARTBEAT.custom_mode (``main << 16 | sub << 24``), e.g. AUTO.LOITER."""
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    name = PX4_MAIN.get(main)
-    if name is None:
-        return f"UNKNOWN({custom_mode})"
-    if main == 4:
-        return f"AUTO.{PX4_AUTO_SUB.get(sub, str(sub))}" if sub else "AUTO"
-    if main == 3 and sub in PX4_POSCTL_SUB:
-        return f"POSCTL.{PX4_POSCTL_SUB[sub]}"
-    return name
-
-
-def mode_name(autopilot: int, vehicle_type: int, base_mode: int, custom_mode: int) -> str:
-    """Flight mode name for a HEARTBEAT: PX4 ``AUTO.RTL``, ArduPilot ``GUIDED``, else generic."""
-    if autopilot == MAV_AUTOPILOT_PX4:
-        return px4_mode_name(custom_mode)
-    if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        return f"BASE({base_mode:#04x})"
-    if autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
-        from pymavlink import mavutil
-        table = mavutil.mode_mapping_bynumber(vehicle_type) or {}
-        if custom_mode in table:
-            return str(table[custom_mode])
-    return f"CUSTOM({custom_mode})"
 
 
 def _enum_name(enum: str, value: int, strip: str) -> str:

@@ -14,7 +14,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from bridge.mqtt_codec import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4, VehicleStatus
+from bridge.modenames import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
+from bridge.mqtt_codec import VehicleStatus
 
 MAX_PAYLOAD = 256
 NAMES = ("arm", "disarm", "land", "rtl", "hold")

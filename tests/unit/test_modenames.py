@@ -1,10 +1,11 @@
-"""Flight-mode naming from HEARTBEAT: PX4 commander names, ArduPilot tables as pymavlink."""
+"""Flight-mode naming from HEARTBEAT (bridge.modenames, shared by MQTT, log tools, commander):
+PX4 commander names, ArduPilot tables as pymavlink."""
 
 from __future__ import annotations
 
 import pytest
 
-from tools.logs.modes import (
+from bridge.modenames import (
     ARDUPILOT_MODES,
     PX4_AUTO_SUB,
     PX4_MAIN,
@@ -19,6 +20,7 @@ from tools.logs.modes import (
     (1, 0, "MANUAL"), (2, 0, "ALTCTL"), (3, 0, "POSCTL"), (4, 1, "AUTO.READY"),
     (4, 2, "AUTO.TAKEOFF"), (4, 3, "AUTO.LOITER"), (4, 4, "AUTO.MISSION"), (4, 5, "AUTO.RTL"),
     (4, 6, "AUTO.LAND"), (5, 0, "ACRO"), (6, 0, "OFFBOARD"), (7, 0, "STABILIZED"),
+    (3, 1, "POSCTL.ORBIT"), (9, 0, "SIMPLE"),
 ])
 def test_px4_modes(main: int, sub: int, name: str) -> None:
     custom = main << 16 | sub << 24
@@ -29,6 +31,8 @@ def test_px4_modes(main: int, sub: int, name: str) -> None:
 
 def test_px4_unknown_mode_is_readable() -> None:
     assert px4_mode_name(42 << 16) == "PX4(42.0)"
+    assert px4_mode_name(0) == "PX4(0.0)"
+    assert mode_name(0, 2, 1, 77) == "Mode(77)"          # generic autopilot
     with pytest.raises(ValueError, match="unknown PX4 mode"):
         px4_custom_mode("WARP")
 

@@ -15,9 +15,7 @@ from bridge.mqtt_codec import (
     encode,
     is_autopilot_heartbeat,
     message_fields,
-    mode_name,
     offline_payload,
-    px4_mode_name,
 )
 
 
@@ -71,25 +69,6 @@ def test_metadata_name_clash_gets_underscore() -> None:
     mc = roundtrip(mav.MAVLink_manual_control_message(1, 10, 20, 500, 0, 0, t=-7))
     d = message_fields(mc, 42.0)
     assert d["t"] == 42.0 and d["t_"] == -7 and d["z"] == 500
-
-
-@pytest.mark.parametrize(("custom", "name"), [
-    ((4 << 16) | (3 << 24), "AUTO.LOITER"), ((4 << 16) | (5 << 24), "AUTO.RTL"),
-    ((4 << 16) | (6 << 24), "AUTO.LAND"), ((4 << 16) | (4 << 24), "AUTO.MISSION"),
-    (6 << 16, "OFFBOARD"), (3 << 16, "POSCTL"), ((3 << 16) | (1 << 24), "POSCTL.ORBIT"),
-    (7 << 16, "STABILIZED"), (1 << 16, "MANUAL"), (0, "UNKNOWN(0)"),
-])
-def test_px4_mode_names(custom: int, name: str) -> None:
-    assert px4_mode_name(custom) == name
-    assert mode_name(12, 2, 1 | 128, custom) == name
-
-
-def test_ardupilot_and_generic_mode_names() -> None:
-    assert mode_name(3, 2, 1, 4) == "GUIDED"           # ArduCopter
-    assert mode_name(3, 2, 1, 6) == "RTL"
-    assert mode_name(3, 1, 1, 10) == "AUTO"            # ArduPlane
-    assert mode_name(3, 2, 0x40, 4) == "BASE(0x40)"    # no custom-mode flag
-    assert mode_name(0, 2, 1, 77) == "CUSTOM(77)"
 
 
 def test_status_from_heartbeat() -> None:

@@ -9,8 +9,8 @@ from enum import Enum
 
 import numpy as np
 
+from bridge.modenames import MAV_AUTOPILOT_PX4
 from tools.logs.errors import TlogError
-from tools.logs.modes import MAV_AUTOPILOT_PX4
 from tools.logs.reader import Tlog
 
 # MAV_PARAM_TYPE: 1..8 integer types, 9 REAL32, 10 REAL64

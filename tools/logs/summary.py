@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from tools.logs.modes import (
+from bridge.modenames import (
     AUTOPILOT_NAMES,
     MAV_MODE_FLAG_SAFETY_ARMED,
     MAV_TYPE_NAMES,

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tools.logs.modes import is_vehicle, mode_name
+from bridge.modenames import is_vehicle, mode_name
 from tools.logs.reader import Tlog, read_tlog
 from tools.logs.table import MessageTable
 
