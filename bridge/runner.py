@@ -30,6 +30,7 @@ from bridge.tlog import TlogWriter
 from bridge.vehicle import Out, StreamAction, Vehicle, VehicleSetup
 
 INBOX_MAX = 512
+SETPOINT_BURST_MAX = 16        # setpoints kept between two ticks (oldest dropped, counted)
 SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET",
                             "SET_POSITION_TARGET_GLOBAL_INT"})
 HOME_POSITION_ID = 242
@@ -68,7 +69,10 @@ class Runner:
                            s.compid)]
         self.tlog = TlogWriter(opts.log_path) if opts.log_path else None
         self.inbox: deque[tuple[Any, int] | Callable[[], None]] = deque()
-        self.setpoint: tuple[Any, int, float] | None = None      # latest wins
+        # setpoints since the last tick, oldest first: each is validated and counted by the
+        # vehicle, the last valid one wins (a single latest-wins slot let a malformed setpoint
+        # displace a good one, and dropped whichever was displaced uncounted)
+        self.setpoints: deque[tuple[Any, int, float]] = deque()
         self.outq: deque[Out | StreamAction] = deque()
         self.stop = threading.Event()
         self.wake_r, self.wake_w = socket.socketpair()
@@ -225,7 +229,7 @@ class Runner:
             self._drain_inbox(v, deadline)
             # Disarmed at rest with nothing to do: run a position period of ticks per wake-up
             # (the plant is not stepped then), so idle costs little CPU.
-            batch = idle_batch if (v.at_rest() and not self.inbox and self.setpoint is None
+            batch = idle_batch if (v.at_rest() and not self.inbox and not self.setpoints
                                    and not v.outbox) else 1
             for _ in range(batch):
                 v.tick(perf)
@@ -242,10 +246,9 @@ class Runner:
             k += batch
 
     def _drain_inbox(self, v: Vehicle, tick_wall: float) -> None:
-        sp = self.setpoint
-        if sp is not None:
-            self.setpoint = None
-            msg, link, arrival = sp
+        sps = self.setpoints
+        while sps:
+            msg, link, arrival = sps.popleft()
             v.handle(msg, link, (tick_wall - arrival) * self.opts.speed)
             # latest setpoint wins: time the one the position step actually uses (timing the
             # first unused arrival made setpoints streamed before OFFBOARD count as ~0.5 s)
@@ -306,7 +309,10 @@ class Runner:
                 self._timesync(link, msg, arrival)
                 continue
             if msg.get_type() in SETPOINT_TYPES:
-                self.setpoint = (msg, index, arrival)
+                if len(self.setpoints) >= SETPOINT_BURST_MAX:
+                    self.setpoints.popleft()
+                    self.dropped += 1
+                self.setpoints.append((msg, index, arrival))
                 continue
             if len(self.inbox) >= INBOX_MAX:
                 self.dropped += 1

@@ -66,6 +66,7 @@ class HelixResult:
     start_ned_m: tuple[float, float, float]
     duration_s: float
     clock: str = ""                   # how vehicle time was mapped onto the local clock
+    bad_sent: int = 0                 # malformed setpoints sent among the good ones
 
     def error_m(self) -> np.ndarray:
         return np.linalg.norm(self.pos_ned_m - self.ref_ned_m, axis=1)
@@ -178,6 +179,25 @@ class PymavlinkClient:
             t_ms & 0xFFFFFFFF, self.sysid, 1, MAV_FRAME_LOCAL_NED, TYPE_MASK_PVA_YAW,
             pos[0], pos[1], pos[2], vel[0], vel[1], vel[2], acc[0], acc[1], acc[2], yaw, 0.0)
 
+    def send_bad_setpoint(self, i: int, t_ms: int, pos: Any) -> None:
+        """The ``i``-th (cyclic) malformed SET_POSITION_TARGET_LOCAL_NED: NaN position, inf
+        velocity, an out-of-range position, an unknown frame, a type_mask ignoring everything,
+        or the FORCE bit. A PX4-like vehicle drops and counts each."""
+        nan, inf = math.nan, math.inf
+        x, y, z = pos
+        cases = (
+            (1, TYPE_MASK_PVA_YAW, (nan, y, z), (0.0, 0.0, 0.0)),
+            (1, TYPE_MASK_PVA_YAW, (x, y, z), (inf, 0.0, 0.0)),
+            (1, TYPE_MASK_PVA_YAW, (x, 1e12, z), (0.0, 0.0, 0.0)),
+            (99, TYPE_MASK_PVA_YAW, (x, y, z), (0.0, 0.0, 0.0)),
+            (1, 0x0DFF, (x, y, z), (0.0, 0.0, 0.0)),
+            (1, TYPE_MASK_PVA_YAW | 0x0200, (x, y, z), (0.0, 0.0, 0.0)),
+        )
+        frame, mask, p, v = cases[i % len(cases)]
+        self.mav.set_position_target_local_ned_send(
+            t_ms & 0xFFFFFFFF, self.sysid, 1, frame, mask, p[0], p[1], p[2], v[0], v[1], v[2],
+            0.0, 0.0, 0.0, 0.0, 0.0)
+
     def clock_offset(self, exchanges: int = 20, timeout_s: float = 3.0) -> tuple[float, float]:
         """(vehicle-to-local clock offset [s], worst round trip [s]) from TIMESYNC: local
         monotonic time = vehicle time + offset.
@@ -235,12 +255,14 @@ def helix_from(start_ned_m: tuple[float, float, float], duration_s: float) -> Tr
 
 
 def fly_helix(client: PymavlinkClient, duration_s: float, rate_hz: float = 50.0,
-              settle_s: float = 1.0) -> HelixResult:
+              settle_s: float = 1.0, bad_every: int = 0) -> HelixResult:
     """Fly the shifted helix offboard from the current hover; returns the tracking record.
 
     The vehicle must be hovering (after ``takeoff``). The helix starts where it hovers; before
     it, the start point is streamed for ``settle_s`` [s] and OFFBOARD is selected (the same
-    setpoint repeated at ``rate_hz``, as PX4 needs a live stream to accept OFFBOARD).
+    setpoint repeated at ``rate_hz``, as PX4 needs a live stream to accept OFFBOARD). With
+    ``bad_every`` = N > 0 every N-th good setpoint is followed at once by a malformed one
+    (``send_bad_setpoint``), which must not disturb the flight.
     """
     start = client.last_position()
     traj = helix_from(start, duration_s)
@@ -263,7 +285,7 @@ def fly_helix(client: PymavlinkClient, duration_s: float, rate_hz: float = 50.0,
         sync0 = None
     n_pos0 = len(client.positions)
     t0 = time.monotonic()
-    k, late_max = 0, 0.0
+    k, late_max, bad = 0, 0.0, 0
     while True:
         due = t0 + k * period
         now = time.monotonic()
@@ -277,6 +299,9 @@ def fly_helix(client: PymavlinkClient, duration_s: float, rate_hz: float = 50.0,
         r = traj(t)
         client.send_setpoint(int(t * 1000), r.pos_ned_m, r.vel_ned_m_s, r.acc_ned_m_s2,
                              r.yaw_rad)
+        if bad_every and k % bad_every == bad_every - 1:
+            client.send_bad_setpoint(bad, int(t * 1000), r.pos_ned_m)
+            bad += 1
         k += 1
         if client.custom_mode != OFFBOARD_CUSTOM:
             raise ClientError(f"left OFFBOARD at t={t:.2f} s (custom_mode {client.custom_mode})")
@@ -298,4 +323,4 @@ def fly_helix(client: PymavlinkClient, duration_s: float, rate_hz: float = 50.0,
     sel = (t_s >= 0.0) & (t_s <= duration_s)
     t_s = t_s[sel]
     ref = np.array([traj(float(t)).pos_ned_m for t in t_s]).reshape(-1, 3)
-    return HelixResult(t_s, samples[sel, 2:5], ref, k, late_max, start, duration_s, clock)
+    return HelixResult(t_s, samples[sel, 2:5], ref, k, late_max, start, duration_s, clock, bad)

@@ -2,7 +2,7 @@
 helix and the RMSE ratio against the offline run are in bench/bench_interop.py).
 
 SET_POSITION_TARGET_LOCAL_NED at 50 Hz with position, velocity and acceleration feed-forward,
-the helix shifted to start at the takeoff point.
+the helix shifted to start at the takeoff point, with malformed setpoints mixed in at 10 Hz.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ def test_pymavlink_flies_paper_helix_with_feed_forward() -> None:
     try:
         client.wait_heartbeat(10.0)
         takeoff(client, 2.0)
-        result = fly_helix(client, HELIX_S, rate_hz=50.0)
+        result = fly_helix(client, HELIX_S, rate_hz=50.0, bad_every=5)
     except AssertionError as exc:
         raise AssertionError(f"{exc}\n{vehicle.output()}") from exc
     finally:
@@ -33,7 +33,13 @@ def test_pymavlink_flies_paper_helix_with_feed_forward() -> None:
     # SIGINT is a clean shutdown that writes --stats-json, which counted our setpoints
     assert vehicle.returncode == 0, vehicle.output()
     assert vehicle.stats is not None, vehicle.output()
-    assert vehicle.stats["vehicle"].get("rx_position_target", 0) >= result.setpoints
+    counters = vehicle.stats["vehicle"]
+    assert counters.get("rx_position_target", 0) >= result.setpoints, counters
+    # every malformed setpoint (NaN, inf, out of range, unknown frame, empty mask, FORCE bit;
+    # 10 Hz, each right after a good one) was dropped and counted, and the flight below is
+    # tracked as without them
+    assert result.bad_sent >= 10 * HELIX_S - 2
+    assert counters.get("bad_input", 0) >= result.bad_sent, counters
     # the vehicle reported its position throughout (LOCAL_POSITION_NED at the requested 100 Hz)
     assert result.t_s.size > 0.8 * 100 * HELIX_S, result.t_s.size
     assert result.setpoints >= 0.95 * 50 * HELIX_S
