@@ -20,6 +20,20 @@ from bridge.streams import LinkKind, StreamTable
 
 MAX_DATAGRAMS_PER_POLL = 256
 Addr = tuple[str, int]
+SIGNING_EPOCH_UNIX_S = 1420070400           # MAVLink 2 signing time starts 2015-01-01
+UNSIGNED_ALLOWED = frozenset({0, 109})      # HEARTBEAT, RADIO_STATUS
+
+
+def signing_key(text: str) -> bytes:
+    """32-byte key from 64 hex digits, else SHA-256 of the passphrase (as MAVProxy does)."""
+    import hashlib
+    t = text.strip()
+    if len(t) == 64:
+        try:
+            return bytes.fromhex(t)
+        except ValueError:
+            pass
+    return hashlib.sha256(t.encode()).digest()
 # Linux SO_TIMESTAMPNS (== SCM_TIMESTAMPNS): the kernel stamps each datagram on arrival with
 # CLOCK_REALTIME (struct timespec), so setpoint arrival times carry no I/O-thread wake-up, GIL
 # or parsing delay (each 0.1-1 ms here, i.e. mm of error at helix speeds). Not in `socket`.
@@ -65,6 +79,30 @@ class Link:
         self.streams = StreamTable(kind)
         self.stats: Counter[str] = Counter()
 
+    def enable_signing(self, key: bytes, link_id: int) -> None:
+        """MAVLink 2 signing: sign what we send; accept only correctly signed messages (and
+        unsigned HEARTBEAT/RADIO_STATUS); pymavlink rejects replays. Rejections count."""
+        import time
+
+        sig = self.mav.signing
+        sig.secret_key = key
+        sig.sign_outgoing = True
+        sig.link_id = link_id
+        sig.timestamp = int((max(time.time(), SIGNING_EPOCH_UNIX_S) - SIGNING_EPOCH_UNIX_S)
+                            * 100_000)
+
+        def allow_unsigned(_mav: Any, msgid: int) -> bool:
+            ok = msgid in UNSIGNED_ALLOWED
+            if not ok:
+                self.stats["rx_rejected_unsigned"] += 1
+            return ok
+        sig.allow_unsigned_callback = allow_unsigned
+
+    def signing_stats(self) -> dict[str, int]:
+        sig = self.mav.signing
+        return {"goodsig": sig.goodsig_count, "badsig": sig.badsig_count,
+                "unsigned_accepted": sig.unsigned_count, "rejected": sig.reject_count}
+
     def fileno(self) -> int:
         return self.sock.fileno()
 
@@ -97,8 +135,9 @@ class Link:
             except Exception:                # pymavlink raises MAVError on garbage
                 self.stats["rx_garbage"] += 1
                 continue
-            if msgs:
-                self.peer = (addr[0], addr[1])
+            if any(m.get_type() != "BAD_DATA" for m in msgs):
+                self.peer = (addr[0], addr[1])     # rejected (e.g. unsigned) traffic does not
+                                                   # redirect the link
             for m in msgs:
                 m.fc_arrival = arrival
             out.extend(msgs)

@@ -54,6 +54,7 @@ class RunnerOptions:
     duration_s: float | None = None
     spin_us: float = 0.0       # busy-wait this long before a deadline (0 = sleep only)
     realtime: bool = True      # try SCHED_FIFO for the control and I/O threads (Linux)
+    signing_key: bytes | None = None   # MAVLink 2 signing on both links when set
 
 
 class Runner:
@@ -67,6 +68,9 @@ class Runner:
                            s.compid),
                       Link("api", LinkKind.API, opts.api_bind, opts.api_remote, s.sysid,
                            s.compid)]
+        if opts.signing_key is not None:
+            for i, link in enumerate(self.links):
+                link.enable_signing(opts.signing_key, i)
         self.tlog = TlogWriter(opts.log_path) if opts.log_path else None
         self.inbox: deque[tuple[Any, int] | Callable[[], None]] = deque()
         # setpoints since the last tick, oldest first: each is validated and counted by the
@@ -150,6 +154,8 @@ class Runner:
         out: dict[str, Any] = self.report().to_json()
         out["vehicle"] = dict(self.vehicle.stats)
         out["links"] = {ln.name: dict(ln.stats) for ln in self.links}
+        if self.opts.signing_key is not None:
+            out["signing"] = {ln.name: ln.signing_stats() for ln in self.links}
         out["inbox_dropped"] = self.dropped
         out["boot_s"] = self.boot_s
         out["realtime"] = {"control": self.rt_control, "io": self.rt_io}

@@ -47,6 +47,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--scenario", default=None, metavar="NAME|FILE",
                    help="simulate the plant of this scenario (mass/drag/... as in "
                         "'flightcore sim'); the controller keeps the nominal model")
+    p.add_argument("--signing-key", default=None, metavar="KEY",
+                   help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as "
+                        "MAVProxy's 'signing key'); unsigned messages other than HEARTBEAT "
+                        "and RADIO_STATUS are then dropped and counted")
     p.add_argument("--no-realtime", action="store_true",
                    help="do not ask for SCHED_FIFO priority for the loop threads")
     p.set_defaults(func=run)
@@ -110,11 +114,17 @@ def build_options(args: argparse.Namespace) -> Any:
         if sc.plant_hz != 1000:
             raise FlightcoreError(f"scenario {args.scenario}: plant_hz must be 1000 here")
         plant = sc.plant_params(airframe)
+    key = None
+    if args.signing_key is not None:
+        from bridge.link import signing_key
+        if not args.signing_key.strip():
+            raise FlightcoreError("--signing-key must not be empty")
+        key = signing_key(args.signing_key)
     setup = VehicleSetup(cfg, airframe, sysid=sysid, home=Geo(lat, lon, alt), plant=plant)
     return RunnerOptions(setup, (args.bind, gcs_port), gcs_remote, (args.bind, api_port),
                          api_remote, speed=args.speed, log_path=args.log,
                          duration_s=args.duration, spin_us=args.spin_us,
-                         realtime=not args.no_realtime)
+                         realtime=not args.no_realtime, signing_key=key)
 
 
 def run(args: argparse.Namespace) -> int:
