@@ -41,6 +41,7 @@ MAX_ACC_M_S2 = 50.0        # |acceleration| accepted [m/s^2]
 MAX_RATE_RAD_S = 20.0      # |body or yaw rate| accepted [rad/s]
 MAX_JERK = 200.0           # clamp on the estimated jerk [m/s^3]
 MAX_JERK_DT_S = 0.25       # setpoints further apart give no jerk estimate [s]
+MIN_JERK_DT_S = 0.004      # arrivals closer than this are bunched, not sampled [s]
 
 
 class Reject(Enum):
@@ -72,6 +73,7 @@ class PositionSetpoint:
     type_mask: int
     t_s: float                       # vehicle time of arrival [s]
     jerk: Vec3 = (0.0, 0.0, 0.0)     # estimated from successive accelerations [m/s^3]
+    sender_ms: int = 0               # the message's time_boot_ms (sender clock; 0 = unset)
 
     def with_jerk_from(self, prev: PositionSetpoint | AttitudeSetpoint | None
                        ) -> PositionSetpoint:
@@ -79,7 +81,13 @@ class PositionSetpoint:
         acceleration feed-forward; zero when either lacks it or they are far apart)."""
         if not isinstance(prev, PositionSetpoint):
             return self
-        dt = self.t_s - prev.t_s
+        # Sample spacing: the sender's time_boot_ms when it fills it (immune to packets
+        # bunched by the network or the sender's scheduler), else the arrival times.
+        dt = (self.sender_ms - prev.sender_ms) * 1e-3
+        if not (self.sender_ms and prev.sender_ms and 0.0 < dt <= MAX_JERK_DT_S):
+            dt = self.t_s - prev.t_s
+            if dt < MIN_JERK_DT_S:            # bunched arrivals: keep the previous estimate
+                return replace(self, jerk=prev.jerk)
         if not 0.0 < dt <= MAX_JERK_DT_S:
             return self
         j = []
@@ -199,7 +207,8 @@ def decode_position_target(msg: object, t_s: float, yaw_now: float
                 bx, by = vx or 0.0, vy or 0.0
                 used[g][0], used[g][1] = c * bx - s * by, s * bx + c * by
     axes = tuple(Axis(used[0][i], used[1][i], used[2][i]) for i in range(3))
-    return PositionSetpoint(axes, yaw, rate, mask, t_s)          # type: ignore[arg-type]
+    return PositionSetpoint(axes, yaw, rate, mask, t_s,          # type: ignore[arg-type]
+                            sender_ms=int(getattr(m, "time_boot_ms", 0)))
 
 
 def decode_attitude_target(msg: object, t_s: float) -> AttitudeSetpoint | Reject:

@@ -158,3 +158,20 @@ def test_global_int_setpoint_flies_to_lat_lon() -> None:
     sim.send(mav.MAVLink_set_position_target_global_int_message(
         0, 1, 1, 3, 0x09F8, 0, 0, 2.5, 0, 0, 0, 0, 0, 0, 0.0, 0.0))       # float frame: no
     assert sim.vehicle.stats["bad_global_target_frame"] == 1
+
+
+def test_jerk_from_sender_time_or_arrival_and_bunching() -> None:
+    def sp(t_s: float, ms: int, ax: float):
+        m = _msg(POS_VEL_ACC, acc=(ax, 0.0, 0.0))
+        m.time_boot_ms = ms
+        out = decode_position_target(m, t_s, 0.0)
+        assert not isinstance(out, Reject)
+        return out
+    a = sp(1.0, 1000, 0.0)
+    b = sp(1.001, 1020, 0.2).with_jerk_from(a)          # bunched arrival, sender 20 ms apart
+    assert b.jerk[0] == pytest.approx(10.0)
+    c = sp(1.0, 0, 0.0)
+    d = sp(1.02, 0, 0.2).with_jerk_from(c)              # no sender time: arrival spacing
+    assert d.jerk[0] == pytest.approx(10.0)
+    e = sp(1.021, 0, 5.0).with_jerk_from(d)             # bunched, no sender time: kept
+    assert e.jerk == d.jerk
