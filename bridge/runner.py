@@ -14,6 +14,7 @@ import math
 import os
 import select
 import socket
+import struct
 import sys
 import threading
 import time
@@ -85,6 +86,7 @@ class Runner:
         cfg = s.controller
         self.health = HealthMonitor(cfg.attitude_hz, cfg.position_hz)
         self.dropped = 0
+        self.errors = 0                     # handler exceptions survived (bugs; should be 0)
         self.pending_latency: float | None = None
         self.threads: list[threading.Thread] = []
         self.t_start = 0.0
@@ -157,6 +159,7 @@ class Runner:
         if self.opts.signing_key is not None:
             out["signing"] = {ln.name: ln.signing_stats() for ln in self.links}
         out["inbox_dropped"] = self.dropped
+        out["handler_errors"] = self.errors
         out["boot_s"] = self.boot_s
         out["realtime"] = {"control": self.rt_control, "io": self.rt_io}
         return out
@@ -238,7 +241,7 @@ class Runner:
             batch = idle_batch if (v.at_rest() and not self.inbox and not self.setpoints
                                    and not v.outbox) else 1
             for _ in range(batch):
-                v.tick(perf)
+                self._guard(v.tick, perf)
             end = perf()
             if v.sp_used and self.pending_latency is not None:
                 health.setpoint_latency(v.actuation_time - self.pending_latency)
@@ -255,7 +258,7 @@ class Runner:
         sps = self.setpoints
         while sps:
             msg, link, arrival = sps.popleft()
-            v.handle(msg, link, (tick_wall - arrival) * self.opts.speed)
+            self._guard(v.handle, msg, link, (tick_wall - arrival) * self.opts.speed)
             # latest setpoint wins: time the one the position step actually uses (timing the
             # first unused arrival made setpoints streamed before OFFBOARD count as ~0.5 s)
             self.pending_latency = arrival
@@ -263,9 +266,19 @@ class Runner:
         while inbox:
             item = inbox.popleft()
             if callable(item):
-                item()
+                self._guard(item)
             else:
-                v.handle(item[0], item[1])
+                self._guard(v.handle, item[0], item[1])
+
+    def _guard(self, fn: Callable[..., None], *args: Any) -> None:
+        """Run a handler; a bug in one must not stop the loop (counted, first one printed)."""
+        try:
+            fn(*args)
+        except Exception:                         # the loop must survive a handler bug
+            self.errors += 1
+            if self.errors == 1:
+                import traceback
+                traceback.print_exc(file=sys.stderr)
 
     # ------------------------------------------------------------------ I/O thread
     def _io_loop(self) -> None:
@@ -296,7 +309,10 @@ class Runner:
                 for mid in link.streams.due(snap.t_s):
                     if mid == HOME_POSITION_ID and not snap.ready:
                         continue                     # no home before initialisation
-                    self._send(link, BUILDERS[mid](snap))
+                    try:
+                        self._send(link, BUILDERS[mid](snap))
+                    except (ValueError, OverflowError, TypeError, struct.error):
+                        self.errors += 1              # a value a field cannot carry
             if self.tlog is not None:
                 self.tlog.maybe_flush()
 

@@ -73,3 +73,48 @@ def test_gcs_link_answers_whoever_talks_to_it(tmp_path: Path) -> None:
         sock.close()
     finally:
         s.close()
+
+
+def test_a_handler_bug_does_not_stop_the_vehicle(monkeypatch) -> None:
+    import argparse
+
+    from pymavlink.dialects.v20 import common as mav
+
+    from bridge import handlers
+    from bridge.runner import Runner
+    from tests.conftest import free_udp_port
+    from tools.sitl_cli import build_options, register
+
+    def boom(v, msg, link) -> None:
+        raise RuntimeError("injected bug")
+    monkeypatch.setitem(handlers.HANDLERS, "PING", boom)
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.bind(("127.0.0.1", 0))
+    client.settimeout(0.5)
+    p = argparse.ArgumentParser()
+    register(p.add_subparsers())
+    args = p.parse_args(["sitl", "--api-port", str(free_udp_port()), "--api-remote",
+                         f"127.0.0.1:{client.getsockname()[1]}", "--gcs-port",
+                         str(free_udp_port()), "--gcs-remote", f"127.0.0.1:{free_udp_port()}",
+                         "--no-realtime"])
+    r = Runner(build_options(args))
+    r.start()
+    try:
+        gcs = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+        parser = mav.MAVLink(None)
+        ping = bytes(mav.MAVLink_ping_message(1, 1, 0, 0).pack(gcs))
+        client.sendto(ping, r.links[1].bind_addr)
+        time.sleep(0.5)
+        seen = 0
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and seen < 2:
+            try:
+                data = client.recv(65535)
+            except TimeoutError:
+                continue
+            seen += sum(m.get_type() == "HEARTBEAT" for m in parser.parse_buffer(data) or [])
+        assert seen >= 2
+        assert r.errors == 1
+    finally:
+        r.shutdown()
+        client.close()
