@@ -38,7 +38,7 @@ def test_pymavlink_flies_paper_helix_with_feed_forward() -> None:
     # every malformed setpoint (NaN, inf, out of range, unknown frame, empty mask, FORCE bit;
     # 10 Hz, each right after a good one) was dropped and counted, and the flight below is
     # tracked as without them
-    assert result.bad_sent >= 10 * HELIX_S - 2
+    assert result.bad_sent == result.setpoints // 5 > 0
     assert counters.get("bad_input", 0) >= result.bad_sent, counters
     # the vehicle reported its position throughout (LOCAL_POSITION_NED at the requested 100 Hz)
     assert result.t_s.size > 0.8 * 100 * HELIX_S, result.t_s.size
