@@ -1,32 +1,36 @@
 # Two entry points, each creating its own virtualenv on first use.
-#   make demo   set up and fly the demo (main job)
-#   make test   set up and run the test suite (what CI runs)
+#   make demo   set up and fly the demo (main job): installs flightcore only
+#   make test   set up and run the test suite (what CI runs): adds the test extras
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
 .PHONY: demo test paper bench lint clean
 
-$(BIN)/.installed: pyproject.toml
+$(BIN)/.base: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e .
+	touch $@
+
+$(BIN)/.test: $(BIN)/.base
 	$(BIN)/python -m pip install -q -e '.[test]'
 	touch $@
 
-demo: $(BIN)/.installed
+demo: $(BIN)/.base
 	$(BIN)/flightcore demo
 
-paper: $(BIN)/.installed
+paper: $(BIN)/.base
 	$(BIN)/flightcore paper --out out/paper
 
-test: $(BIN)/.installed
+test: $(BIN)/.test
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
-bench: $(BIN)/.installed
+bench: $(BIN)/.test
 	$(BIN)/python -m bench
 
-lint: $(BIN)/.installed
+lint: $(BIN)/.test
 	$(BIN)/ruff check .
 
 clean:
