@@ -23,6 +23,8 @@ class HealthReport:
     work_p99_us: float
     work_max_us: float
     deadline_misses: int
+    stalls: int                # freezes longer than the stall threshold (time paused)
+    stall_s: float             # their total length [s]
     latency_n: int
     latency_p50_us: float
     latency_p99_us: float
@@ -38,7 +40,7 @@ class HealthReport:
         return [
             f"loop: {self.rate_hz:.1f} Hz (target {self.target_hz:.1f}) over {self.wall_s:.1f} s,"
             f" {self.ticks} ticks in {self.wakeups} wake-ups, {self.deadline_misses} deadline"
-            f" misses,"
+            f" misses ({self.stalls} freezes, {self.stall_s:.2f} s, vehicle time paused),"
             f" CPU {self.cpu_percent:.1f} %",
             f"jitter: p50 {self.jitter_p50_us:.0f} us, p99 {self.jitter_p99_us:.0f} us,"
             f" max {self.jitter_max_us:.0f} us; tick work p99 {self.work_p99_us:.0f} us",
@@ -67,6 +69,8 @@ class HealthMonitor:
         self.latency = array("d")
         self.misses = 0
         self.ticks = 0
+        self.stalls = 0
+        self.stall_s = 0.0
 
     def reset(self) -> None:
         """Forget the samples so far (start-up is not steady state)."""
@@ -75,6 +79,8 @@ class HealthMonitor:
         self.latency = array("d")
         self.misses = 0
         self.ticks = 0
+        self.stalls = 0
+        self.stall_s = 0.0
 
     def tick(self, lateness_s: float, work_s: float, missed: bool, ticks: int = 1) -> None:
         """One wake-up of the loop that ran ``ticks`` control ticks (more when idle)."""
@@ -82,6 +88,12 @@ class HealthMonitor:
         self.work.append(work_s)
         self.misses += missed
         self.ticks += ticks
+
+    def stall(self, seconds: float) -> None:
+        """The loop woke ``seconds`` late: a freeze (vehicle time paused over it)."""
+        self.stalls += 1
+        self.stall_s += seconds
+        self.misses += 1
 
     def setpoint_latency(self, seconds: float) -> None:
         self.latency.append(seconds)
@@ -98,7 +110,8 @@ class HealthMonitor:
             jitter_max_us=lat[-1] if lat else math.nan,
             work_p50_us=_pct(work, 0.5), work_p99_us=_pct(work, 0.99),
             work_max_us=work[-1] if work else math.nan,
-            deadline_misses=self.misses, latency_n=len(sp),
+            deadline_misses=self.misses, stalls=self.stalls, stall_s=self.stall_s,
+            latency_n=len(sp),
             latency_p50_us=_pct(sp, 0.5), latency_p99_us=_pct(sp, 0.99),
             latency_max_us=sp[-1] if sp else math.nan,
             control_period_us=1e6 / (self.target_hz * speed),

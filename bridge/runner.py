@@ -38,7 +38,7 @@ HOME_POSITION_ID = 242
 SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
 RT_PRIORITY_CONTROL = 20      # SCHED_FIFO priorities (the loops sleep nearly all the time)
 RT_PRIORITY_IO = 10
-RESYNC_S = 0.5                 # further behind than this: skip ahead (counted as misses)
+STALL_S = 0.25                 # further behind than this: a freeze; vehicle time pauses
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,12 +228,13 @@ class Runner:
                 self.t_start = wake
                 self.cpu_start = time.process_time()
             lateness = wake - deadline
-            if lateness > RESYNC_S:
-                skipped = int(lateness / period)
-                k += skipped
-                health.misses += skipped
-                lateness -= skipped * period
-                deadline += skipped * period
+            if lateness > STALL_S:
+                # The process (or the whole machine: cgroup throttling, VM steal) was frozen.
+                # Vehicle time pauses with it instead of jumping ahead, so a host freeze does
+                # not look like a setpoint loss to the offboard failsafe. Counted, not hidden.
+                health.stall(lateness)
+                t0 += lateness
+                deadline += lateness       # (the jitter record keeps the true lateness)
             self.clock_ref = (deadline, v.t)      # wall <-> vehicle time, for TIMESYNC
             self._drain_inbox(v, deadline)
             # Disarmed at rest with nothing to do: run a position period of ticks per wake-up

@@ -118,3 +118,37 @@ def test_a_handler_bug_does_not_stop_the_vehicle(monkeypatch) -> None:
     finally:
         r.shutdown()
         client.close()
+
+
+def test_a_freeze_pauses_vehicle_time_instead_of_failing_offboard(tmp_path: Path) -> None:
+    """A host freeze (cgroup throttling, VM steal) stops the vehicle and its client alike;
+    vehicle time pauses over it, so the offboard failsafe does not fire."""
+    s = Sitl(tmp_path)
+    try:
+        assert s.recv("HOME_POSITION", 20) is not None              # initialised
+
+        def sp() -> None:
+            s.conn.mav.set_position_target_local_ned_send(0, 7, 1, 1, 0x09F8, 0, 0, -1.5, 0, 0,
+                                                          0, 0, 0, 0, 0.0, 0.0)
+        sp()
+        assert s.command(176, 1, 6, 0) == 0
+        assert s.command(400, 1) == 0
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            sp()
+            time.sleep(0.05)
+        s.proc.send_signal(signal.SIGSTOP)
+        time.sleep(1.5)                                              # > COM_OF_LOSS_T
+        s.proc.send_signal(signal.SIGCONT)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            sp()
+            time.sleep(0.05)
+        while s.conn.recv_match(blocking=False) is not None:
+            pass
+        hb = s.recv("HEARTBEAT", 3)
+        assert hb is not None and hb.custom_mode == 6 << 16 and hb.base_mode & 128
+    finally:
+        s.close()
+    stats = json.loads(s.stats.read_text())
+    assert stats["stalls"] >= 1 and stats["vehicle"].get("offboard_loss", 0) == 0
