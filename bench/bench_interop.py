@@ -207,9 +207,12 @@ def main() -> None:
         off_from, off_all = _offline_rmse(result.start_ned_m, HELIX_S, scenario)
         mav_from, mav_all = result.rmse_m(METRICS_FROM_S), result.rmse_m(0.0)
         ratio = mav_from / off_from if off_from > 0 else math.inf
+        load = os.getloadavg()[0]
         print(f"paper helix {HELIX_S:.0f} s over MAVLink, {what}: pymavlink, 50 Hz P+V+A "
               f"setpoints, {result.t_s.size} LOCAL_POSITION_NED samples, {result.setpoints} "
-              f"setpoints (worst send lateness {1000 * result.send_late_max_s:.1f} ms)")
+              f"setpoints (worst send lateness {1000 * result.send_late_max_s:.1f} ms; a "
+              f"stalled client or vehicle shows here and in the RMSE), load average {load:.1f}, "
+              f"clock: {result.clock}")
         print(f"  3-D RMSE t>={METRICS_FROM_S:.0f} s: MAVLink {1000 * mav_from:.2f} mm, offline "
               f"default {1000 * off_from:.2f} mm -> ratio {ratio:.2f}x (target <= 2x)")
         print(f"  3-D RMSE whole run (from rest into a 5 m/s reference): MAVLink "
