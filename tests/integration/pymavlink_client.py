@@ -10,8 +10,11 @@ Tracking error is measured against the commanded trajectory at the same instant:
 at vehicle time ``time_boot_ms`` is placed on this process's monotonic clock with the vehicle
 clock offset measured by TIMESYNC (tc1 = vehicle time at arrival, the exchange with the smallest
 one-way bound, see ``clock_offset``, before and after the flight; their difference is reported as
-drift). Without a
-TIMESYNC answer it falls back to ``min(receive time - time_boot)`` over the samples.
+drift). Without a TIMESYNC answer it falls back to ``min(receive time - time_boot)`` over the
+samples. A freeze of this process (VM steal, cgroup throttling) is detected from a send later
+than FREEZE_S: if TIMESYNC shows that the vehicle clock paused as well, the helix resumes where
+it stopped; the samples around a freeze are left out, before it the offset measured before the
+flight applies, after it the one measured after.
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ MAV_RESULT_ACCEPTED = 0
 CMD_ARM, CMD_TAKEOFF, CMD_SET_MODE, CMD_SET_INTERVAL = 400, 22, 176, 511
 LOCAL_POSITION_NED_ID = 32
 PREARM_CHECK = 0x10000000             # MAV_SYS_STATUS_PREARM_CHECK in SYS_STATUS health
+FREEZE_S = 0.25                       # a send this late means the process was frozen [s]
+FREEZE_SETTLE_S = 3.0                 # samples left out after a freeze [s]
 
 
 class ClientError(AssertionError):
@@ -67,6 +72,7 @@ class HelixResult:
     duration_s: float
     clock: str = ""                   # how vehicle time was mapped onto the local clock
     bad_sent: int = 0                 # malformed setpoints sent among the good ones
+    freezes: int = 0                  # times this process was frozen > FREEZE_S (see clock)
 
     def error_m(self) -> np.ndarray:
         return np.linalg.norm(self.pos_ned_m - self.ref_ned_m, axis=1)
@@ -284,14 +290,27 @@ def fly_helix(client: PymavlinkClient, duration_s: float, rate_hz: float = 50.0,
     except ClientError:
         sync0 = None
     n_pos0 = len(client.positions)
-    t0 = time.monotonic()
+    t0 = t0_first = time.monotonic()
     k, late_max, bad = 0, 0.0, 0
+    freezes: list[tuple[float, float]] = []     # (local time a freeze ended, its length [s])
     while True:
         due = t0 + k * period
         now = time.monotonic()
         if due - now > 0:
             client.pump(due - now)
             continue
+        if now - due > FREEZE_S:
+            # this process was frozen (on a throttled VM the vehicle too, and it then pauses
+            # its own time): if TIMESYNC shows the vehicle clock paused, resume the helix where
+            # it stopped instead of commanding a jump of metres; else carry on in wall time.
+            # The samples around a freeze are left out below.
+            gap = now - due
+            if sync0 is not None and client.clock_offset(3, 0.5)[0] - sync0[0] > gap / 2:
+                t0 += gap
+            now = time.monotonic()
+            freezes.append((now, gap))
+            k = max(k, math.floor((now - t0) / period))     # the schedule goes on from here
+            due = t0 + k * period
         t = now - t0
         if t > duration_s:
             break
@@ -313,14 +332,28 @@ def fly_helix(client: PymavlinkClient, duration_s: float, rate_hz: float = 50.0,
     samples = np.array(client.positions[n_pos0:], dtype=float)
     if sync0 is not None:
         sync1 = client.clock_offset()
-        offset = (sync0[0] + sync1[0]) / 2
         clock = (f"TIMESYNC (worst rtt {1e6 * max(sync0[1], sync1[1]):.0f} us, drift "
                  f"{1e6 * (sync1[0] - sync0[0]):+.0f} us over the flight)")
     else:
-        offset = float(np.min(samples[:, 0] - samples[:, 1]))
+        least = float(np.min(samples[:, 0] - samples[:, 1]))
+        sync0 = sync1 = (least, 0.0)
         clock = "least-delayed telemetry sample (no TIMESYNC)"
-    t_s = samples[:, 1] + offset - t0
-    sel = (t_s >= 0.0) & (t_s <= duration_s)
+    recv = samples[:, 0]
+    if not freezes:
+        t_s = samples[:, 1] + (sync0[0] + sync1[0]) / 2 - t0
+        keep = np.ones(len(samples), dtype=bool)
+    else:
+        # before the first freeze: the clock offset measured before the flight; after the last
+        # one (and FREEZE_SETTLE_S for the vehicle to settle): the one measured after it
+        first = freezes[0][0] - freezes[0][1]
+        before, after = recv < first, recv > freezes[-1][0] + FREEZE_SETTLE_S
+        t_s = np.where(before, samples[:, 1] + sync0[0] - t0_first,
+                       samples[:, 1] + sync1[0] - t0)
+        keep = before | after
+        clock += (f"; {len(freezes)} freeze(s) of {max(f[1] for f in freezes):.2f} s max, "
+                  f"{np.count_nonzero(~keep)} samples around them left out")
+    sel = keep & (t_s >= 0.0) & (t_s <= duration_s)
     t_s = t_s[sel]
     ref = np.array([traj(float(t)).pos_ned_m for t in t_s]).reshape(-1, 3)
-    return HelixResult(t_s, samples[sel, 2:5], ref, k, late_max, start, duration_s, clock, bad)
+    return HelixResult(t_s, samples[sel, 2:5], ref, k, late_max, start, duration_s, clock, bad,
+                       len(freezes))
