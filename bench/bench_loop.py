@@ -191,7 +191,9 @@ def main(minutes: float | None = None) -> None:
           f" {fly['stalls']}, {fly['stall_s']:.2f} s); tick work p99 "
           f"{fly['work_p99_us']:.0f} us of {fly['control_period_us']:.0f} us")
     print(f"  setpoint-to-actuation n={fly['latency_n']}: p50 {fly['latency_p50_us']:.0f} us, "
-          f"p99 {fly['latency_p99_us']:.0f} us, max {fly['latency_max_us']:.0f} us "
+          f"p99 {fly['latency_p99_us']:.0f} us, max {fly['latency_max_us']:.0f} us to the tick "
+          f"that uses it; to its rotor command p50 {fly['rotor_latency_p50_us']:.0f} us, p99 "
+          f"{fly['rotor_latency_p99_us']:.0f} us "
           f"(control period {fly['control_period_us']:.0f} us, position period "
           f"{fly['position_period_us']:.0f} us)")
     print(f"  CPU {fly['cpu_percent']:.1f} % of one core")

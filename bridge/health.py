@@ -26,9 +26,12 @@ class HealthReport:
     stalls: int                # freezes longer than the stall threshold (time paused)
     stall_s: float             # their total length [s]
     latency_n: int
-    latency_p50_us: float
+    latency_p50_us: float      # arrival in the I/O thread -> start of the tick that uses it
     latency_p99_us: float
     latency_max_us: float
+    rotor_latency_p50_us: float  # arrival -> rotor command computed from it (in that tick)
+    rotor_latency_p99_us: float
+    rotor_latency_max_us: float
     control_period_us: float
     position_period_us: float
     cpu_percent: float
@@ -46,6 +49,8 @@ class HealthReport:
             f" max {self.jitter_max_us:.0f} us; tick work p99 {self.work_p99_us:.0f} us",
             f"setpoint-to-actuation: n={self.latency_n} p50 {self.latency_p50_us:.0f} us,"
             f" p99 {self.latency_p99_us:.0f} us, max {self.latency_max_us:.0f} us"
+            f" to the tick that uses it; to its rotor command p50"
+            f" {self.rotor_latency_p50_us:.0f} us, p99 {self.rotor_latency_p99_us:.0f} us"
             f" (control period {self.control_period_us:.0f} us,"
             f" position period {self.position_period_us:.0f} us)",
         ]
@@ -67,6 +72,7 @@ class HealthMonitor:
         self.lateness = array("d")
         self.work = array("d")
         self.latency = array("d")
+        self.rotor_latency = array("d")
         self.misses = 0
         self.ticks = 0
         self.stalls = 0
@@ -77,6 +83,7 @@ class HealthMonitor:
         self.lateness = array("d")
         self.work = array("d")
         self.latency = array("d")
+        self.rotor_latency = array("d")
         self.misses = 0
         self.ticks = 0
         self.stalls = 0
@@ -95,13 +102,15 @@ class HealthMonitor:
         self.stall_s += seconds
         self.misses += 1
 
-    def setpoint_latency(self, seconds: float) -> None:
-        self.latency.append(seconds)
+    def setpoint_latency(self, to_tick_s: float, to_rotors_s: float) -> None:
+        self.latency.append(to_tick_s)
+        self.rotor_latency.append(to_rotors_s)
 
     def report(self, wall_s: float, cpu_s: float, speed: float = 1.0) -> HealthReport:
         lat = sorted(x * 1e6 for x in self.lateness)
         work = sorted(x * 1e6 for x in self.work)
         sp = sorted(x * 1e6 for x in self.latency)
+        rot = sorted(x * 1e6 for x in self.rotor_latency)
         n = self.ticks
         return HealthReport(
             target_hz=self.target_hz * speed, rate_hz=n / wall_s if wall_s > 0 else math.nan,
@@ -114,6 +123,8 @@ class HealthMonitor:
             latency_n=len(sp),
             latency_p50_us=_pct(sp, 0.5), latency_p99_us=_pct(sp, 0.99),
             latency_max_us=sp[-1] if sp else math.nan,
+            rotor_latency_p50_us=_pct(rot, 0.5), rotor_latency_p99_us=_pct(rot, 0.99),
+            rotor_latency_max_us=rot[-1] if rot else math.nan,
             control_period_us=1e6 / (self.target_hz * speed),
             position_period_us=1e6 / (self.position_hz * speed),
             cpu_percent=100.0 * cpu_s / wall_s if wall_s > 0 else math.nan,

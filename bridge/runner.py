@@ -245,7 +245,8 @@ class Runner:
                 self._guard(v.tick, perf)
             end = perf()
             if v.sp_used and self.pending_latency is not None:
-                health.setpoint_latency(v.actuation_time - self.pending_latency)
+                health.setpoint_latency(wake - self.pending_latency,
+                                        v.actuation_time - self.pending_latency)
                 self.pending_latency = None
             if v.outbox:
                 self.outq.extend(v.outbox)
@@ -287,10 +288,12 @@ class Runner:
         links = self.links
         socks: list[Any] = [*links, self.wake_r]
         speed = self.opts.speed
+        perf = time.perf_counter
         while not self.stop.is_set():
-            snap = self.vehicle.snapshot
+            # Streams run on the vehicle clock mapped from wall time (not on snapshot times,
+            # which advance in steps: idle ticks come in batches) and send the latest snapshot.
             nxt = min(ln.streams.next_due() for ln in links)
-            timeout = min(0.05, max(0.0, (nxt - snap.t_s) / speed))
+            timeout = min(0.05, max(0.0, (nxt - self.sim_time(perf())) / speed))
             try:
                 readable, _, _ = select.select(socks, [], [], timeout)
             except (OSError, ValueError):
@@ -306,8 +309,9 @@ class Runner:
                 self._receive(r, links.index(r))
             self._flush_outq()
             snap = self.vehicle.snapshot
+            now_sim = self.sim_time(perf())
             for link in links:
-                for mid in link.streams.due(snap.t_s):
+                for mid in link.streams.due(now_sim):
                     if mid == HOME_POSITION_ID and not snap.ready:
                         continue                     # no home before initialisation
                     try:

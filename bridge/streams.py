@@ -35,6 +35,9 @@ CELLS = 4
 CELL_FULL_V, CELL_EMPTY_V = 4.2, 3.5
 
 
+TIME_EPS_S = 1e-6          # stream times closer than this to "now" are due
+
+
 class LinkKind(Enum):
     GCS = "gcs"           # PX4 "normal" mode
     API = "api"           # PX4 "onboard" mode
@@ -255,6 +258,7 @@ class StreamTable:
     def due(self, t_s: float) -> list[int]:
         """Message ids due at ``t_s`` (advancing their next times without drift)."""
         out = []
+        t_s += TIME_EPS_S                 # 3.202 vs 3.2020000000000004 is due, not a spin
         for mid, nt in self.next_t.items():
             if t_s >= nt:
                 out.append(mid)

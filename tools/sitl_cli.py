@@ -147,8 +147,11 @@ def run(args: argparse.Namespace) -> int:
         report = runner.shutdown()
         for s, h in old.items():
             signal.signal(s, h)
-    for line in report.lines():
-        print(f"flightcore sitl: {line}", flush=True)
+    try:
+        for line in report.lines():
+            print(f"flightcore sitl: {line}", flush=True)
+    except BrokenPipeError:                      # stdout closed (e.g. piped into head)
+        pass
     if args.stats_json:
         try:
             with open(args.stats_json, "w") as f:
