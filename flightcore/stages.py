@@ -136,7 +136,15 @@ def _default_position(target: PositionTarget, est: Estimate, mem: PositionMemory
         w = est.rotor_speed_rad_s
         thrust_model = params.thrust_coeff_n_s2 * (w[0]**2 + w[1]**2 + w[2]**2 + w[3]**2)
         if thrust_model > 0.3 * params.mass_kg * g and not mem.saturated:
-            sample = -est.specific_force_frd_m_s2[2] / thrust_model
+            # The accelerometer's z also sees the airframe drag -c v / m along body z: take the
+            # model's share out so the estimate is of thrust only.
+            roll, pitch, yaw = est.euler_rad
+            cf, sf, ct, st = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+            cy, sy = math.cos(yaw), math.sin(yaw)
+            v = est.vel_ned_m_s
+            drag_z = -params.linear_drag_n_s_m / params.mass_kg * (
+                (cf * st * cy + sf * sy) * v[0] + (cf * st * sy - sf * cy) * v[1] + cf * ct * v[2])
+            sample = -(est.specific_force_frd_m_s2[2] - drag_z) / thrust_model
             if 0.75 * tpm < sample < 1.25 * tpm:        # ignore impulsive outliers (pulses)
                 tpm += (sample - tpm) * min(1.0, dt / cfg.mass_adapt_tau_s)
 
@@ -148,6 +156,11 @@ def _default_position(target: PositionTarget, est: Estimate, mem: PositionMemory
         e = (e[0] * emax / enorm, e[1] * emax / enorm, e[2] * emax / enorm)
     if enorm < cfg.integral_band_m and not mem.saturated and target.pos_ned_m is not None:
         integ = (integ[0] + e[0] * dt, integ[1] + e[1] * dt, integ[2] + e[2] * dt)
+    # Airframe drag feed-forward from the model (F = -c v): the reference velocity's drag.
+    drag = params.linear_drag_n_s_m / params.mass_kg
+    vref = target.vel_ned_m_s
+    if drag > 0.0 and vref is not None:
+        aff = (aff[0] + drag * vref[0], aff[1] + drag * vref[1], aff[2] + drag * vref[2])
     ks = (gains.k_x, gains.k_y, gains.k_z)
     imax = cfg.integral_max_m_s2
     acc = []

@@ -84,7 +84,7 @@ def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
     """Fly ``scenario`` with ``config`` in lockstep and return the log and metrics."""
     rates = Rates(scenario.plant_hz, config.position_hz, config.attitude_hz)
     traj = trajectory or scenario.trajectory()
-    cascade = Cascade(config, vehicle)
+    cascade = Cascade(config, scenario.vehicle(vehicle))
     plant_params = scenario.plant_params(vehicle)
     x0 = hover_state(plant_params, pos_ned_m=scenario.initial_pos_ned_m)
     plant = Plant(plant_params, x0, hover_rotors(plant_params), limits=limits)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -29,7 +29,8 @@ class Scenario:
     uncertainty : dict-like tuple of (name, factor)
         Plant-only scale factors on mass, inertia, thrust_coeff (b), drag_coeff (d).
     linear_drag_n_s_m : float or None
-        Plant airframe drag override (None keeps the vehicle file's value).
+        Airframe drag override for this scenario's vehicle, plant and controller model alike
+        (None keeps the vehicle file's value).
     """
 
     name: str
@@ -50,13 +51,15 @@ class Scenario:
     def trajectory(self) -> Trajectory:
         return builtin(self.trajectory_name, duration_s=self.duration_s)
 
+    def vehicle(self, nominal: VehicleParams) -> VehicleParams:
+        """The airframe this scenario flies (``[plant]`` overrides): the controller's model."""
+        if self.linear_drag_n_s_m is None:
+            return nominal
+        return replace(nominal, linear_drag_n_s_m=self.linear_drag_n_s_m)
+
     def plant_params(self, nominal: VehicleParams) -> VehicleParams:
-        """The plant's (perturbed) parameters; the controller keeps ``nominal``."""
-        p = nominal.scaled(**dict(self.uncertainty))
-        if self.linear_drag_n_s_m is not None:
-            from dataclasses import replace
-            p = replace(p, linear_drag_n_s_m=self.linear_drag_n_s_m)
-        return p
+        """The plant's parameters: the scenario's airframe with the plant-only uncertainty."""
+        return self.vehicle(nominal).scaled(**dict(self.uncertainty))
 
 
 def shipped_names() -> list[str]:

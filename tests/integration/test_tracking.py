@@ -69,3 +69,12 @@ def test_velocity_step_at_start_settles(tmp_path: Path) -> None:
     m = run(load_scenario(str(sc)), load_controller("default"), V).metrics
     assert m.exit_status == "ok"
     assert m.max_error_m < 0.01                    # drag on the circle leaves ~5 mm
+
+
+def test_default_compensates_airframe_drag() -> None:
+    """The helix on the airframe with drag (what `flightcore sitl` flies): drag feed-forward
+    and a drag-aware thrust/mass estimate keep it near the drag-free figure (was 23 mm)."""
+    m = _fly("helix-drag").metrics
+    assert m.exit_status == "ok"
+    assert m.rmse_m <= 0.0025, m                   # measured 1.26 mm
+    assert m.max_error_m <= 0.010, m
