@@ -314,17 +314,10 @@ class Vehicle:
             self.sp_used = True
 
     def _position_step(self, target: PositionTarget, est: Estimate, t: float) -> None:
-        """Cascade position step; the integral advances by the true time since the last step
-        (the cascade assumes 1/position_hz; steps come early on fresh setpoints)."""
-        cas = self.cascade
-        assert cas is not None
-        before = cas.memory.integral_ned_m_s
-        cas.position_step(target, est, t)
-        scale = self.pos_dt * self.config.position_hz
-        if scale != 1.0:
-            after = cas.memory.integral_ned_m_s
-            cas.memory = cas.memory._replace(integral_ned_m_s=tuple(
-                b + (a - b) * scale for a, b in zip(after, before, strict=True)))
+        """Cascade position step with the true time since the last one (steps come early on
+        fresh setpoints, so they are not evenly spaced)."""
+        assert self.cascade is not None
+        self.cascade.position_step(target, est, t, self.pos_dt)
 
     def _detect_landing(self, est: Estimate, t: float) -> None:
         fs = self.fs

@@ -113,7 +113,8 @@ def build_options(args: argparse.Namespace) -> Any:
         sc = load_scenario(args.scenario)
         if sc.plant_hz != 1000:
             raise FlightcoreError(f"scenario {args.scenario}: plant_hz must be 1000 here")
-        plant = sc.plant_params(airframe)
+        plant = sc.plant_params(airframe)     # the plant with the scenario's uncertainty
+        airframe = sc.vehicle(airframe)         # the controller model, as in flightcore sim
     key = None
     if args.signing_key is not None:
         from bridge.link import signing_key

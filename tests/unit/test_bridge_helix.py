@@ -28,7 +28,7 @@ def test_helix_over_mavlink_within_twice_offline() -> None:
     sc = dataclasses.replace(load_scenario("paper-nominal"), duration_s=DURATION_S)
     offline = run(sc, cfg, nominal).metrics.rmse_m
 
-    sim = Lockstep(VehicleSetup(cfg, nominal, plant=sc.plant_params(nominal)))
+    sim = Lockstep(VehicleSetup(cfg, sc.vehicle(nominal), plant=sc.plant_params(nominal)))
     v = sim.vehicle
     sim.position_target(pos=(0.0, 0.0, -2.0))
     sim.command(176, 1, 6, 0)
