@@ -187,7 +187,7 @@ def main(minutes: float | None = None) -> None:
     print(f"  jitter p50 {fly['jitter_p50_us']:.0f} us, p99 {fly['jitter_p99_us']:.0f} us, "
           f"max {fly['jitter_max_us']:.0f} us; p99 / baseline p99 = "
           f"{fly['jitter_p99_us'] / max(base['p99_us'], 1e-9):.2f}")
-    print(f"  deadline misses {fly['deadline_misses']} of {fly['ticks']} ticks (freezes > 0.25 s:"
+    print(f"  deadline misses {fly['deadline_misses']} of {fly['ticks']} ticks (freezes > 0.5 s:"
           f" {fly['stalls']}, {fly['stall_s']:.2f} s); tick work p99 "
           f"{fly['work_p99_us']:.0f} us of {fly['control_period_us']:.0f} us")
     print(f"  setpoint-to-actuation n={fly['latency_n']}: p50 {fly['latency_p50_us']:.0f} us, "

@@ -38,7 +38,9 @@ HOME_POSITION_ID = 242
 SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
 RT_PRIORITY_CONTROL = 20      # SCHED_FIFO priorities (the loops sleep nearly all the time)
 RT_PRIORITY_IO = 10
-STALL_S = 0.25                 # further behind than this: a freeze; vehicle time pauses
+STALL_S = 0.5                  # further behind than this: a freeze; vehicle time pauses
+# (shorter delays are caught up tick by tick, keeping vehicle time locked to wall time so
+# TIMESYNC offsets stay valid; longer ones would otherwise look like a setpoint loss)
 
 
 @dataclass(frozen=True, slots=True)
