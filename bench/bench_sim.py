@@ -84,7 +84,7 @@ def main() -> None:
     sc, cfg = load_scenario("paper-nominal"), load_controller("default")
     run(sc, cfg, P)                                     # warm-up (imports, gain design)
     factors, cpu_factors = [], []
-    for _ in range(3):
+    for _ in range(5):
         cpu0 = time.process_time()
         m = run(sc, cfg, P).metrics
         cpu_factors.append(m.sim_time_s / (time.process_time() - cpu0))

@@ -108,8 +108,9 @@ def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
         t = k * dt
         if k % att_every == 0:
             x = plant.x
-            est = estimate(x, plant.omega, plant.specific_force_frd(w_exo))
             if k % pos_every == 0:
+                # The accelerometer feeds only the position stage (thrust/mass estimate).
+                est = estimate(x, plant.omega, plant.specific_force_frd(w_exo))
                 ref = traj(t)
                 cascade.position_step(PositionTarget.from_ref(ref), est, t)
                 a = cascade.att_target
@@ -120,6 +121,8 @@ def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
                 if math.dist((x[0], x[2], x[4]), rp) > max_error:
                     status = ExitStatus.FLY_AWAY
                     break
+            else:
+                est = estimate(x, plant.omega, (0.0, 0.0, 0.0))
             u = cascade.attitude_step(est, t)
             sat_ticks += cascade.saturated
         if disturbed:
