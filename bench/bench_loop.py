@@ -120,7 +120,7 @@ def run_vehicle(seconds: float, fly: bool, tmp: Path) -> dict[str, object]:
     from pymavlink.dialects.v20 import common as mav
     api, gcs = Client(), Client()
     stats = tmp / f"stats-{int(fly)}.json"
-    cmd = [sys.executable, "-m", "tools.cli", "sitl", "--attitude-hz", str(RATE_HZ),
+    cmd = [sys.executable, "-m", "tools.cli", "sitl", "--realtime", "--attitude-hz", str(RATE_HZ),
            "--position-hz", "50", "--api-port", str(_free_port()), "--api-remote",
            f"127.0.0.1:{api.port}", "--gcs-port", str(_free_port()), "--gcs-remote",
            f"127.0.0.1:{gcs.port}", "--stats-json", str(stats)]

@@ -56,7 +56,7 @@ class RunnerOptions:
     log_path: str | None = None
     duration_s: float | None = None
     spin_us: float = 0.0       # busy-wait this long before a deadline (0 = sleep only)
-    realtime: bool = True      # try SCHED_FIFO for the control and I/O threads (Linux)
+    realtime: bool = False     # try SCHED_FIFO for the control and I/O threads (Linux)
     signing_key: bytes | None = None   # MAVLink 2 signing on both links when set
 
 

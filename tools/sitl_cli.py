@@ -51,8 +51,10 @@ def register(subparsers: Any) -> None:
                    help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as "
                         "MAVProxy's 'signing key'); unsigned messages other than HEARTBEAT "
                         "and RADIO_STATUS are then dropped and counted")
-    p.add_argument("--no-realtime", action="store_true",
-                   help="do not ask for SCHED_FIFO priority for the loop threads")
+    p.add_argument("--realtime", action="store_true",
+                   help="ask for SCHED_FIFO priority for the loop threads (Linux, root or "
+                        "CAP_SYS_NICE); off by default: a real-time thread that falls behind "
+                        "can starve other programs on the machine, such as its own GCS")
     p.set_defaults(func=run)
 
 
@@ -125,7 +127,7 @@ def build_options(args: argparse.Namespace) -> Any:
     return RunnerOptions(setup, (args.bind, gcs_port), gcs_remote, (args.bind, api_port),
                          api_remote, speed=args.speed, log_path=args.log,
                          duration_s=args.duration, spin_us=args.spin_us,
-                         realtime=not args.no_realtime, signing_key=key)
+                         realtime=args.realtime, signing_key=key)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -95,8 +95,7 @@ def test_a_handler_bug_does_not_stop_the_vehicle(monkeypatch) -> None:
     register(p.add_subparsers())
     args = p.parse_args(["sitl", "--api-port", str(free_udp_port()), "--api-remote",
                          f"127.0.0.1:{client.getsockname()[1]}", "--gcs-port",
-                         str(free_udp_port()), "--gcs-remote", f"127.0.0.1:{free_udp_port()}",
-                         "--no-realtime"])
+                         str(free_udp_port()), "--gcs-remote", f"127.0.0.1:{free_udp_port()}"])
     r = Runner(build_options(args))
     r.start()
     try:
