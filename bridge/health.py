@@ -69,14 +69,7 @@ class HealthMonitor:
     def __init__(self, target_hz: float, position_hz: float) -> None:
         self.target_hz = target_hz
         self.position_hz = position_hz
-        self.lateness = array("d")
-        self.work = array("d")
-        self.latency = array("d")
-        self.rotor_latency = array("d")
-        self.misses = 0
-        self.ticks = 0
-        self.stalls = 0
-        self.stall_s = 0.0
+        self.reset()
 
     def reset(self) -> None:
         """Forget the samples so far (start-up is not steady state)."""

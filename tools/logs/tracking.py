@@ -280,15 +280,27 @@ def _ignored(mask: np.ndarray, bits: tuple[int, ...]) -> np.ndarray:
     return np.stack([(mask & b) != 0 for b in bits], axis=1)
 
 
-def _position_velocity(log: Tlog, sysid: int, max_gap_s: float) -> tuple[
-        TrackingSeries | None, TrackingSeries | None]:
-    act, tgt = log.get("LOCAL_POSITION_NED"), log.get("POSITION_TARGET_LOCAL_NED")
+Paired = tuple[MessageTable, MessageTable, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _paired(log: Tlog, actual: str, target: str, sysid: int) -> Paired | None:
+    """The ``actual`` and ``target`` tables of ``sysid`` with their clocks, or None when the
+    log lacks one of them (or has too few samples to interpolate)."""
+    act, tgt = log.get(actual), log.get(target)
     if act is None or tgt is None:
-        return None, None
+        return None
     act, tgt = act.source(sysid), tgt.source(sysid)
     if len(act) < 1 or len(tgt) < 2:
+        return None
+    return (act, tgt, *_clock(act, tgt))
+
+
+def _position_velocity(log: Tlog, sysid: int, max_gap_s: float) -> tuple[
+        TrackingSeries | None, TrackingSeries | None]:
+    pair = _paired(log, "LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED", sysid)
+    if pair is None:
         return None, None
-    ta, tt, t_log = _clock(act, tgt)
+    act, tgt, ta, tt, t_log = pair
     mask = tgt["type_mask"].astype(np.int64)
     local = (tgt["coordinate_frame"] == MAV_FRAME_LOCAL_NED)[:, None]
     out = []
@@ -308,13 +320,10 @@ def _position_velocity(log: Tlog, sysid: int, max_gap_s: float) -> tuple[
 
 def _attitude_rates(log: Tlog, sysid: int, max_gap_s: float) -> tuple[
         TrackingSeries | None, TrackingSeries | None]:
-    act, tgt = log.get("ATTITUDE"), log.get("ATTITUDE_TARGET")
-    if act is None or tgt is None:
+    pair = _paired(log, "ATTITUDE", "ATTITUDE_TARGET", sysid)
+    if pair is None:
         return None, None
-    act, tgt = act.source(sysid), tgt.source(sysid)
-    if len(act) < 1 or len(tgt) < 2:
-        return None, None
-    ta, tt, t_log = _clock(act, tgt)
+    act, tgt, ta, tt, t_log = pair
     mask = tgt["type_mask"].astype(np.int64)
     euler = quat_to_euler(tgt["q"])
     euler[:, 2] = np.unwrap(euler[:, 2])       # interpolate yaw without the ±π jump
