@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from enum import Enum, IntEnum
 
+from bridge.modes import LandedState
+
+__all__ = ["Cmd", "LandedState", "Px4Mode", "Result"]
+
 
 class Px4Mode(Enum):
     """PX4 (main, sub) custom modes; custom_mode = sub << 24 | main << 16."""
@@ -57,16 +61,6 @@ class Result(IntEnum):
     FAILED = 4
     IN_PROGRESS = 5
     CANCELLED = 6
-
-
-class LandedState(IntEnum):
-    """MAV_LANDED_STATE values."""
-
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
 
 
 MAV_MODE_FLAG_CUSTOM = 1
