@@ -1,42 +1,37 @@
 """COMMAND_LONG / COMMAND_INT handling with PX4's results, one handler per MAV_CMD.
 
 Unused params arrive as NaN, so every handler checks finiteness before using a value.
-Handlers return a MAV_RESULT; they may queue messages (REQUEST_MESSAGE answers) that go out
-before the COMMAND_ACK, as PX4 sends them.
+Handlers return a MAV_RESULT and change state only through the owner concerned (commander for
+arming and modes, navigator for takeoff and reposition, mission, parameters); they may queue
+messages (REQUEST_MESSAGE answers) that go out before the COMMAND_ACK, as PX4 sends them.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any
 
-from bridge.geo import to_ned, valid_latlon
+from pymavlink.dialects.v20 import common as mav
+
+from bridge.core import Core
+from bridge.geo import to_geo, to_ned, valid_latlon
 from bridge.modes import FlightMode, LandedState, mode_from_set_mode_params
+from bridge.streams import BUILDERS
+from bridge.topics import Command
 
-if TYPE_CHECKING:
-    from bridge.vehicle import Vehicle
-
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+ACCEPTED = mav.MAV_RESULT_ACCEPTED
+TEMPORARILY_REJECTED = mav.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED = mav.MAV_RESULT_DENIED
+UNSUPPORTED = mav.MAV_RESULT_UNSUPPORTED
+FAILED = mav.MAV_RESULT_FAILED
 
 FORCE_MAGIC = 21196
-HOME_POSITION_ID = 242
-FRAME_GLOBAL = (0, 5)                  # AMSL altitude
-FRAME_GLOBAL_RELATIVE = (3, 6)         # altitude above home
-
-
-class Command(NamedTuple):
-    """A command normalised from COMMAND_LONG or COMMAND_INT (x/y already degrees)."""
-
-    command: int
-    params: tuple[float, float, float, float, float, float, float]
-    frame: int | None                  # COMMAND_INT frame; None for COMMAND_LONG
-    link: int
-
-    def p(self, i: int) -> float | None:
-        """Param ``i`` (1-based) or None when NaN/inf."""
-        v = self.params[i - 1]
-        return v if math.isfinite(v) else None
+HOME_POSITION_ID = mav.MAVLINK_MSG_ID_HOME_POSITION
+AUTOPILOT_VERSION_ID = mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+FRAME_GLOBAL = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT)          # AMSL altitude
+FRAME_GLOBAL_RELATIVE = (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                         mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)          # above home
 
 
 def from_long(msg: Any, link: int) -> Command:
@@ -58,7 +53,26 @@ def from_int(msg: Any, link: int) -> Command:
     return Command(int(msg.command), tuple(float(p) for p in ps), frame, link)  # type: ignore
 
 
-def _alt_amsl(v: Vehicle, cmd: Command, z: float | None) -> float | None:
+def request_mode(v: Core, mode: FlightMode) -> bool:
+    """A client asks for ``mode``: True when accepted (repeats are harmless)."""
+    cmdr = v.commander
+    if mode is cmdr.mode:
+        return True
+    if cmdr.check_mode(mode, offboard_live=v.offboard_live(),
+                       mission_valid=v.mission.valid) is not None:
+        return False
+    if mode is FlightMode.TAKEOFF:
+        v.navigator.takeoff(None, None, None, None)
+        return True
+    cmdr.set_mode(mode)
+    return True
+
+
+def _mode_result(v: Core, mode: FlightMode) -> int:
+    return ACCEPTED if request_mode(v, mode) else TEMPORARILY_REJECTED
+
+
+def _alt_amsl(v: Core, cmd: Command, z: float | None) -> float | None:
     if z is None:
         return None
     if cmd.frame in FRAME_GLOBAL_RELATIVE:
@@ -66,26 +80,28 @@ def _alt_amsl(v: Vehicle, cmd: Command, z: float | None) -> float | None:
     return z
 
 
-def arm_disarm(v: Vehicle, cmd: Command) -> int:
+def arm_disarm(v: Core, cmd: Command) -> int:
     p1, p2 = cmd.p(1), cmd.p(2)
     if p1 is None or p1 not in (0.0, 1.0):
         return DENIED
     force = p2 is not None and round(p2) == FORCE_MAGIC
-    err = v.arm(force) if p1 == 1.0 else v.disarm(force)
+    cmdr = v.commander
+    err = cmdr.arm(force, offboard_live=v.offboard_live()) if p1 == 1.0 else cmdr.disarm(force)
     return ACCEPTED if err is None else TEMPORARILY_REJECTED
 
 
-def set_mode(v: Vehicle, cmd: Command) -> int:
+def set_mode(v: Core, cmd: Command) -> int:
     mode = mode_from_set_mode_params(*cmd.params[:3])
     if mode is None:
         return DENIED
-    return ACCEPTED if v.request_mode(mode) is None else TEMPORARILY_REJECTED
+    return _mode_result(v, mode)
 
 
-def takeoff(v: Vehicle, cmd: Command) -> int:
-    if not v.ready:
+def takeoff(v: Core, cmd: Command) -> int:
+    cmdr = v.commander
+    if not cmdr.ready:
         return TEMPORARILY_REJECTED
-    if v.landed is not LandedState.ON_GROUND and v.mode is FlightMode.TAKEOFF:
+    if cmdr.landed is not LandedState.ON_GROUND and cmdr.mode is FlightMode.TAKEOFF:
         return ACCEPTED                  # repeat while climbing
     lat, lon = cmd.p(5), cmd.p(6)
     if lat is not None and lon is not None and not valid_latlon(lat, lon):
@@ -94,30 +110,30 @@ def takeoff(v: Vehicle, cmd: Command) -> int:
     if yaw is not None:
         yaw = math.radians(yaw)
     alt = _alt_amsl(v, cmd, cmd.p(7))
-    err = v.takeoff(alt, lat, lon, yaw)
+    err = v.navigator.takeoff(alt, lat, lon, yaw)
     return ACCEPTED if err is None else DENIED
 
 
-def land(v: Vehicle, cmd: Command) -> int:
-    return ACCEPTED if v.request_mode(FlightMode.LAND) is None else TEMPORARILY_REJECTED
+def land(v: Core, cmd: Command) -> int:
+    return _mode_result(v, FlightMode.LAND)
 
 
-def rtl(v: Vehicle, cmd: Command) -> int:
-    return ACCEPTED if v.request_mode(FlightMode.RTL) is None else TEMPORARILY_REJECTED
+def rtl(v: Core, cmd: Command) -> int:
+    return _mode_result(v, FlightMode.RTL)
 
 
-def loiter(v: Vehicle, cmd: Command) -> int:
-    return ACCEPTED if v.request_mode(FlightMode.HOLD) is None else TEMPORARILY_REJECTED
+def loiter(v: Core, cmd: Command) -> int:
+    return _mode_result(v, FlightMode.HOLD)
 
 
-def mission_start(v: Vehicle, cmd: Command) -> int:
+def mission_start(v: Core, cmd: Command) -> int:
     first = cmd.p(1)
     if first is not None and 0 <= first < len(v.mission.items):
         v.mission.set_current(int(first))
-    return ACCEPTED if v.request_mode(FlightMode.MISSION) is None else TEMPORARILY_REJECTED
+    return _mode_result(v, FlightMode.MISSION)
 
 
-def set_mission_current(v: Vehicle, cmd: Command) -> int:
+def set_mission_current(v: Core, cmd: Command) -> int:
     seq = cmd.p(1)
     if seq is None or not 0 <= seq < max(1, len(v.mission.items)):
         return DENIED
@@ -125,9 +141,9 @@ def set_mission_current(v: Vehicle, cmd: Command) -> int:
     return ACCEPTED
 
 
-def reposition(v: Vehicle, cmd: Command) -> int:
+def reposition(v: Core, cmd: Command) -> int:
     """DO_REPOSITION (192): p1 speed (-1 default), p2 flags, p4 yaw [rad], p5/6 lat/lon, p7 alt."""
-    if not v.armed or v.landed is LandedState.ON_GROUND:
+    if not v.commander.armed or v.commander.landed is LandedState.ON_GROUND:
         return TEMPORARILY_REJECTED
     lat, lon = cmd.p(5), cmd.p(6)
     est = v.est
@@ -146,79 +162,77 @@ def reposition(v: Vehicle, cmd: Command) -> int:
         return DENIED
     speed = cmd.p(1)
     speed = speed if speed is not None and 0.1 <= speed <= 20.0 else None
-    v.goto(goal, yaw, speed)
+    v.navigator.goto(goal, yaw, speed)
     return ACCEPTED
 
 
-def to_geo_point(v: Vehicle) -> tuple[float, float, float]:
-    from bridge.geo import to_geo
+def to_geo_point(v: Core) -> tuple[float, float, float]:
     g = to_geo(v.setup.home, v.est.pos_ned_m)
     return (g.lat_deg, g.lon_deg, g.alt_m)
 
 
-def request_message(v: Vehicle, cmd: Command) -> int:
-    from bridge.streams import BUILDERS
+def request_message(v: Core, cmd: Command) -> int:
     msgid = cmd.p(1)
     if msgid is None or msgid != int(msgid) or int(msgid) not in BUILDERS:
         return DENIED
-    if int(msgid) == HOME_POSITION_ID and not v.ready:
+    if int(msgid) == HOME_POSITION_ID and not v.commander.ready:
         return TEMPORARILY_REJECTED              # no home before the vehicle is initialised
-    v.request_stream(cmd.link, int(msgid), None)
+    v.outbox.request_stream(cmd.link, int(msgid), None)
     return ACCEPTED
 
 
-def request_autopilot_version(v: Vehicle, cmd: Command) -> int:
+def request_autopilot_version(v: Core, cmd: Command) -> int:
     if cmd.p(1) is not None and cmd.p(1) != 1.0:
         return ACCEPTED
-    v.request_stream(cmd.link, 148, None)
+    v.outbox.request_stream(cmd.link, AUTOPILOT_VERSION_ID, None)
     return ACCEPTED
 
 
-def get_home(v: Vehicle, cmd: Command) -> int:
-    if not v.ready:
+def get_home(v: Core, cmd: Command) -> int:
+    if not v.commander.ready:
         return TEMPORARILY_REJECTED
-    v.request_stream(cmd.link, 242, None)
+    v.outbox.request_stream(cmd.link, HOME_POSITION_ID, None)
     return ACCEPTED
 
 
-def set_message_interval(v: Vehicle, cmd: Command) -> int:
-    from bridge.streams import BUILDERS
+def set_message_interval(v: Core, cmd: Command) -> int:
     msgid, interval = cmd.p(1), cmd.p(2)
     if msgid is None or interval is None or msgid != int(msgid) or int(msgid) not in BUILDERS:
         return DENIED
     if interval != -1 and not 0 <= interval <= 1e8:
         return DENIED
-    v.request_stream(cmd.link, int(msgid), interval)
+    v.outbox.request_stream(cmd.link, int(msgid), interval)
     return ACCEPTED
 
 
-def change_speed(v: Vehicle, cmd: Command) -> int:
+def change_speed(v: Core, cmd: Command) -> int:
     speed = cmd.p(2)
     if speed is None or not 0.0 < speed <= 20.0:
         return DENIED
-    v.params.set(v.params.index["MPC_XY_CRUISE"], speed)
+    store = v.parameters.params
+    store.set(store.index["MPC_XY_CRUISE"], speed)
     return ACCEPTED
 
 
-HANDLERS: dict[int, Callable[[Vehicle, Command], int]] = {
-    400: arm_disarm,                # MAV_CMD_COMPONENT_ARM_DISARM
-    176: set_mode,                  # MAV_CMD_DO_SET_MODE
-    22: takeoff,                    # MAV_CMD_NAV_TAKEOFF
-    21: land,                       # MAV_CMD_NAV_LAND
-    20: rtl,                        # MAV_CMD_NAV_RETURN_TO_LAUNCH
-    17: loiter,                     # MAV_CMD_NAV_LOITER_UNLIM
-    192: reposition,                # MAV_CMD_DO_REPOSITION
-    300: mission_start,             # MAV_CMD_MISSION_START
-    224: set_mission_current,       # MAV_CMD_DO_SET_MISSION_CURRENT
-    512: request_message,           # MAV_CMD_REQUEST_MESSAGE
-    520: request_autopilot_version,  # MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
-    410: get_home,                  # MAV_CMD_GET_HOME_POSITION
-    511: set_message_interval,      # MAV_CMD_SET_MESSAGE_INTERVAL
-    178: change_speed,              # MAV_CMD_DO_CHANGE_SPEED
+HANDLERS: dict[int, Callable[[Core, Command], int]] = {
+    mav.MAV_CMD_COMPONENT_ARM_DISARM: arm_disarm,
+    mav.MAV_CMD_DO_SET_MODE: set_mode,
+    mav.MAV_CMD_NAV_TAKEOFF: takeoff,
+    mav.MAV_CMD_NAV_LAND: land,
+    mav.MAV_CMD_NAV_RETURN_TO_LAUNCH: rtl,
+    mav.MAV_CMD_NAV_LOITER_UNLIM: loiter,
+    mav.MAV_CMD_DO_REPOSITION: reposition,
+    mav.MAV_CMD_MISSION_START: mission_start,
+    mav.MAV_CMD_DO_SET_MISSION_CURRENT: set_mission_current,
+    mav.MAV_CMD_REQUEST_MESSAGE: request_message,
+    mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: request_autopilot_version,
+    mav.MAV_CMD_GET_HOME_POSITION: get_home,
+    mav.MAV_CMD_SET_MESSAGE_INTERVAL: set_message_interval,
+    mav.MAV_CMD_DO_CHANGE_SPEED: change_speed,
 }
 
 
-def execute(v: Vehicle, cmd: Command) -> int:
+def execute(v: Core, cmd: Command) -> int:
     """Run ``cmd`` and return its MAV_RESULT (UNSUPPORTED for unknown commands)."""
     handler = HANDLERS.get(cmd.command)
     if handler is None:

@@ -1,28 +1,29 @@
-"""Dispatch of received MAVLink messages to the vehicle's protocol handlers.
+"""The receiver: received MAVLink -> typed messages for the owner each one concerns.
 
 Each handler validates its input: malformed or out-of-range fields are ignored (or NACK'd where
-the protocol has a NACK) and counted in ``Vehicle.stats``; none may raise.
+the protocol has a NACK) and counted in ``Core.stats``; none may raise. A handler decides
+nothing itself: commands go to the command table (the commander and navigator answer them),
+setpoints to the offboard input, parameter and mission messages to their owners.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
 from bridge import commands, paramproto
+from bridge.core import Core
 from bridge.modes import mode_from_main_sub
-
-if TYPE_CHECKING:
-    from bridge.vehicle import Vehicle
+from bridge.offboard import Reject, decode_attitude_target, decode_position_target, global_to_local
 
 FTP_NAK = 129
 FTP_ERR_UNKNOWN_COMMAND = 9
 
 
-def _for_us(v: Vehicle, msg: Any, *, component: bool = True) -> bool:
+def _for_us(v: Core, msg: Any, *, component: bool = True) -> bool:
     ts = getattr(msg, "target_system", 0)
     if ts not in (0, v.setup.sysid):
         return False
@@ -33,7 +34,7 @@ def _for_us(v: Vehicle, msg: Any, *, component: bool = True) -> bool:
     return True
 
 
-def on_command(v: Vehicle, msg: Any, link: int) -> None:
+def on_command(v: Core, msg: Any, link: int) -> None:
     if not _for_us(v, msg):
         v.stats["not_for_us"] += 1
         return
@@ -49,60 +50,68 @@ def on_command(v: Vehicle, msg: Any, link: int) -> None:
     if result == commands.DENIED:                # malformed / out-of-range params: NACK'd
         v.stats["cmd_denied"] += 1
         v.stats["bad_input"] += 1
-    v.send(mav.MAVLink_command_ack_message(cmd.command, result, 0, 0,
-                                           msg.get_srcSystem(), msg.get_srcComponent()), link)
+    v.outbox.send(mav.MAVLink_command_ack_message(cmd.command, result, 0, 0,
+                                                  msg.get_srcSystem(), msg.get_srcComponent()),
+                  link)
 
 
-def on_set_mode(v: Vehicle, msg: Any, link: int) -> None:
+def on_set_mode(v: Core, msg: Any, link: int) -> None:
     """Legacy SET_MODE (11): base_mode + custom_mode; answered with a COMMAND_ACK(176)."""
     if msg.target_system not in (0, v.setup.sysid):
         return
     cm = int(msg.custom_mode)
     mode = mode_from_main_sub((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
-    if mode is None or not int(msg.base_mode) & 1:
+    if mode is None or not int(msg.base_mode) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         v.stats["bad_input"] += 1
         result = commands.DENIED
     else:
-        result = commands.ACCEPTED if v.request_mode(mode) is None \
+        result = commands.ACCEPTED if commands.request_mode(v, mode) \
             else commands.TEMPORARILY_REJECTED
-    v.send(mav.MAVLink_command_ack_message(176, result, 0, 0, msg.get_srcSystem(),
-                                           msg.get_srcComponent()), link)
+    v.outbox.send(mav.MAVLink_command_ack_message(mav.MAV_CMD_DO_SET_MODE, result, 0, 0,
+                                                  msg.get_srcSystem(), msg.get_srcComponent()),
+                  link)
 
 
-def on_position_target(v: Vehicle, msg: Any, link: int) -> None:
+def on_position_target(v: Core, msg: Any, link: int) -> None:
     if not _for_us(v, msg):
         v.stats["not_for_us"] += 1
         return
-    v.on_position_target(msg)
+    v.offboard.accept(decode_position_target(msg, v.rx_t_s, v.est.euler_rad[2]),
+                      "position_target")
 
 
-def on_global_target(v: Vehicle, msg: Any, link: int) -> None:
+def on_global_target(v: Core, msg: Any, link: int) -> None:
     if not _for_us(v, msg):
         v.stats["not_for_us"] += 1
         return
-    v.on_global_target(msg)
+    local = global_to_local(msg, v.setup.home, v.home_geo().alt_m)
+    if isinstance(local, Reject):
+        v.offboard.accept(local, "global_target")
+        return
+    v.offboard.accept(decode_position_target(local, v.rx_t_s, v.est.euler_rad[2]),
+                      "global_target")
 
 
-def on_attitude_target(v: Vehicle, msg: Any, link: int) -> None:
+def on_attitude_target(v: Core, msg: Any, link: int) -> None:
     if not _for_us(v, msg):
         v.stats["not_for_us"] += 1
         return
-    v.on_attitude_target(msg)
+    v.offboard.accept(decode_attitude_target(msg, v.rx_t_s), "attitude_target")
 
 
-def on_timesync(v: Vehicle, msg: Any, link: int) -> None:
+def on_timesync(v: Core, msg: Any, link: int) -> None:
     if msg.tc1 == 0:
         now_ns = int(v.t * 1e9)
-        v.send(mav.MAVLink_timesync_message(now_ns, msg.ts1), link)
+        v.outbox.send(mav.MAVLink_timesync_message(now_ns, msg.ts1), link)
 
 
-def on_ping(v: Vehicle, msg: Any, link: int) -> None:
+def on_ping(v: Core, msg: Any, link: int) -> None:
     if msg.target_system == 0 and msg.target_component == 0:
-        v.send(mav.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
-                                        msg.get_srcComponent()), link)
+        v.outbox.send(mav.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                               msg.get_srcComponent()), link)
 
 
-def on_ftp(v: Vehicle, msg: Any, link: int) -> None:
+def on_ftp(v: Core, msg: Any, link: int) -> None:
     """MAVLink FTP is not offered: NAK every request (MAVProxy then falls back to params)."""
     if msg.target_system not in (0, v.setup.sysid):
         return
@@ -117,14 +126,14 @@ def on_ftp(v: Vehicle, msg: Any, link: int) -> None:
     payload[4] = 1                                # size
     payload[5] = req[3]                           # req_opcode
     payload[12] = FTP_ERR_UNKNOWN_COMMAND
-    v.send(mav.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(),
-                                                      msg.get_srcComponent(),
-                                                      list(payload)), link)
+    v.outbox.send(mav.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(),
+                                                             msg.get_srcComponent(),
+                                                             list(payload)), link)
     v.stats["ftp_nak"] += 1
 
 
-def _mission(name: str) -> Callable[[Vehicle, Any, int], None]:
-    def handler(v: Vehicle, msg: Any, link: int) -> None:
+def _mission(name: str) -> Callable[[Core, Any, int], None]:
+    def handler(v: Core, msg: Any, link: int) -> None:
         if not _for_us(v, msg):
             v.stats["not_for_us"] += 1
             return
@@ -132,7 +141,14 @@ def _mission(name: str) -> Callable[[Vehicle, Any, int], None]:
     return handler
 
 
-HANDLERS: dict[str, Callable[[Vehicle, Any, int], None]] = {
+def _params(fn: Callable[[paramproto.Parameters, Any, int], None]
+            ) -> Callable[[Core, Any, int], None]:
+    def handler(v: Core, msg: Any, link: int) -> None:
+        fn(v.parameters, msg, link)
+    return handler
+
+
+HANDLERS: dict[str, Callable[[Core, Any, int], None]] = {
     "COMMAND_LONG": on_command,
     "COMMAND_INT": on_command,
     "SET_MODE": on_set_mode,
@@ -142,9 +158,9 @@ HANDLERS: dict[str, Callable[[Vehicle, Any, int], None]] = {
     "TIMESYNC": on_timesync,
     "PING": on_ping,
     "FILE_TRANSFER_PROTOCOL": on_ftp,
-    "PARAM_REQUEST_LIST": paramproto.on_request_list,
-    "PARAM_REQUEST_READ": paramproto.on_request_read,
-    "PARAM_SET": paramproto.on_set,
+    "PARAM_REQUEST_LIST": _params(paramproto.on_request_list),
+    "PARAM_REQUEST_READ": _params(paramproto.on_request_read),
+    "PARAM_SET": _params(paramproto.on_set),
     "MISSION_COUNT": _mission("on_count"),
     "MISSION_ITEM_INT": _mission("on_item"),
     "MISSION_ITEM": _mission("on_item"),
@@ -157,7 +173,7 @@ HANDLERS: dict[str, Callable[[Vehicle, Any, int], None]] = {
 }
 
 
-def dispatch(v: Vehicle, msg: Any, link: int) -> None:
+def dispatch(v: Core, msg: Any, link: int) -> None:
     """Route ``msg`` to its handler; unknown types are ignored, bad ones counted."""
     name = msg.get_type()
     if name == "BAD_DATA":

@@ -9,12 +9,13 @@ is stored; fence and rally plans are answered as empty / unsupported.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, NamedTuple
+from collections import Counter
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import common as mav
 
-if TYPE_CHECKING:
-    from bridge.vehicle import Vehicle
+from bridge.topics import Outbox
 
 ITEM_TIMEOUT_S = 0.25
 RETRIES = 5
@@ -102,11 +103,44 @@ def item_from_msg(msg: Any, seq: int) -> MissionItem | int:
     return MissionItem(seq, frame, command, int(msg.autocontinue), ps, x, y, z)
 
 
-class MissionProtocol:
-    """Mission storage and transfer for one vehicle (the executor is ``bridge.auto``)."""
+def _never() -> bool:
+    return False
 
-    def __init__(self, vehicle: Vehicle) -> None:
-        self.v = vehicle
+
+def _nothing() -> None:
+    return None
+
+
+class _Sink:
+    """What the mission protocol needs from the vehicle: an outbox, counters and a clock."""
+
+    def __init__(self, outbox: Outbox, stats: Counter[str], clock: Callable[[], float]) -> None:
+        self.outbox = outbox
+        self.stats = stats
+        self.clock = clock
+
+    @property
+    def t(self) -> float:
+        return self.clock()
+
+    def send(self, msg: Any, link: int | None) -> None:
+        self.outbox.send(msg, link)
+
+    def statustext(self, severity: int, text: str) -> None:
+        self.outbox.statustext(severity, text)
+
+
+class MissionProtocol:
+    """Mission storage and transfer for one vehicle (the executor is ``bridge.navigator``).
+
+    ``active()`` tells whether the vehicle flies the mission now (MISSION_CURRENT state);
+    ``on_change()`` is called when the mission or its current item changes.
+    """
+
+    def __init__(self, outbox: Outbox, stats: Counter[str], clock: Callable[[], float]) -> None:
+        self.v = _Sink(outbox, stats, clock)
+        self.active: Callable[[], bool] = _never
+        self.on_change: Callable[[], None] = _nothing
         self.items: tuple[MissionItem, ...] = ()
         self.current = 0
         self.done = False
@@ -122,8 +156,7 @@ class MissionProtocol:
             return STATE_NO_MISSION
         if self.done:
             return STATE_COMPLETE
-        from bridge.modes import FlightMode
-        return STATE_ACTIVE if self.v.mode is FlightMode.MISSION else STATE_NOT_STARTED
+        return STATE_ACTIVE if self.active() else STATE_NOT_STARTED
 
     def current_msg(self) -> Any:
         return mav.MAVLink_mission_current_message(self.current, len(self.items), self.state(),
@@ -133,8 +166,7 @@ class MissionProtocol:
         self.current = seq
         self.done = False
         self.v.send(self.current_msg(), None)
-        from bridge import auto
-        auto.mission_restart(self.v)
+        self.on_change()
 
     def reach(self, seq: int) -> None:
         self.reached = seq
@@ -215,8 +247,7 @@ class MissionProtocol:
         self.done = False
         self.reached = -1
         self.v.send(self.current_msg(), None)
-        from bridge import auto
-        auto.mission_restart(self.v)
+        self.on_change()
 
     def on_request_list(self, msg: Any, link: int) -> None:
         mtype = int(getattr(msg, "mission_type", 0))

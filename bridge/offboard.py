@@ -10,10 +10,12 @@ velocity and acceleration (PX4 holds it), so a 50 Hz stream tracks like the offl
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass, replace
 from enum import Enum
 from typing import NamedTuple
 
+from bridge.topics import OffboardStatus
 from flightcore.frames import Quat, Vec3
 from flightcore.stages import AttitudeTarget, Estimate, PositionTarget
 
@@ -371,3 +373,54 @@ def global_to_local(msg: object, origin: object, home_alt_m: float) -> LocalFiel
     return LocalFields(FRAME_LOCAL_NED, mask, x, y, z, float(m.vx), float(m.vy),  # type: ignore
                        float(m.vz), float(m.afx), float(m.afy), float(m.afz),  # type: ignore
                        float(m.yaw), float(m.yaw_rate))                        # type: ignore
+
+
+class OffboardInput:
+    """The offboard setpoint stream (PX4 offboard_control_mode + trajectory_setpoint input).
+
+    Holds the last valid setpoint and its arrival time, its liveness, and the velocity shaper;
+    ``target`` turns it into the setpoint the controller flies. Decides nothing about modes.
+    """
+
+    def __init__(self, stats: Counter[str]) -> None:
+        self.stats = stats
+        self.sp: PositionSetpoint | AttitudeSetpoint | None = None
+        self.sp_t = -math.inf
+        self.shaper = VelocityShaper()       # reference for velocity-only setpoint axes
+        self.fresh = False                   # a setpoint not yet used by a control step
+        self.used = False                    # set by the step that first used one
+
+    def accept(self, sp: PositionSetpoint | AttitudeSetpoint | Reject, kind: str) -> None:
+        """Take a decoded setpoint (a Reject is counted and dropped)."""
+        if isinstance(sp, Reject):
+            self.stats[f"bad_{kind}_{sp.name.lower()}"] += 1
+            self.stats["bad_input"] += 1
+            return
+        if isinstance(sp, PositionSetpoint):
+            sp = sp.with_jerk_from(self.sp)
+        self.sp = sp
+        self.sp_t = sp.t_s
+        self.fresh = True
+        self.stats[f"rx_{kind}"] += 1
+
+    def live(self, now_s: float, timeout_s: float) -> bool:
+        return self.sp is not None and now_s - self.sp_t <= timeout_s
+
+    def status(self, now_s: float, timeout_s: float) -> OffboardStatus:
+        return OffboardStatus(self.live(now_s, timeout_s), self.sp_t)
+
+    def target(self, est: Estimate, t: float, *, held_yaw: float, timeout_s: float, dt: float,
+               acc_max: float, on_ground: bool, max_thrust_n: float, hover_thrust_n: float
+               ) -> PositionTarget | AttitudeTarget | None:
+        """The setpoint to fly now (None = idle: nothing yet, or a setpoint on the ground)."""
+        sp = self.sp
+        if sp is None:
+            return None
+        if isinstance(sp, AttitudeSetpoint):
+            return sp.target(t, max_thrust_n, hover_thrust_n)
+        target = sp.target(t, est, held_yaw, timeout_s)
+        target = self.shaper.shape(sp, target, est, dt, acc_max)
+        if on_ground and target.pos_ned_m is not None \
+                and target.pos_ned_m[2] > -0.3 and (target.vel_ned_m_s or (0, 0, 0))[2] >= -0.1:
+            return None                      # setpoint on the ground: stay at idle
+        return target

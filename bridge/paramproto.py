@@ -2,23 +2,65 @@
 
 A PARAM_SET is answered with the stored value: the new one when accepted, the old one when
 refused (out of range, not finite, read-only, or a controller change whose redesign fails).
-Controller changes redesign the cascade through ``Vehicle.designer`` (off the control thread
+Controller changes redesign the cascade through ``Parameters.designer`` (off the control thread
 in the real-time runner) and are answered when the design is done.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from collections import Counter
+from collections.abc import Callable
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
-from bridge.params import Apply, ParamType, config_with, decode_value, encode_value
+from bridge.control import Control
+from bridge.params import Apply, ParamStore, ParamType, config_with, decode_value, encode_value
+from bridge.topics import Outbox
+from flightcore.cascade import Cascade
+from flightcore.config import ControllerConfig
 from flightcore.errors import ConfigError
 
-if TYPE_CHECKING:
-    from bridge.vehicle import Vehicle
-
 READ_ONLY = frozenset({"MAV_SYS_ID"})
+Designer = Callable[[Cascade, ControllerConfig, Callable[[Exception | None], None]], None]
+
+
+class Parameters:
+    """The parameter owner: the store, the controller configuration it is the source of, and
+    the redesigns in flight (PX4's parameter server with the controller's update hook).
+
+    ``designer(cascade, config, done)`` redesigns gains for a change and calls
+    ``done(error_or_None)``; ``deferred`` jobs run when the first design is done.
+    """
+
+    def __init__(self, store: ParamStore, config: ControllerConfig, outbox: Outbox,
+                 stats: Counter[str], control: Control, designer: Designer,
+                 ids: tuple[int, int]) -> None:
+        self.params = store
+        self.config = config
+        self.outbox = outbox
+        self.stats = stats
+        self.control = control
+        self.designer = designer
+        self.sysid, self.compid = ids
+        self.pending_params: set[int] = set()
+        self.deferred: list[Callable[[], None]] = []
+
+    @property
+    def cascade(self) -> Cascade | None:
+        return self.control.cascade
+
+    def send(self, msg: Any, link: int | None) -> None:
+        self.outbox.send(msg, link)
+
+    def statustext(self, severity: int, text: str) -> None:
+        self.outbox.statustext(severity, text)
+
+    def attached(self) -> None:
+        """The first design is done: run what waited for it."""
+        pending, self.deferred = self.deferred, []
+        for job in pending:
+            job()
 
 
 def _name(raw: Any) -> str:
@@ -27,7 +69,7 @@ def _name(raw: Any) -> str:
     return str(raw).split("\x00", 1)[0]
 
 
-def value_msg(v: Vehicle, i: int) -> Any:
+def value_msg(v: Parameters, i: int) -> Any:
     store = v.params
     d = store.defs[i]
     return mav.MAVLink_param_value_message(d.name.encode(), encode_value(d.ptype,
@@ -35,18 +77,18 @@ def value_msg(v: Vehicle, i: int) -> Any:
                                            int(d.ptype), len(store), i)
 
 
-def _for_us(v: Vehicle, msg: Any) -> bool:
-    return msg.target_system in (0, v.setup.sysid) and msg.target_component in (0, v.setup.compid)
+def _for_us(v: Parameters, msg: Any) -> bool:
+    return msg.target_system in (0, v.sysid) and msg.target_component in (0, v.compid)
 
 
-def on_request_list(v: Vehicle, msg: Any, link: int) -> None:
+def on_request_list(v: Parameters, msg: Any, link: int) -> None:
     if not _for_us(v, msg):
         return
     for i in range(len(v.params)):
         v.send(value_msg(v, i), link)
 
 
-def on_request_read(v: Vehicle, msg: Any, link: int) -> None:
+def on_request_read(v: Parameters, msg: Any, link: int) -> None:
     if not _for_us(v, msg):
         return
     i = v.params.lookup(_name(msg.param_id), int(msg.param_index))
@@ -56,7 +98,7 @@ def on_request_read(v: Vehicle, msg: Any, link: int) -> None:
     v.send(value_msg(v, i), link)
 
 
-def on_set(v: Vehicle, msg: Any, link: int) -> None:
+def on_set(v: Parameters, msg: Any, link: int) -> None:
     if not _for_us(v, msg):
         return
     name = _name(msg.param_id)
@@ -81,7 +123,7 @@ def on_set(v: Vehicle, msg: Any, link: int) -> None:
     _set_controller(v, i, value)
 
 
-def _set_controller(v: Vehicle, i: int, value: float) -> None:
+def _set_controller(v: Parameters, i: int, value: float) -> None:
     d = v.params.defs[i]
     cascade = v.cascade
     try:
@@ -109,7 +151,7 @@ def _set_controller(v: Vehicle, i: int, value: float) -> None:
     v.designer(cascade, new_cfg, done)
 
 
-def _refuse(v: Vehicle, i: int, why: str) -> None:
+def _refuse(v: Parameters, i: int, why: str) -> None:
     v.stats["param_refused"] += 1
     v.statustext(4, f"{v.params.defs[i].name} refused: {why}"[:50])
     v.send(value_msg(v, i), None)

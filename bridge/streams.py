@@ -15,7 +15,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mav
 
 from bridge.geo import to_geo
-from bridge.vehicle import Snapshot
+from bridge.topics import Snapshot
 
 # MAV_SYS_STATUS_SENSOR bits
 GYRO, ACCEL, MAG, BARO, GPS = 0x1, 0x2, 0x4, 0x8, 0x20

@@ -1,0 +1,195 @@
+"""The commander: arming, the nav state (flight mode), land detection and failsafes (PX4 commander).
+
+    Command (arm, mode) + estimate + offboard status  ->  VehicleStatus
+
+It owns ``armed``, ``mode``, ``landed`` and home; it is the only writer of them. Other owners
+learn of a change through the listeners (``on_mode``, ``on_armed``, ``on_disarmed``) and ask for
+a change through ``set_mode``/``request_mode``. Failsafe conditions plug in at ``failsafe``,
+called once per position step in the tick's written order.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+
+from pymavlink.dialects.v20 import common as mav
+
+from bridge.modes import FlightMode, LandedState, Refusal, check_transition
+from bridge.params import ParamStore
+from bridge.topics import OffboardStatus, Outbox, VehicleStatus
+from flightcore.stages import Estimate, PositionTarget
+
+LAND_DETECT_S = 0.3                   # resting on the ground this long = landed
+TAKEOFF_DETECT_M = 0.1                # above the ground this far = airborne
+ModeListener = Callable[[FlightMode, PositionTarget | None], None]
+
+
+class Commander:
+    """Arming state machine, mode switching and land detection of one vehicle.
+
+    Parameters
+    ----------
+    params : ParamStore
+        COM_* parameters are read at use.
+    outbox, stats : the vehicle's outbox (STATUSTEXTs) and counters.
+    clock : callable
+        Vehicle time [s].
+    estimate : callable
+        The current estimate (home is where the vehicle arms on the ground).
+    """
+
+    def __init__(self, params: ParamStore, outbox: Outbox, stats: Counter[str], *,
+                 clock: Callable[[], float], estimate: Callable[[], Estimate]) -> None:
+        self.params = params
+        self.out = outbox
+        self.stats = stats
+        self.clock = clock
+        self.estimate = estimate
+        self.mode = FlightMode.HOLD
+        self.armed = False
+        self.landed = LandedState.ON_GROUND
+        self.ready = False                    # controller designed: arming allowed
+        self.home_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.took_off = False
+        self.armed_t = 0.0
+        self.landed_t = 0.0
+        self.ground_time_s = 0.0
+        self.on_mode: list[ModeListener] = []
+        self.on_armed: list[Callable[[], None]] = []
+        self.on_disarmed: list[Callable[[], None]] = []
+
+    def param(self, name: str) -> float:
+        return self.params.get(name)
+
+    def status(self) -> VehicleStatus:
+        return VehicleStatus(self.armed, self.mode, self.landed, self.ready, self.home_ned)
+
+    # ------------------------------------------------------------------ modes
+    def set_mode(self, mode: FlightMode, hold: PositionTarget | None = None) -> None:
+        """Enter ``mode`` (no checks); the listeners run its entry actions."""
+        if mode is not self.mode:
+            self.out.statustext(mav.MAV_SEVERITY_INFO, f"Mode: {mode.px4_name}")
+        self.mode = mode
+        for listener in self.on_mode:
+            listener(mode, hold)
+
+    def check_mode(self, mode: FlightMode, *, offboard_live: bool, mission_valid: bool
+                   ) -> Refusal | None:
+        """None when ``mode`` may be entered now, else why not (announced)."""
+        refusal = check_transition(mode, armed=self.armed,
+                                   in_air=self.landed is not LandedState.ON_GROUND,
+                                   offboard_live=offboard_live, mission_valid=mission_valid)
+        if refusal is not None:
+            self.out.statustext(mav.MAV_SEVERITY_WARNING,
+                                f"{refusal.value}: {mode.px4_name} rejected")
+        return refusal
+
+    # ------------------------------------------------------------------ arming
+    def arm(self, force: bool = False, *, offboard_live: bool = False) -> str | None:
+        """Arm; None when armed (or already), else the reason."""
+        if self.armed:
+            return None
+        if not self.ready:
+            self.out.statustext(mav.MAV_SEVERITY_WARNING, "Arming denied: controller initialising")
+            return "initialising"
+        if not force and self.mode in (FlightMode.LAND, FlightMode.RTL):
+            self.out.statustext(mav.MAV_SEVERITY_WARNING,
+                                f"Arming denied: not in {self.mode.px4_name}")
+            return "mode"
+        if not force and self.mode is FlightMode.OFFBOARD and not offboard_live:
+            return "no offboard"
+        self.armed = True
+        t = self.clock()
+        self.took_off = self.landed is not LandedState.ON_GROUND
+        self.armed_t = t
+        self.landed_t = t
+        if self.landed is LandedState.ON_GROUND:
+            self.home_ned = self.estimate().pos_ned_m
+        for listener in self.on_armed:
+            listener()
+        self.out.statustext(mav.MAV_SEVERITY_INFO, "Armed")
+        return None
+
+    def disarm(self, force: bool = False) -> str | None:
+        """Disarm; refused in the air unless forced. Already disarmed is fine."""
+        if not self.armed:
+            return None
+        if not force and self.landed is not LandedState.ON_GROUND:
+            self.out.statustext(mav.MAV_SEVERITY_WARNING, "Disarming denied: in air")
+            return "in air"
+        self.force_disarm("Disarmed")
+        return None
+
+    def force_disarm(self, text: str) -> None:
+        """Disarm now (landing, crash, forced), announcing ``text``."""
+        self.armed = False
+        for listener in self.on_disarmed:
+            listener()
+        self.out.statustext(mav.MAV_SEVERITY_INFO, text)
+        # PX4 (UserModeIntention::onDisarm) leaves modes that prevent arming (LAND, RTL) on
+        # disarm, back to the last user mode that allows it; we go to HOLD. Without this a
+        # client that lands (or RTLs) cannot arm again: "Arming denied: not in AUTO.LAND".
+        if self.mode in (FlightMode.LAND, FlightMode.RTL, FlightMode.TAKEOFF):
+            self.set_mode(FlightMode.HOLD)
+
+    # ------------------------------------------------------------------ per position step
+    def detect_landing(self, est: Estimate, contact: bool, landing: bool, t: float,
+                       dt: float) -> None:
+        """Land detector: airborne above TAKEOFF_DETECT_M, landed after LAND_DETECT_S of
+        ground contact. ``landing``: the navigator is in a landing descent."""
+        alt = -est.pos_ned_m[2]
+        if self.landed is LandedState.ON_GROUND:
+            if alt > TAKEOFF_DETECT_M and not contact:
+                self.took_off = True
+                self.ground_time_s = 0.0
+                self.landed = LandedState.IN_AIR
+        else:
+            self.ground_time_s = self.ground_time_s + dt if contact else 0.0
+            if self.ground_time_s >= LAND_DETECT_S:
+                self.landed = LandedState.ON_GROUND
+                self.landed_t = t
+                if self.armed:
+                    self.out.statustext(mav.MAV_SEVERITY_INFO, "Landing detected")
+        if self.landed is not LandedState.ON_GROUND:
+            if self.mode is FlightMode.TAKEOFF:
+                self.landed = LandedState.TAKEOFF
+            elif landing:
+                self.landed = LandedState.LANDING
+            else:
+                self.landed = LandedState.IN_AIR
+
+    def auto_disarm(self, t: float) -> None:
+        """COM_DISARM_LAND after landing, COM_DISARM_PRFLT when armed without a takeoff."""
+        if not self.armed or self.landed is not LandedState.ON_GROUND:
+            return
+        if self.took_off:
+            delay = self.param("COM_DISARM_LAND")
+            if delay >= 0.0 and t - self.landed_t >= delay:
+                self.force_disarm("Disarmed by landing")
+                if self.mode in (FlightMode.LAND, FlightMode.RTL, FlightMode.MISSION):
+                    self.set_mode(FlightMode.HOLD)
+        else:
+            delay = self.param("COM_DISARM_PRFLT")
+            if delay > 0.0 and t - self.armed_t >= delay:
+                self.force_disarm("Disarmed: no takeoff")
+
+    def failsafe(self, t: float, offboard: OffboardStatus) -> None:
+        """The failsafe step: every failsafe condition is evaluated here, once per position
+        step, after land detection and before the mode's setpoint is computed.
+
+        Today one condition: offboard setpoints lost while in OFFBOARD (COM_OF_LOSS_T,
+        COM_OBL_RC_ACT).
+        """
+        if self.mode is not FlightMode.OFFBOARD or offboard.live:
+            return
+        action = int(self.param("COM_OBL_RC_ACT"))
+        self.stats["offboard_loss"] += 1
+        in_air = self.landed is not LandedState.ON_GROUND and self.armed
+        new = FlightMode.HOLD
+        if in_air and action == 3:
+            new = FlightMode.RTL
+        elif in_air and action == 4:
+            new = FlightMode.LAND
+        self.out.statustext(mav.MAV_SEVERITY_WARNING, f"Failsafe: offboard lost, {new.px4_name}")
+        self.set_mode(new)

@@ -1,0 +1,62 @@
+"""Control: the flightcore cascade on an estimate -> rotor speeds (PX4 mc_pos/att_control).
+
+Owns the cascade and whether the rotors idle. ``position`` takes the setpoint of the active
+owner (navigator or offboard input) at the position rate; ``rotors`` runs the attitude stage and
+mixer at the attitude rate. A compiled plant+cascade replaces this class and ``Simulator``
+together with objects of the same calls.
+"""
+
+from __future__ import annotations
+
+import math
+
+from flightcore.cascade import Cascade
+from flightcore.params import VehicleParams
+from flightcore.stages import AttitudeTarget, Estimate, PositionTarget
+
+IDLE_THRUST_FRACTION = 0.1            # armed on the ground: rotors carry 10 % of the weight
+Rotors = tuple[float, float, float, float]
+STOPPED: Rotors = (0.0, 0.0, 0.0, 0.0)
+
+
+class Control:
+    """The cascade (None until designed), the idle flag and the last rotor command."""
+
+    def __init__(self, airframe: VehicleParams, cascade: Cascade | None = None) -> None:
+        self.cascade = cascade
+        self.airframe = airframe
+        w_h = airframe.hover_omega_rad_s * math.sqrt(IDLE_THRUST_FRACTION)
+        self.idle_rotors: Rotors = (w_h, w_h, w_h, w_h)
+        self.idle = True
+        self.u: Rotors = STOPPED
+
+    def position(self, target: PositionTarget | AttitudeTarget | None, est: Estimate,
+                 t: float, dt: float, armed: bool) -> bool:
+        """One position-rate step on ``target`` (None = idle). True when the cascade ran."""
+        cascade = self.cascade
+        if target is None or not armed or cascade is None:
+            self.idle = True
+            if cascade is not None:
+                cascade.reset()
+            return False
+        self.idle = False
+        if isinstance(target, AttitudeTarget):
+            cascade.set_attitude_target(target)
+        else:   # the true time since the last step (fresh setpoints make steps uneven)
+            cascade.position_step(target, est, t, dt)
+        return True
+
+    def rotors(self, est: Estimate, t: float, armed: bool) -> Rotors:
+        """Rotor speeds for this attitude period [rad/s]."""
+        if not armed:
+            u = STOPPED
+        elif self.idle or self.cascade is None:
+            u = self.idle_rotors
+        else:
+            u = self.cascade.attitude_step(est, t)
+        self.u = u
+        return u
+
+    def att_target(self) -> AttitudeTarget:
+        cas = self.cascade
+        return cas.att_target if cas is not None else AttitudeTarget(None, (0.0, 0.0, 0.0), 0.0)

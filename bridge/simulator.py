@@ -1,0 +1,101 @@
+"""The simulator: the nonlinear plant and its battery, and the estimate the controller sees.
+
+This is the seam where the vehicle meets the world. Anything with the ``SimulatorPort`` shape
+can stand here: the SITL plant (this module, estimate = true state), a plant with sensor models
+and an estimator (``estimate`` from the estimator instead of the true state), a compiled
+plant (same calls), or a link to a remote autopilot.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from typing import Protocol
+
+from flightcore.params import VehicleParams
+from flightcore.stages import Estimate
+from sitl.dynamics import NO_EXO, rest_state
+from sitl.plant import ExitStatus, Plant
+from sitl.runner import estimate
+
+BATTERY_LIFE_S = 1800.0          # full to empty while armed [s]
+Rotors = tuple[float, float, float, float]
+
+
+class SimulatorPort(Protocol):
+    """What the vehicle needs from its world."""
+
+    est: Estimate                    # the state the controller acts on (end of the last step)
+    battery: float                   # remaining charge 0..1
+
+    @property
+    def on_ground(self) -> bool:     # resting on the ground (contact)
+        ...
+
+    def at_rest(self) -> bool:       # on the ground with stopped rotors: stepping is a no-op
+        ...
+
+    def step(self, u: Rotors, n: int, dt: float, armed: bool) -> ExitStatus:
+        """Advance ``n`` plant steps of ``dt`` with rotor speeds ``u`` [rad/s]."""
+        ...
+
+
+class Simulator:
+    """SITL world: ``sitl.plant.Plant`` at the plant rate, estimate = true state.
+
+    Parameters
+    ----------
+    params : VehicleParams
+        The simulated airframe.
+    stats : Counter
+        The vehicle's counters (plant failures are counted here).
+    """
+
+    def __init__(self, params: VehicleParams, stats: Counter[str]) -> None:
+        self.params = params
+        self.stats = stats
+        self.plant = Plant(params, rest_state(), (0.0, 0.0, 0.0, 0.0))
+        self.battery = 1.0
+        self.est = self._estimate()
+
+    def _estimate(self) -> Estimate:
+        p = self.plant
+        return estimate(p.x, p.omega, p.specific_force_frd(NO_EXO))
+
+    @property
+    def on_ground(self) -> bool:
+        return bool(self.plant.landed)
+
+    def at_rest(self) -> bool:
+        p = self.plant
+        return bool(p.landed and p.omega == (0.0, 0.0, 0.0, 0.0))
+
+    def step(self, u: Rotors, n: int, dt: float, armed: bool) -> ExitStatus:
+        """Run the plant ``n`` steps; after a NaN or a ground crash it is reset at rest where
+        it was (the caller disarms). Returns the first failure, else OK."""
+        plant = self.plant
+        status = ExitStatus.OK
+        for _ in range(n):
+            if plant.step(u, NO_EXO, dt) is not ExitStatus.OK:
+                status = plant.status
+                self._failure(status)
+                break
+        self.est = self._estimate()
+        if armed and not is_crash(status):
+            self.battery = max(0.0, self.battery - n * dt / BATTERY_LIFE_S)
+        return status
+
+    def _failure(self, status: ExitStatus) -> None:
+        self.stats[f"plant_{status.value}"] += 1
+        if status in (ExitStatus.NAN, ExitStatus.GROUND_CRASH):
+            x = self.plant.x
+            yaw = x[10] if math.isfinite(x[10]) else 0.0
+            n, e = (x[0], x[2]) if math.isfinite(x[0] + x[2]) else (0.0, 0.0)
+            self.plant = Plant(self.params, rest_state(pos_ned_m=(n, e, 0.0), yaw_rad=yaw))
+        else:
+            self.plant.status = ExitStatus.OK
+
+
+def is_crash(status: ExitStatus) -> bool:
+    """A failure after which the vehicle was reset on the ground (and must disarm)."""
+    return status in (ExitStatus.NAN, ExitStatus.GROUND_CRASH)

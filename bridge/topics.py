@@ -1,0 +1,151 @@
+"""The typed messages between the vehicle's owners (PX4's uORB topics, as frozen values).
+
+    receiver   MAVLink in      -> Command | PositionSetpoint | AttitudeSetpoint | mission/param
+    commander  Command         -> CommandResult, VehicleStatus (arming, nav state, failsafe)
+    navigator  VehicleStatus   -> TrajectorySetpoint (takeoff, land, RTL, mission, hold)
+    offboard   setpoints       -> TrajectorySetpoint | VehicleAttitudeSetpoint, OffboardStatus
+    control    estimate + setpoint -> rotor command;  simulator: rotor command -> estimate
+    streams    Snapshot        -> MAVLink out (per link mode and rate)
+
+Every owner writes only its own state; what it wants sent goes into the shared ``Outbox`` as
+``Out`` (a message for one link or all) or ``StreamAction`` (for a link's stream scheduler).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+from pymavlink.dialects.v20 import common as mav
+
+from bridge.geo import Geo
+from bridge.modes import FlightMode, LandedState
+from flightcore.config import ControllerConfig
+from flightcore.params import VehicleParams
+from flightcore.stages import AttitudeTarget, PositionTarget
+
+ZURICH = Geo(47.397742, 8.545594, 488.0)
+
+TrajectorySetpoint = PositionTarget          # PX4 trajectory_setpoint
+VehicleAttitudeSetpoint = AttitudeTarget     # PX4 vehicle_attitude_setpoint
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleSetup:
+    """What a vehicle is: ids, home, controller and airframe."""
+
+    controller: ControllerConfig
+    airframe: VehicleParams
+    sysid: int = 1
+    compid: int = 1
+    home: Geo = ZURICH
+    plant_hz: int = 1000
+    plant: VehicleParams | None = None   # the simulated airframe if it differs from the model
+
+    @property
+    def plant_params(self) -> VehicleParams:
+        return self.plant if self.plant is not None else self.airframe
+
+
+class Out(NamedTuple):
+    """A message to send: on ``link`` (index) or on every link when None."""
+
+    msg: Any
+    link: int | None = None
+
+
+class StreamAction(NamedTuple):
+    """Ask the stream scheduler of ``link`` to send ``msgid`` once (interval None) or to set
+    its interval [us] (0 = default, -1 = off)."""
+
+    link: int
+    msgid: int
+    interval_us: float | None = None
+
+
+class Outbox(list[Out | StreamAction]):
+    """What the owners want sent, in order (drained by the runner or the lockstep driver)."""
+
+    def send(self, msg: Any, link: int | None = None) -> None:
+        self.append(Out(msg, link))
+
+    def statustext(self, severity: int, text: str) -> None:
+        """STATUSTEXT to every link (``severity``: MAV_SEVERITY, 50 characters at most)."""
+        self.append(Out(mav.MAVLink_statustext_message(severity, text[:50].encode())))
+
+    def request_stream(self, link: int, msgid: int, interval_us: float | None) -> None:
+        """A REQUEST_MESSAGE (interval None) or SET_MESSAGE_INTERVAL for ``link``."""
+        self.append(StreamAction(link, msgid, interval_us))
+
+
+class Command(NamedTuple):
+    """A command normalised from COMMAND_LONG or COMMAND_INT (x/y already degrees)."""
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    frame: int | None                  # COMMAND_INT frame; None for COMMAND_LONG
+    link: int
+
+    def p(self, i: int) -> float | None:
+        """Param ``i`` (1-based) or None when NaN/inf."""
+        v = self.params[i - 1]
+        return v if math.isfinite(v) else None
+
+
+@dataclass(frozen=True, slots=True)
+class CommandResult:
+    """The answer to a Command (COMMAND_ACK.result, a MAV_RESULT)."""
+
+    command: int
+    result: int
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleStatus:
+    """The commander's published state (PX4 vehicle_status + vehicle_land_detected + home)."""
+
+    armed: bool
+    mode: FlightMode
+    landed: LandedState
+    ready: bool                        # the controller is designed: armable
+    home_ned_m: tuple[float, float, float]
+
+    @property
+    def on_ground(self) -> bool:
+        return self.landed is LandedState.ON_GROUND
+
+
+@dataclass(frozen=True, slots=True)
+class OffboardStatus:
+    """Liveness of the offboard setpoint stream (PX4 offboard_control_mode timeout)."""
+
+    live: bool
+    last_t_s: float                    # vehicle time of the last valid setpoint [s]
+
+
+class Snapshot(NamedTuple):
+    """Immutable vehicle state for the telemetry streams (one per attitude tick)."""
+
+    t_s: float
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float]
+    euler_rad: tuple[float, float, float]
+    rate_frd_rad_s: tuple[float, float, float]
+    q_ned_frd: tuple[float, float, float, float]
+    armed: bool
+    mode: FlightMode
+    landed: LandedState
+    ready: bool
+    origin: Geo
+    home_ned_m: tuple[float, float, float]
+    target: PositionTarget | None
+    target_t_s: float                  # vehicle time the target is for [s]
+    att_target: AttitudeTarget
+    thrust_norm: float
+    battery_frac: float
+    mission_seq: int
+    mission_count: int
+    mission_done: bool
+    sysid: int
+    compid: int
