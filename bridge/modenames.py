@@ -1,31 +1,26 @@
 """Flight-mode names from HEARTBEAT (PX4 and ArduPilot), plus autopilot/vehicle type names.
 
-One table for the whole project: the MQTT bridge, the log tools and the GCS commander name
-modes through this module. Unknown modes read as pymavlink's ``mode_string_v10`` does.
+The MQTT bridge, the log tools and the GCS commander name modes through this module; the PX4
+names come from the one PX4 mode codec, ``bridge.modes``. Unknown modes read as pymavlink's
+``mode_string_v10`` does.
 """
 
 from __future__ import annotations
 
 from types import MappingProxyType
 
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_INVALID = 8
-MAV_AUTOPILOT_PX4 = 12
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_SAFETY_ARMED = 128
+from pymavlink.dialects.v20 import common as mav
 
-# PX4 custom_mode = main << 16 | sub << 24 (px4_custom_mode.h); names as PX4's commander.
-PX4_MAIN: MappingProxyType[int, str] = MappingProxyType({
-    1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
-    7: "STABILIZED", 8: "RATTITUDE", 9: "SIMPLE", 10: "TERMINATION",
-})
-PX4_AUTO_SUB: MappingProxyType[int, str] = MappingProxyType({
-    1: "AUTO.READY", 2: "AUTO.TAKEOFF", 3: "AUTO.LOITER", 4: "AUTO.MISSION", 5: "AUTO.RTL",
-    6: "AUTO.LAND", 7: "AUTO.RTGS", 8: "AUTO.FOLLOW_TARGET", 9: "AUTO.PRECLAND",
-    10: "AUTO.VTOL_TAKEOFF",
-})
-PX4_POSCTL_SUB: MappingProxyType[int, str] = MappingProxyType({1: "POSCTL.ORBIT",
-                                                              2: "POSCTL.SLOW"})
+from bridge.modes import PX4_AUTO_SUB, PX4_MAIN, PX4_POSCTL_SUB, px4_custom_mode, px4_mode_name
+
+__all__ = ["ARDUPILOT_MODES", "AUTOPILOT_NAMES", "MAV_TYPE_NAMES", "PX4_AUTO_SUB", "PX4_MAIN",
+           "PX4_POSCTL_SUB", "is_vehicle", "mode_name", "px4_custom_mode", "px4_mode_name"]
+
+MAV_AUTOPILOT_ARDUPILOTMEGA = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+MAV_AUTOPILOT_INVALID = mav.MAV_AUTOPILOT_INVALID
+MAV_AUTOPILOT_PX4 = mav.MAV_AUTOPILOT_PX4
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+MAV_MODE_FLAG_SAFETY_ARMED = mav.MAV_MODE_FLAG_SAFETY_ARMED
 
 _COPTER = MappingProxyType({
     0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL",
@@ -71,31 +66,6 @@ MAV_TYPE_NAMES: MappingProxyType[int, str] = MappingProxyType({
     22: "VTOL fixed rotor", 26: "gimbal", 27: "ADS-B", 29: "dodecarotor",
 })
 NON_VEHICLE_TYPES = frozenset({6, 18, 26, 27})   # GCS, onboard controller, gimbal, ADS-B
-
-
-def px4_mode_name(custom_mode: int) -> str:
-    """PX4 mode name of a HEARTBEAT ``custom_mode`` (``main << 16 | sub << 24``)."""
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    if main == 4 and sub:
-        return PX4_AUTO_SUB.get(sub, f"AUTO.{sub}")
-    if main == 3 and sub in PX4_POSCTL_SUB:
-        return PX4_POSCTL_SUB[sub]
-    return PX4_MAIN.get(main, f"PX4({main}.{sub})")
-
-
-def px4_custom_mode(name: str) -> int:
-    """Inverse of :func:`px4_mode_name`: ``custom_mode`` for a PX4 mode name."""
-    for sub, sub_name in PX4_AUTO_SUB.items():
-        if sub_name == name:
-            return 4 << 16 | sub << 24
-    for sub, sub_name in PX4_POSCTL_SUB.items():
-        if sub_name == name:
-            return 3 << 16 | sub << 24
-    for main, main_name in PX4_MAIN.items():
-        if main_name == name:
-            return main << 16
-    raise ValueError(f"unknown PX4 mode {name!r}")
 
 
 def mode_name(autopilot: int, mav_type: int, base_mode: int, custom_mode: int) -> str:

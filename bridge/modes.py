@@ -1,13 +1,18 @@
-"""PX4 flight modes: the custom_mode encoding and the explicit mode state machine.
+"""The PX4 mode codec (the one in the project) and the vehicle's mode state machine.
 
-PX4 packs its mode into HEARTBEAT.custom_mode as ``main << 16 | sub << 24``; base_mode carries
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED (1), SAFETY_ARMED (128) and the flags of the mode's family.
+PX4 packs its mode into HEARTBEAT.custom_mode as ``main << 16 | sub << 24``
+(px4_custom_mode.h); base_mode carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SAFETY_ARMED and the
+flags of the mode's family. ``encode``/``decode`` and the name tables below are used by the
+vehicle, the GCS commander (tools/fly), the MQTT bridge, the log tools and the tests.
 """
 
 from __future__ import annotations
 
 import math
 from enum import Enum, IntEnum
+from types import MappingProxyType
+
+from pymavlink.dialects.v20 import common as mav
 
 
 class MainMode(IntEnum):
@@ -20,6 +25,9 @@ class MainMode(IntEnum):
     ACRO = 5
     OFFBOARD = 6
     STABILIZED = 7
+    RATTITUDE = 8
+    SIMPLE = 9
+    TERMINATION = 10
 
 
 class AutoSub(IntEnum):
@@ -31,17 +39,83 @@ class AutoSub(IntEnum):
     MISSION = 4
     RTL = 5
     LAND = 6
+    RTGS = 7
+    FOLLOW_TARGET = 8
+    PRECLAND = 9
+    VTOL_TAKEOFF = 10
+
+
+class PosctlSub(IntEnum):
+    """PX4 ``PX4_CUSTOM_SUB_MODE_POSCTL``."""
+
+    POSCTL = 0
+    ORBIT = 1
+    SLOW = 2
+
+
+def encode(main: int, sub: int = 0) -> int:
+    """HEARTBEAT.custom_mode of a PX4 (main, sub) mode."""
+    return (int(main) & 0xFF) << 16 | (int(sub) & 0xFF) << 24
+
+
+def decode(custom_mode: int) -> tuple[int, int]:
+    """PX4 (main, sub) of a HEARTBEAT.custom_mode."""
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+# names as PX4's commander shows them
+PX4_MAIN: MappingProxyType[int, str] = MappingProxyType({m.value: m.name for m in MainMode})
+PX4_AUTO_SUB: MappingProxyType[int, str] = MappingProxyType(
+    {s.value: f"AUTO.{s.name}" for s in AutoSub})
+PX4_POSCTL_SUB: MappingProxyType[int, str] = MappingProxyType(
+    {s.value: f"POSCTL.{s.name}" for s in PosctlSub if s.value})
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """PX4 mode name of a HEARTBEAT ``custom_mode`` (``AUTO.LOITER``, ``OFFBOARD`` ...)."""
+    main, sub = decode(custom_mode)
+    if main == MainMode.AUTO and sub:
+        return PX4_AUTO_SUB.get(sub, f"AUTO.{sub}")
+    if main == MainMode.POSCTL and sub in PX4_POSCTL_SUB:
+        return PX4_POSCTL_SUB[sub]
+    return PX4_MAIN.get(main, f"PX4({main}.{sub})")
+
+
+def px4_custom_mode(name: str) -> int:
+    """Inverse of :func:`px4_mode_name`: ``custom_mode`` for a PX4 mode name."""
+    for sub, sub_name in PX4_AUTO_SUB.items():
+        if sub_name == name:
+            return encode(MainMode.AUTO, sub)
+    for sub, sub_name in PX4_POSCTL_SUB.items():
+        if sub_name == name:
+            return encode(MainMode.POSCTL, sub)
+    for main, main_name in PX4_MAIN.items():
+        if main_name == name:
+            return encode(main)
+    raise ValueError(f"unknown PX4 mode {name!r}")
 
 
 # base_mode flags (MAV_MODE_FLAG)
-CUSTOM_MODE_ENABLED = 1
-TEST_ENABLED = 2
-AUTO_ENABLED = 4
-GUIDED_ENABLED = 8
-STABILIZE_ENABLED = 16
-HIL_ENABLED = 32
-MANUAL_INPUT_ENABLED = 64
-SAFETY_ARMED = 128
+CUSTOM_MODE_ENABLED = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+TEST_ENABLED = mav.MAV_MODE_FLAG_TEST_ENABLED
+AUTO_ENABLED = mav.MAV_MODE_FLAG_AUTO_ENABLED
+GUIDED_ENABLED = mav.MAV_MODE_FLAG_GUIDED_ENABLED
+STABILIZE_ENABLED = mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+HIL_ENABLED = mav.MAV_MODE_FLAG_HIL_ENABLED
+MANUAL_INPUT_ENABLED = mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+SAFETY_ARMED = mav.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def base_mode(main: int, armed: bool) -> int:
+    """HEARTBEAT.base_mode of a PX4 main mode, armed or not."""
+    flags = CUSTOM_MODE_ENABLED
+    if main in (MainMode.AUTO, MainMode.OFFBOARD):
+        flags |= AUTO_ENABLED | GUIDED_ENABLED | STABILIZE_ENABLED
+    elif main == MainMode.POSCTL:
+        flags |= MANUAL_INPUT_ENABLED | STABILIZE_ENABLED | GUIDED_ENABLED
+    else:
+        flags |= MANUAL_INPUT_ENABLED | STABILIZE_ENABLED
+    return flags | (SAFETY_ARMED if armed else 0)
 
 
 class FlightMode(Enum):
@@ -66,25 +140,16 @@ class FlightMode(Enum):
     @property
     def custom_mode(self) -> int:
         """HEARTBEAT.custom_mode (``main << 16 | sub << 24``)."""
-        return (self.main << 16) | (self.sub << 24)
+        return encode(self.main, self.sub)
 
     @property
     def px4_name(self) -> str:
         """The name QGroundControl/MAVProxy show (``AUTO.LOITER`` ...)."""
-        if self.main == MainMode.AUTO:
-            return f"AUTO.{AutoSub(self.sub).name}"
-        return MainMode(self.main).name
+        return px4_mode_name(self.custom_mode)
 
     def base_mode(self, armed: bool) -> int:
         """HEARTBEAT.base_mode for this mode, armed or not."""
-        flags = CUSTOM_MODE_ENABLED
-        if self.main in (MainMode.AUTO, MainMode.OFFBOARD):
-            flags |= AUTO_ENABLED | GUIDED_ENABLED | STABILIZE_ENABLED
-        elif self.main == MainMode.POSCTL:
-            flags |= MANUAL_INPUT_ENABLED | STABILIZE_ENABLED | GUIDED_ENABLED
-        else:
-            flags |= MANUAL_INPUT_ENABLED | STABILIZE_ENABLED
-        return flags | (SAFETY_ARMED if armed else 0)
+        return base_mode(self.main, armed)
 
 
 _BY_MAIN_SUB = {(m.main, m.sub): m for m in FlightMode}
@@ -92,9 +157,7 @@ _BY_MAIN_SUB = {(m.main, m.sub): m for m in FlightMode}
 
 def decode_custom_mode(custom_mode: int) -> FlightMode | None:
     """FlightMode of a HEARTBEAT custom_mode, or None when this vehicle does not fly it."""
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    return mode_from_main_sub(main, sub)
+    return mode_from_main_sub(*decode(custom_mode))
 
 
 def mode_from_main_sub(main: int, sub: int) -> FlightMode | None:
@@ -122,11 +185,11 @@ def mode_from_set_mode_params(p1: float, p2: float, p3: float) -> FlightMode | N
 class LandedState(IntEnum):
     """MAV_LANDED_STATE (EXTENDED_SYS_STATE.landed_state; MAVSDK's only in_air source)."""
 
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
+    UNDEFINED = mav.MAV_LANDED_STATE_UNDEFINED
+    ON_GROUND = mav.MAV_LANDED_STATE_ON_GROUND
+    IN_AIR = mav.MAV_LANDED_STATE_IN_AIR
+    TAKEOFF = mav.MAV_LANDED_STATE_TAKEOFF
+    LANDING = mav.MAV_LANDED_STATE_LANDING
 
 
 class Refusal(Enum):

@@ -14,16 +14,19 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from pymavlink.dialects.v20 import common as mav
+
 from bridge.modenames import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
+from bridge.modes import AutoSub, MainMode
 from bridge.mqtt_codec import VehicleStatus
 
 MAX_PAYLOAD = 256
 NAMES = ("arm", "disarm", "land", "rtl", "hold")
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
-MAV_CMD_DO_SET_MODE = 176
-PX4_AUTO, PX4_AUTO_LOITER = 4, 3
+MAV_CMD_COMPONENT_ARM_DISARM = mav.MAV_CMD_COMPONENT_ARM_DISARM
+MAV_CMD_NAV_LAND = mav.MAV_CMD_NAV_LAND
+MAV_CMD_NAV_RETURN_TO_LAUNCH = mav.MAV_CMD_NAV_RETURN_TO_LAUNCH
+MAV_CMD_DO_SET_MODE = mav.MAV_CMD_DO_SET_MODE
+PX4_AUTO, PX4_AUTO_LOITER = MainMode.AUTO, AutoSub.LOITER
 NAN = math.nan
 
 

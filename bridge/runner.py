@@ -23,6 +23,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from pymavlink.dialects.v20 import common as mav
+
 from bridge.geo import Geo
 from bridge.health import HealthMonitor, HealthReport
 from bridge.link import Addr, Link
@@ -34,7 +36,6 @@ INBOX_MAX = 512
 SETPOINT_BURST_MAX = 16        # setpoints kept between two ticks (oldest dropped, counted)
 SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET",
                             "SET_POSITION_TARGET_GLOBAL_INT"})
-HOME_POSITION_ID = 242
 SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
 RT_PRIORITY_CONTROL = 20      # SCHED_FIFO priorities (the loops sleep nearly all the time)
 RT_PRIORITY_IO = 10
@@ -91,6 +92,9 @@ class Runner:
         self.errors = 0                     # handler exceptions survived (bugs; should be 0)
         self.pending_latency: float | None = None
         self.threads: list[threading.Thread] = []
+        # every outgoing message, after it was sent: ``tap(msg, link)`` on the I/O thread
+        # (streams, answers, STATUSTEXT; msg is packed, so msg.get_msgbuf() is the wire bytes)
+        self.on_send: list[Callable[[Any, Link], None]] = []
         self.t_start = 0.0
         self.cpu_start = 0.0
         self.wall_s = 0.0
@@ -314,7 +318,7 @@ class Runner:
             now_sim = self.sim_time(perf())
             for link in links:
                 for mid in link.streams.due(now_sim):
-                    if mid == HOME_POSITION_ID and not snap.ready:
+                    if mid == mav.MAVLINK_MSG_ID_HOME_POSITION and not snap.ready:
                         continue                     # no home before initialisation
                     try:
                         self._send(link, BUILDERS[mid](snap))
@@ -355,7 +359,6 @@ class Runner:
 
     def _timesync(self, link: Link, msg: Any, arrival: float) -> None:
         """TIMESYNC answered here, at once, with the vehicle clock at arrival [ns]."""
-        from pymavlink.dialects.v20 import common as mav
         tc1 = int(self.sim_time(arrival) * 1e9)
         self._send(link, mav.MAVLink_timesync_message(tc1, msg.ts1))
 
@@ -381,6 +384,11 @@ class Runner:
         buf = link.send(msg)
         if self.tlog is not None:
             self.tlog.write(buf)
+        for tap in self.on_send:
+            try:
+                tap(msg, link)
+            except Exception:                     # a tap's bug must not stop the I/O loop
+                self.errors += 1
 
 
 def _fmt(addr: Addr) -> str:

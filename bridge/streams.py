@@ -45,27 +45,28 @@ class LinkKind(Enum):
 
 # msgid -> rate [Hz] (GCS, API)
 DEFAULT_RATES: dict[int, tuple[float, float]] = {
-    0: (1.0, 1.0),          # HEARTBEAT
-    1: (1.0, 5.0),          # SYS_STATUS
-    245: (1.0, 5.0),        # EXTENDED_SYS_STATE
-    32: (1.0, 30.0),        # LOCAL_POSITION_NED
-    33: (5.0, 50.0),        # GLOBAL_POSITION_INT
-    30: (15.0, 100.0),      # ATTITUDE
-    31: (10.0, 50.0),       # ATTITUDE_QUATERNION
-    242: (0.5, 0.5),        # HOME_POSITION
-    24: (5.0, 10.0),        # GPS_RAW_INT
-    147: (0.5, 0.5),        # BATTERY_STATUS
-    141: (1.0, 10.0),       # ALTITUDE
-    85: (1.5, 10.0),        # POSITION_TARGET_LOCAL_NED
-    83: (2.0, 10.0),        # ATTITUDE_TARGET
-    42: (1.0, 1.0),         # MISSION_CURRENT
-    331: (0.0, 30.0),       # ODOMETRY (us timestamps: for precise tracking measurements)
+    mav.MAVLINK_MSG_ID_HEARTBEAT: (1.0, 1.0),
+    mav.MAVLINK_MSG_ID_SYS_STATUS: (1.0, 5.0),
+    mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: (1.0, 5.0),
+    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: (1.0, 30.0),
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: (5.0, 50.0),
+    mav.MAVLINK_MSG_ID_ATTITUDE: (15.0, 100.0),
+    mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: (10.0, 50.0),
+    mav.MAVLINK_MSG_ID_HOME_POSITION: (0.5, 0.5),
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: (5.0, 10.0),
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS: (0.5, 0.5),
+    mav.MAVLINK_MSG_ID_ALTITUDE: (1.0, 10.0),
+    mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: (1.5, 10.0),
+    mav.MAVLINK_MSG_ID_ATTITUDE_TARGET: (2.0, 10.0),
+    mav.MAVLINK_MSG_ID_MISSION_CURRENT: (1.0, 1.0),
+    mav.MAVLINK_MSG_ID_ODOMETRY: (0.0, 30.0),      # us timestamps: precise tracking measurements
 }
 
 
 def _heartbeat(s: Snapshot) -> Any:
-    return mav.MAVLink_heartbeat_message(2, 12, s.mode.base_mode(s.armed), s.mode.custom_mode,
-                                         4 if s.armed else 3, 3)
+    return mav.MAVLink_heartbeat_message(
+        mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, s.mode.base_mode(s.armed),
+        s.mode.custom_mode, mav.MAV_STATE_ACTIVE if s.armed else mav.MAV_STATE_STANDBY, 3)
 
 
 def _sys_status(s: Snapshot) -> Any:
@@ -221,10 +222,22 @@ def _odometry(s: Snapshot) -> Any:
 
 
 BUILDERS: dict[int, Callable[[Snapshot], Any]] = {
-    0: _heartbeat, 1: _sys_status, 245: _ext_sys_state, 32: _local_position,
-    33: _global_position, 30: _attitude, 31: _attitude_quaternion, 242: _home_position,
-    24: _gps_raw, 147: _battery, 141: _altitude, 85: _position_target, 83: _attitude_target,
-    42: _mission_current, 148: _autopilot_version, 331: _odometry,
+    mav.MAVLINK_MSG_ID_HEARTBEAT: _heartbeat,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: _sys_status,
+    mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _ext_sys_state,
+    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _local_position,
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _global_position,
+    mav.MAVLINK_MSG_ID_ATTITUDE: _attitude,
+    mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: _attitude_quaternion,
+    mav.MAVLINK_MSG_ID_HOME_POSITION: _home_position,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: _gps_raw,
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS: _battery,
+    mav.MAVLINK_MSG_ID_ALTITUDE: _altitude,
+    mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: _position_target,
+    mav.MAVLINK_MSG_ID_ATTITUDE_TARGET: _attitude_target,
+    mav.MAVLINK_MSG_ID_MISSION_CURRENT: _mission_current,
+    mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: _autopilot_version,
+    mav.MAVLINK_MSG_ID_ODOMETRY: _odometry,
 }
 
 

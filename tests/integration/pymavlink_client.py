@@ -27,12 +27,13 @@ from typing import Any
 
 import numpy as np
 
+from bridge.modes import px4_custom_mode
 from flightcore.trajectory import PaperHelix, Shifted, Trajectory
 
 MAV_FRAME_LOCAL_NED = 1
 TYPE_MASK_PVA_YAW = 0x0800            # ignore yaw rate only; bit 9 (force) clear
-OFFBOARD_CUSTOM = 6 << 16
-LOITER_CUSTOM = (4 << 16) | (3 << 24)
+OFFBOARD_CUSTOM = px4_custom_mode("OFFBOARD")
+LOITER_CUSTOM = px4_custom_mode("AUTO.LOITER")
 MAV_RESULT_ACCEPTED = 0
 CMD_ARM, CMD_TAKEOFF, CMD_SET_MODE, CMD_SET_INTERVAL = 400, 22, 176, 511
 LOCAL_POSITION_NED_ID = 32

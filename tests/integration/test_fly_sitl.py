@@ -25,6 +25,7 @@ from typing import Any
 
 import pytest
 
+from bridge.modes import px4_custom_mode
 from tests.conftest import REPO
 from tests.integration.sitl_harness import LOCALHOST, SitlVehicle, distinct_free_ports
 from tools.fly.commander import Commander, FlightResult, FlyOptions
@@ -161,7 +162,7 @@ def _mission_cli(tmp_path: Path) -> None:
         assert doc["ok"] is True and doc["mode"] == "mission"
         assert doc["error_kind"] == "cross_track" and doc["max_error_m"] < 2.0
         assert "upload" in doc["phases_s"] and "mission" in doc["phases_s"]
-        mission_mode = (4 << 16) | (4 << 24)
+        mission_mode = px4_custom_mode("AUTO.MISSION")
         assert mission_mode in mon.modes
         assert mon.wait_down(15.0)
 

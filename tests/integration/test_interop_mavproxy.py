@@ -17,6 +17,7 @@ from collections.abc import Iterator
 
 import pytest
 
+from bridge.modes import px4_custom_mode
 from tests.conftest import require_tool
 from tests.integration.sitl_harness import LOCALHOST, REPO, SitlVehicle, mavproxy_path
 
@@ -117,7 +118,7 @@ def test_mavproxy_connects_and_shows_px4_modes(session: tuple[SitlVehicle, MavPr
         hb = mp.expect(r"HEARTBEAT \{type : (\d+), autopilot : (\d+), base_mode : (\d+), "
                        r"custom_mode : (\d+)", 5.0, m)
         assert (int(hb[1]), int(hb[2])) == (2, 12)
-        assert int(hb[4]) == (4 << 16) | (3 << 24)
+        assert int(hb[4]) == px4_custom_mode("AUTO.LOITER")
     except AssertionError as exc:
         _fail_with_vehicle(vehicle, exc)
 

@@ -20,11 +20,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bridge.modes import px4_custom_mode
 from tests.conftest import REPO, free_udp_port, require_tool
 
 LOCALHOST = "127.0.0.1"
-PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
-PX4_AUTO_LAND = (4 << 16) | (6 << 24)
+PX4_AUTO_LOITER = px4_custom_mode("AUTO.LOITER")
+PX4_AUTO_LAND = px4_custom_mode("AUTO.LAND")
 
 
 def mosquitto_path() -> str | None:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from bridge.modes import px4_custom_mode
 from tests.conftest import REPO, free_udp_port
 
 FLIGHTCORE = [sys.executable, "-m", "tools.cli"]
@@ -89,7 +90,7 @@ def test_ready_line_and_heartbeat_within_a_second(sitl: Sitl) -> None:
     assert hb is not None
     assert sitl.first_hb_s < 3.0                       # generous on a loaded CI machine
     assert (hb.type, hb.autopilot) == (2, 12)
-    assert hb.base_mode & 1 and hb.custom_mode == (4 << 16) | (3 << 24)
+    assert hb.base_mode & 1 and hb.custom_mode == px4_custom_mode("AUTO.LOITER")
     assert hb.get_srcSystem() == 7 and hb.get_srcComponent() == 1
 
 
@@ -124,7 +125,7 @@ def test_fly_takeoff_offboard_land_over_udp(sitl: Sitl) -> None:
         time.sleep(0.25)
     assert sitl.recv("HEARTBEAT", 3, lambda m: m.base_mode & 128) is not None
     assert sitl.command(22, *[NAN] * 7) == 0
-    assert sitl.recv("HEARTBEAT", 15, lambda m: m.custom_mode == (4 << 16) | (3 << 24)
+    assert sitl.recv("HEARTBEAT", 15, lambda m: m.custom_mode == px4_custom_mode("AUTO.LOITER")
                      ) is not None
     lp = sitl.latest("LOCAL_POSITION_NED")
     assert abs(lp.z + 2.5) < 0.2

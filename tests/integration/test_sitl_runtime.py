@@ -8,6 +8,7 @@ import socket
 import time
 from pathlib import Path
 
+from bridge.modes import px4_custom_mode
 from tests.integration.test_sitl_pymavlink import Sitl
 
 
@@ -146,7 +147,8 @@ def test_a_freeze_pauses_vehicle_time_instead_of_failing_offboard(tmp_path: Path
         while s.conn.recv_match(blocking=False) is not None:
             pass
         hb = s.recv("HEARTBEAT", 3)
-        assert hb is not None and hb.custom_mode == 6 << 16 and hb.base_mode & 128
+        assert hb is not None and hb.custom_mode == px4_custom_mode("OFFBOARD")
+        assert hb.base_mode & 128
     finally:
         s.close()
     stats = json.loads(s.stats.read_text())

@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from bridge.modes import px4_custom_mode
 from bridge.mqtt_codec import (
     LinkState,
     VehicleStatus,
@@ -72,7 +73,8 @@ def test_metadata_name_clash_gets_underscore() -> None:
 
 
 def test_status_from_heartbeat() -> None:
-    hb = roundtrip(mav.MAVLink_heartbeat_message(2, 12, 1 | 128 | 4, 6 << 16, 4, 3), sysid=7)
+    hb = roundtrip(mav.MAVLink_heartbeat_message(2, 12, 1 | 128 | 4, px4_custom_mode("OFFBOARD"),
+                                                 4, 3), sysid=7)
     assert is_autopilot_heartbeat(hb)
     s = VehicleStatus.from_heartbeat(hb, 100.0)
     assert (s.sysid, s.armed, s.mode, s.autopilot, s.vehicle_type, s.system_status) == \
