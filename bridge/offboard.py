@@ -10,6 +10,7 @@ velocity and acceleration (PX4 holds it), so a 50 Hz stream tracks like the offl
 from __future__ import annotations
 
 import math
+import struct
 from collections import Counter
 from dataclasses import dataclass, replace
 from enum import Enum
@@ -41,6 +42,9 @@ ATT_PITCH_RATE_IGNORE = mav.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
 ATT_YAW_RATE_IGNORE = mav.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
 ATT_THRUST_IGNORE = mav.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 ATT_ATTITUDE_IGNORE = mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+ATT_THRUST_BODY_SET = 32           # ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET (MAVLink 2021)
+ATT_THRUST_BODY_OFFSET = 39        # thrust_body float[3] after the 39 base payload bytes
+ATT_THRUST_BODY_END = ATT_THRUST_BODY_OFFSET + 12
 
 MAX_POS_M = 1.0e4          # |position| accepted [m]
 MAX_VEL_M_S = 50.0         # |velocity| accepted [m/s]
@@ -153,12 +157,12 @@ class AttitudeSetpoint:
 
     q_ned_frd: Quat | None
     rate_frd_rad_s: Vec3
-    thrust: float | None             # 0..1 of max thrust; None = ignored
+    thrust: float                    # normalised collective thrust: 1 = full thrust
     t_s: float
 
-    def target(self, t_s: float, max_thrust_n: float, hover_thrust_n: float) -> AttitudeTarget:
-        thrust = hover_thrust_n if self.thrust is None else self.thrust * max_thrust_n
-        return AttitudeTarget(self.q_ned_frd, self.rate_frd_rad_s, thrust, self.t_s)
+    def target(self, t_s: float, max_thrust_n: float) -> AttitudeTarget:
+        return AttitudeTarget(self.q_ned_frd, self.rate_frd_rad_s,
+                              self.thrust * max_thrust_n, self.t_s)
 
 
 def _v3(v: list[float]) -> Vec3:
@@ -218,12 +222,34 @@ def decode_position_target(msg: object, t_s: float, yaw_now: float
                             sender_ms=int(getattr(m, "time_boot_ms", 0)))
 
 
+def thrust_body_of(msg: object) -> Vec3:
+    """SET_ATTITUDE_TARGET.thrust_body (MAVLink 2 extension, newer than this pymavlink's
+    dialect): read from the received frame's payload (zeros when the sender left it out)."""
+    raw = getattr(msg, "_msgbuf", None)
+    buf = bytes(raw) if raw is not None else b""
+    if len(buf) < 10 or buf[0] != 0xFD:                        # MAVLink 1: no extensions
+        return (0.0, 0.0, 0.0)
+    payload = buf[10:10 + buf[1]].ljust(ATT_THRUST_BODY_END, b"\0")
+    x, y, z = struct.unpack_from("<3f", payload, ATT_THRUST_BODY_OFFSET)
+    return (x, y, z)
+
+
 def decode_attitude_target(msg: object, t_s: float) -> AttitudeSetpoint | Reject:
-    """Decode SET_ATTITUDE_TARGET (quaternion + thrust, or body rates)."""
+    """Decode SET_ATTITUDE_TARGET as PX4's MavlinkReceiver::handle_message_set_attitude_target.
+
+    The quaternion when not ignored (the yaw rate as its feed-forward), else body rates when
+    roll and pitch rates are both given (a yaw-rate-only target is nothing: EMPTY). Thrust is
+    normalised (1 = full collective thrust): -thrust_body[2] when THRUST_BODY_SET (bit 5, with
+    an attitude), else ``thrust``, and 0 when the throttle is ignored (PX4 zero-fills it).
+    """
     m = msg
     mask = int(m.type_mask)                                    # type: ignore[attr-defined]
+    attitude = not mask & ATT_ATTITUDE_IGNORE
+    body_rates = not mask & (ATT_ROLL_RATE_IGNORE | ATT_PITCH_RATE_IGNORE)
+    if not attitude and not body_rates:
+        return Reject.EMPTY
     q: Quat | None = None
-    if not mask & ATT_ATTITUDE_IGNORE:
+    if attitude:
         qq = tuple(float(c) for c in m.q)                      # type: ignore[attr-defined]
         if not _finite(*qq):
             return Reject.NON_FINITE
@@ -235,7 +261,7 @@ def decode_attitude_target(msg: object, t_s: float) -> AttitudeSetpoint | Reject
     for bit, name in ((ATT_ROLL_RATE_IGNORE, "body_roll_rate"),
                       (ATT_PITCH_RATE_IGNORE, "body_pitch_rate"),
                       (ATT_YAW_RATE_IGNORE, "body_yaw_rate")):
-        if mask & bit:
+        if mask & bit or (attitude and bit != ATT_YAW_RATE_IGNORE):
             rates.append(0.0)
             continue
         r = float(getattr(m, name))
@@ -244,15 +270,16 @@ def decode_attitude_target(msg: object, t_s: float) -> AttitudeSetpoint | Reject
         if abs(r) > MAX_RATE_RAD_S:
             return Reject.OUT_OF_RANGE
         rates.append(r)
-    thrust: float | None = None
-    if not mask & ATT_THRUST_IGNORE:
+    if attitude and mask & ATT_THRUST_BODY_SET:
+        thrust = -thrust_body_of(m)[2]
+    elif not mask & ATT_THRUST_IGNORE:
         thrust = float(m.thrust)                               # type: ignore[attr-defined]
-        if not math.isfinite(thrust):
-            return Reject.NON_FINITE
-        if not 0.0 <= thrust <= 1.0:
-            return Reject.OUT_OF_RANGE
-    if q is None and mask & 7 == 7:
-        return Reject.EMPTY
+    else:
+        thrust = 0.0
+    if not math.isfinite(thrust):
+        return Reject.NON_FINITE
+    if not 0.0 <= thrust <= 1.0:
+        return Reject.OUT_OF_RANGE
     return AttitudeSetpoint(q, (rates[0], rates[1], rates[2]), thrust, t_s)
 
 
@@ -415,14 +442,14 @@ class OffboardInput:
         return OffboardStatus(self.live(now_s, timeout_s), self.sp_t)
 
     def target(self, est: Estimate, t: float, *, held_yaw: float, timeout_s: float, dt: float,
-               acc_max: float, on_ground: bool, max_thrust_n: float, hover_thrust_n: float
+               acc_max: float, on_ground: bool, max_thrust_n: float
                ) -> PositionTarget | AttitudeTarget | None:
         """The setpoint to fly now (None = idle: nothing yet, or a setpoint on the ground)."""
         sp = self.sp
         if sp is None:
             return None
         if isinstance(sp, AttitudeSetpoint):
-            return sp.target(t, max_thrust_n, hover_thrust_n)
+            return sp.target(t, max_thrust_n)
         target = sp.target(t, est, held_yaw, timeout_s)
         target = self.shaper.shape(sp, target, est, dt, acc_max)
         if on_ground and target.pos_ned_m is not None \

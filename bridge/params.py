@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from enum import Enum, IntEnum
 
 from flightcore.config import ControllerConfig, ControllerKind
+from flightcore.params import VehicleParams
 
 
 class ParamType(IntEnum):
@@ -75,6 +76,14 @@ VEHICLE_PARAMS: tuple[ParamDef, ...] = (
     ParamDef("SYS_AUTOSTART", ParamType.INT32, 10016, 0, 9999999,
              description="airframe (PX4 SITL iris)"),
 )
+
+def airframe_params(airframe: VehicleParams) -> tuple[ParamDef, ...]:
+    """Parameters PX4 derives from the airframe: MPC_THR_HOVER = hover thrust / full
+    collective thrust (PX4's normalised thrust, the SET_ATTITUDE_TARGET thrust that hovers)."""
+    hover = airframe.mass_kg * airframe.gravity_m_s2 / airframe.max_thrust_n
+    return (ParamDef("MPC_THR_HOVER", ParamType.REAL32, hover, min(0.1, hover),
+                     max(0.8, hover), description="hover thrust, normalised (1 = full thrust)"),)
+
 
 _CONTROLLER_SCALARS: tuple[tuple[str, str, float, float], ...] = (
     ("FC_LQR_R_XY", "lqr_r_xy", 1e-6, 1e6),

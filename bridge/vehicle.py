@@ -32,7 +32,7 @@ from bridge.modes import FlightMode, LandedState
 from bridge.navigator import Navigator
 from bridge.offboard import OffboardInput
 from bridge.paramproto import Designer, Parameters
-from bridge.params import VEHICLE_PARAMS, ParamStore, controller_params
+from bridge.params import VEHICLE_PARAMS, ParamStore, airframe_params, controller_params
 from bridge.simulator import Simulator, SimulatorPort, is_crash
 from bridge.topics import ZURICH, Out, Outbox, Snapshot, StreamAction, VehicleSetup
 from flightcore.cascade import Cascade, Rates
@@ -81,7 +81,8 @@ class Vehicle:
         self.stats: Counter[str] = Counter()
         out, stats, clock = self.outbox, self.stats, self._clock
         self.sim: SimulatorPort = simulator or Simulator(setup.plant_params, stats)
-        store = ParamStore(VEHICLE_PARAMS + controller_params(cfg))
+        store = ParamStore(VEHICLE_PARAMS + airframe_params(setup.airframe)
+                           + controller_params(cfg))
         store.set(store.index["MAV_SYS_ID"], setup.sysid)
         self.control = Control(setup.airframe, cascade)
         self.parameters = Parameters(store, cfg, out, stats, self.control,
@@ -281,12 +282,11 @@ class Vehicle:
         """The setpoint of the current mode: offboard input in OFFBOARD, else the navigator."""
         if self.commander.mode is not FlightMode.OFFBOARD:
             return self.navigator.target(est, t)
-        P = self.setup.airframe
         return self.offboard.target(
             est, t, held_yaw=self.navigator.held_yaw, timeout_s=self.param("COM_OF_LOSS_T"),
             dt=max(self.pos_dt, self.dt), acc_max=self.param("MPC_ACC_HOR"),
             on_ground=self.commander.landed is LandedState.ON_GROUND,
-            max_thrust_n=P.max_thrust_n, hover_thrust_n=P.mass_kg * P.gravity_m_s2)
+            max_thrust_n=self.setup.airframe.max_thrust_n)
 
     # ------------------------------------------------------------------ telemetry
     def _snapshot(self) -> Snapshot:

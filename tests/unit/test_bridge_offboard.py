@@ -175,3 +175,33 @@ def test_jerk_from_sender_time_or_arrival_and_bunching() -> None:
     assert d.jerk[0] == pytest.approx(10.0)
     e = sp(1.021, 0, 5.0).with_jerk_from(d)             # bunched, no sender time: kept
     assert e.jerk == d.jerk
+
+
+def test_attitude_target_thrust_semantics_follow_px4() -> None:
+    """MavlinkReceiver::handle_message_set_attitude_target: thrust ignored = 0 (zero-filled),
+    THRUST_BODY_SET takes -thrust_body[2], a yaw-rate-only target is nothing."""
+    import struct
+
+    from bridge.offboard import AttitudeSetpoint, Reject, decode_attitude_target
+    from tests.mavraw import with_extension
+    gcs = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    parser = mav.MAVLink(None)
+
+    def decoded(mask: int, thrust: float, body: tuple[float, float, float] | None = None,
+                yaw_rate: float = 0.0) -> AttitudeSetpoint | Reject:
+        msg = mav.MAVLink_set_attitude_target_message(0, 1, 1, mask, [1, 0, 0, 0], 0, 0,
+                                                      yaw_rate, thrust)
+        raw = with_extension(msg, gcs, struct.pack("<3f", *body)) if body is not None \
+            else bytes(msg.pack(gcs))
+        return decode_attitude_target(parser.parse_buffer(raw)[0], 1.0)
+
+    sp = decoded(7, 0.4)
+    assert isinstance(sp, AttitudeSetpoint) and sp.thrust == pytest.approx(0.4)
+    sp = decoded(7 | 64, 0.4)
+    assert isinstance(sp, AttitudeSetpoint) and sp.thrust == 0.0
+    sp = decoded(7 | 32, 0.0, (0.0, 0.0, -0.3))
+    assert isinstance(sp, AttitudeSetpoint) and sp.thrust == pytest.approx(0.3)
+    sp = decoded(3, 0.4, yaw_rate=0.2)              # attitude + yaw-rate feed-forward
+    assert isinstance(sp, AttitudeSetpoint) and sp.rate_frd_rad_s == (0.0, 0.0,
+                                                                       pytest.approx(0.2))
+    assert decoded(128 | 1 | 2, 0.4, yaw_rate=0.5) is Reject.EMPTY

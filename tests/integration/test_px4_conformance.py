@@ -1,0 +1,172 @@
+"""PX4 conformance over real UDP: one test per behaviour, each naming the PX4 function it follows.
+
+The vehicle runs as ``flightcore sitl`` (subprocess, loopback); the client is pymavlink on its
+API link, doing what MAVROS / the PX4 ROS 2 offboard example / DroneKit-style scripts do.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from bridge.modes import px4_custom_mode
+from tests.integration.test_sitl_pymavlink import Sitl
+from tests.mavraw import with_extension
+
+NAN = math.nan
+SYSID = 7
+OFFBOARD = px4_custom_mode("OFFBOARD")
+LOITER = px4_custom_mode("AUTO.LOITER")
+SLOWED = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+          mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+          mav.MAVLINK_MSG_ID_ODOMETRY, mav.MAVLINK_MSG_ID_HIGHRES_IMU)      # to 10 Hz
+
+
+class Client(Sitl):
+    """The vehicle plus a pymavlink client with the few flows the tests need."""
+
+    def initialised(self, timeout: float = 30.0) -> None:
+        """Wait until the vehicle is initialised (HOME_POSITION is announced then), then slow
+        the onboard link's fast streams: a Python client on a loaded 2-core machine reads
+        slower than 100 Hz ATTITUDE + 50 Hz positions arrive, and its socket drops the ACKs."""
+        assert self.recv("HOME_POSITION", timeout) is not None, "vehicle not initialised"
+        for msgid in SLOWED:
+            self.conn.mav.command_long_send(SYSID, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                            msgid, 1e5, 0, 0, 0, 0, 0)
+
+    def param(self, name: str, timeout: float = 5.0) -> float | None:
+        self.conn.mav.param_request_read_send(SYSID, 1, name.encode(), -1)
+        m = self.recv("PARAM_VALUE", timeout, lambda m: m.param_id == name)
+        return None if m is None else float(m.param_value)
+
+    def set_mode(self, custom_mode: int) -> int | None:
+        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        return self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                            main, sub)
+
+    def heartbeat(self, cond: Callable[[Any], bool], timeout: float = 5.0) -> Any:
+        return self.recv("HEARTBEAT", timeout, cond)
+
+    def altitude(self) -> float:
+        m = self.latest("GLOBAL_POSITION_INT")
+        assert m is not None
+        return m.relative_alt * 1e-3
+
+    def climb(self, alt_m: float = 2.5, timeout: float = 30.0) -> None:
+        """Arm and take off to ``alt_m`` (NAV_TAKEOFF with NaN = MIS_TAKEOFF_ALT)."""
+        assert self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+        assert self.command(mav.MAV_CMD_NAV_TAKEOFF, *[NAN] * 6, NAN) == \
+            mav.MAV_RESULT_ACCEPTED
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if abs(self.altitude() - alt_m) < 0.15 and self.heartbeat(
+                    lambda m: m.custom_mode == LOITER, 0.5) is not None:
+                return
+        raise AssertionError("takeoff did not complete")
+
+    def stream(self, send: Callable[[], None], seconds: float, hz: float = 50.0,
+               during: Callable[[int], None] | None = None) -> None:
+        """Call ``send`` at ``hz`` for ``seconds`` (and ``during(i)`` after each send)."""
+        n = round(seconds * hz)
+        t0 = time.monotonic()
+        for i in range(n):
+            send()
+            if during is not None:
+                during(i)
+            delay = t0 + (i + 1) / hz - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+
+    def send_raw(self, data: bytes) -> None:
+        self.conn.write(data)
+
+    def attitude_target(self, q: list[float], thrust: float, *, mask: int = 7,
+                        rates: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                        thrust_body: tuple[float, float, float] | None = None) -> None:
+        msg = mav.MAVLink_set_attitude_target_message(0, SYSID, 1, mask, q, *rates, thrust)
+        if thrust_body is None:
+            self.conn.mav.send(msg)
+            return
+        self.send_raw(with_extension(msg, self.conn.mav, struct.pack("<3f", *thrust_body)))
+
+
+@pytest.fixture
+def px4(tmp_path: Path) -> Iterator[Client]:
+    c = Client(tmp_path)
+    try:
+        c.initialised()
+        yield c
+    finally:
+        c.close()
+
+
+# ---------------------------------------------------------------- item 5: SET_ATTITUDE_TARGET
+def test_attitude_client_hovers_at_mpc_thr_hover(px4: Client) -> None:
+    """MavlinkReceiver::handle_message_set_attitude_target (mavlink_receiver.cpp) with
+    fill_thrust: thrust_body[2] = -thrust, normalised so that 1 is full collective thrust;
+    MPC_THR_HOVER (mc_pos_control) is the normalised thrust that hovers. A MAVROS-style
+    attitude client reads it and holds its altitude with a level quaternion."""
+    hover = px4.param("MPC_THR_HOVER")
+    assert hover is not None and 0.1 <= hover <= 0.8
+    px4.climb()
+    level = [1.0, 0.0, 0.0, 0.0]
+    px4.stream(lambda: px4.attitude_target(level, hover), 1.0)
+    assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_ACCEPTED
+    alt0 = px4.altitude()
+    px4.stream(lambda: px4.attitude_target(level, hover), 3.0)
+    assert px4.heartbeat(lambda m: m.custom_mode == OFFBOARD) is not None
+    assert abs(px4.altitude() - alt0) < 0.3
+
+
+def test_attitude_target_thrust_body_field_is_flown(px4: Client) -> None:
+    """handle_message_set_attitude_target: with ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET
+    (bit 5) thrust_body[] replaces ``thrust``: thrust_body[2] = -hover hovers even though the
+    ``thrust`` field says 0."""
+    hover = px4.param("MPC_THR_HOVER")
+    assert hover is not None
+    px4.climb()
+    level = [1.0, 0.0, 0.0, 0.0]
+
+    def send() -> None:
+        px4.attitude_target(level, 0.0, mask=7 | 32, thrust_body=(0.0, 0.0, -hover))
+    px4.stream(send, 1.0)
+    assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_ACCEPTED
+    alt0 = px4.altitude()
+    px4.stream(send, 2.0)
+    assert abs(px4.altitude() - alt0) < 0.3
+
+
+def test_attitude_target_with_thrust_ignored_commands_zero_thrust(px4: Client) -> None:
+    """handle_message_set_attitude_target: with THROTTLE_IGNORE the setpoint's thrust_body is
+    left zero-initialised: the vehicle does not hold hover thrust, it descends."""
+    hover = px4.param("MPC_THR_HOVER")
+    assert hover is not None
+    px4.climb(timeout=30.0)
+    level = [1.0, 0.0, 0.0, 0.0]
+    px4.stream(lambda: px4.attitude_target(level, hover), 1.0)
+    assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_ACCEPTED
+    px4.stream(lambda: px4.attitude_target(level, 0.0, mask=7 | 64), 0.3)
+    m = px4.latest("LOCAL_POSITION_NED")
+    assert m is not None and m.vz > 0.5                 # falling (NED: +z is down)
+    px4.stream(lambda: px4.attitude_target(level, 0.8), 0.3)    # catch it again
+
+
+def test_yaw_rate_only_attitude_target_is_not_a_setpoint(px4: Client) -> None:
+    """handle_message_set_attitude_target publishes nothing (no offboard_control_mode) when
+    the attitude is ignored and roll or pitch rate is ignored: a yaw-rate-only stream does not
+    make OFFBOARD available (the commander rejects it while armed in the air)."""
+    px4.climb()
+    mask = mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE \
+        | mav.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE \
+        | mav.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    px4.stream(lambda: px4.attitude_target([1.0, 0.0, 0.0, 0.0], 0.3, mask=mask,
+                                           rates=(0.0, 0.0, 0.5)), 1.0)
+    assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    assert px4.heartbeat(lambda m: m.custom_mode == LOITER) is not None
