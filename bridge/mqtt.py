@@ -46,6 +46,9 @@ from bridge.mqtt_options import BridgeOptions, BridgeStats, MqttBridgeError, che
 from bridge.mqtt_queue import DropOldestQueue, RateLimiter
 from bridge.mqtt_reader import MavlinkReader, Sample, open_connection
 
+ReaderFactory = Callable[[DropOldestQueue[Sample], DropOldestQueue[Sample], RateLimiter],
+                         MavlinkReader]
+
 __all__ = ["BridgeOptions", "BridgeStats", "MqttBridge", "MqttBridgeError", "check_options",
            "run_bridge"]
 
@@ -91,13 +94,18 @@ class MqttBridge:
         See there.
     on_ready : callable or None
         Called once with the ready line when the first session starts publishing.
+    source : callable or None
+        Builds the reader from (events, telemetry, limiter) instead of opening
+        ``opts.mavlink_url`` (``bridge.mqtt_tap.TapReader``: a vehicle in the same process).
     """
 
     def __init__(self, opts: BridgeOptions,
-                 on_ready: Callable[[str], None] | None = None) -> None:
-        check_options(opts)
+                 on_ready: Callable[[str], None] | None = None,
+                 source: ReaderFactory | None = None) -> None:
+        check_options(opts, mavlink=source is None)
         self.opts = opts
         self.on_ready = on_ready
+        self._source = source
         self.stats = BridgeStats()
         self.vehicles: dict[int, VehicleStatus] = {}
         self.primary: int | None = opts.sysid
@@ -152,15 +160,19 @@ class MqttBridge:
         self._wake = asyncio.Event()
         self._events.on_ready = self._telemetry.on_ready = self._wakeup
         t0 = time.monotonic()
-        try:
-            conn = open_connection(opts.mavlink_url, source_system=opts.source_system,
-                                   source_component=opts.source_component, baud=opts.baud)
-        except Exception as exc:  # pymavlink raises OSError, SerialException, ValueError, ...
-            raise MqttBridgeError(f"cannot open MAVLink {opts.mavlink_url}: {exc}") from None
-        self._reader = MavlinkReader(conn, self._events, self._telemetry, types=opts.types,
-                                     limiter=RateLimiter(opts.rate_hz, opts.rate_for),
-                                     on_error=self._on_reader_error,
-                                     heartbeat=opts.sends_heartbeat)
+        limiter = RateLimiter(opts.rate_hz, opts.rate_for)
+        if self._source is not None:
+            self._reader = self._source(self._events, self._telemetry, limiter)
+        else:
+            try:
+                conn = open_connection(opts.mavlink_url, source_system=opts.source_system,
+                                       source_component=opts.source_component, baud=opts.baud)
+            except Exception as exc:  # pymavlink: OSError, SerialException, ValueError, ...
+                raise MqttBridgeError(f"cannot open MAVLink {opts.mavlink_url}: {exc}") \
+                    from None
+            self._reader = MavlinkReader(conn, self._events, self._telemetry, types=opts.types,
+                                         limiter=limiter, on_error=self._on_reader_error,
+                                         heartbeat=opts.sends_heartbeat)
         self.stats.reader = self._reader.stats
         self._reader.start()
         timer = (self._loop.call_later(opts.duration_s, self._stop.set)
@@ -409,6 +421,12 @@ class MqttBridge:
                 if vehicle is None:
                     raise CommandRejectedError(f"no vehicle with sysid {sysid} seen on MAVLink")
                 cmd = to_mavlink(req, vehicle)
+                assert self._reader is not None
+                try:
+                    self._reader.send_command_long(sysid, vehicle.compid, cmd.command,
+                                                   cmd.params)
+                except (OSError, RuntimeError) as exc:
+                    raise CommandRejectedError(f"not sent: {exc}") from None
             except CommandRejectedError as exc:
                 self.stats.commands_rejected += 1
                 log.warning("command on %s rejected: %s", message.topic, exc)
@@ -416,8 +434,6 @@ class MqttBridge:
                                      encode(result_payload(time.time(), sysid, req, False,
                                                            str(exc))), qos=1)
                 continue
-            assert self._reader is not None
-            self._reader.send_command_long(sysid, vehicle.compid, cmd.command, cmd.params)
             self.stats.commands_forwarded += 1
             log.info("command %s forwarded to sysid %d (MAV_CMD %d)", cmd.name, sysid,
                      cmd.command)

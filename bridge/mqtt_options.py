@@ -143,9 +143,7 @@ class BridgeStats:
                 f"connects {d['connects']} in {d['wall_s']} s")
 
 
-def check_options(opts: BridgeOptions) -> None:
-    """Raise MqttBridgeError on options a user got wrong (before opening anything)."""
-    url = opts.mavlink_url
+def _check_url(url: str) -> None:
     if not url:
         raise MqttBridgeError("--connect needs a MAVLink URL such as udpin:127.0.0.1:14550")
     if url.lower().endswith(LOG_SUFFIXES):
@@ -153,6 +151,13 @@ def check_options(opts: BridgeOptions) -> None:
     if not (url.startswith(NETWORK_SCHEMES) or url.startswith(("/dev/", "COM"))):
         raise MqttBridgeError(f"{url}: unknown MAVLink URL (use udpin:HOST:PORT, udpout:, "
                               "tcp:, tcpin: or a serial device like /dev/ttyUSB0)")
+
+
+def check_options(opts: BridgeOptions, *, mavlink: bool = True) -> None:
+    """Raise MqttBridgeError on options a user got wrong (before opening anything);
+    ``mavlink=False``: the messages come from elsewhere (``mavlink_url`` is only a label)."""
+    if mavlink:
+        _check_url(opts.mavlink_url)
     host, port = opts.broker
     if not host or not 0 < port < 65536:
         raise MqttBridgeError(f"bad broker address {host}:{port}")

@@ -55,6 +55,26 @@ def register(subparsers: Any) -> None:
                    help="ask for SCHED_FIFO priority for the loop threads (Linux, root or "
                         "CAP_SYS_NICE); off by default: a real-time thread that falls behind "
                         "can starve other programs on the machine, such as its own GCS")
+    g = p.add_argument_group("fleet and MQTT")
+    g.add_argument("--count", type=int, default=None, metavar="N",
+                   help="run N vehicles, one supervised 'flightcore sitl' process each: vehicle "
+                        "k (0..N-1) gets the ports and sysid of --instance k (or of the given "
+                        "--sysid/--*-port/--*-remote + k)")
+    g.add_argument("--spacing", type=float, default=5.0, metavar="M",
+                   help="with --count: vehicle k's home is k*M metres east of --home "
+                        "(default %(default)g)")
+    g.add_argument("--restart", type=int, default=0, metavar="K",
+                   help="with --count: restart a vehicle that exits on its own up to K times "
+                        "(default 0: report it, the others keep running)")
+    g.add_argument("--mqtt", default=None, metavar="mqtt://[USER@]HOST:PORT[/PREFIX]",
+                   help="publish the telemetry (as 'flightcore mqtt' on the GCS link would) from "
+                        "inside the vehicle process; password from $FLIGHTCORE_MQTT_PASSWORD")
+    g.add_argument("--mqtt-rate", type=float, default=10.0, metavar="HZ",
+                   help="max rate per telemetry topic, 0 = no limit (default %(default)g)")
+    g.add_argument("--commands", action="store_true",
+                   help='with --mqtt: accept {"cmd": "arm|disarm|land|rtl|hold"} on '
+                        "<prefix>/<sysid>/cmd as a COMMAND_LONG into the vehicle (anyone who can "
+                        "publish there can!)")
     p.set_defaults(func=run)
 
 
@@ -130,13 +150,48 @@ def build_options(args: argparse.Namespace) -> Any:
                          realtime=args.realtime, signing_key=key)
 
 
+def build_mqtt(args: argparse.Namespace, sysid: int) -> Any:
+    """BridgeOptions for ``--mqtt`` (None without it); FlightcoreError on bad values."""
+    if args.mqtt is None:
+        if args.commands:
+            raise FlightcoreError("--commands needs --mqtt")
+        return None
+    import os
+
+    from bridge.mqtt_vehicle import parse_mqtt_url, vehicle_options
+    from tools.mqtt_cli import PASSWORD_ENV
+    url = parse_mqtt_url(args.mqtt)
+    password = os.environ.get(PASSWORD_ENV) or None
+    if password is not None and not url.username:
+        raise FlightcoreError(f"${PASSWORD_ENV} is set but the --mqtt URL has no USER@")
+    if not args.mqtt_rate >= 0:
+        raise FlightcoreError("--mqtt-rate must be >= 0")
+    try:
+        import aiomqtt  # noqa: F401
+    except ImportError:
+        raise FlightcoreError("aiomqtt is not installed (pip install 'flightcore[mqtt]')") \
+            from None
+    return vehicle_options(url, sysid, commands=args.commands, password=password,
+                           rate_hz=args.mqtt_rate)
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.count is not None:
+        from tools.fleet.group import run_group
+        return run_group(args)
     from bridge.runner import Runner
     opts = build_options(args)
+    mqtt_opts = build_mqtt(args, opts.setup.sysid)
     try:
         runner = Runner(opts)
     except OSError as exc:
         raise FlightcoreError(f"cannot bind the links: {exc.strerror or exc}") from None
+    publisher = None
+    if mqtt_opts is not None:
+        from bridge.mqtt_vehicle import VehicleMqtt, attach
+        publisher = VehicleMqtt(mqtt_opts, runner.inbox)
+        attach(runner, publisher.on_send)
+        publisher.start()
 
     def on_signal(signum: int, frame: Any) -> None:
         runner.request_stop()
@@ -148,6 +203,8 @@ def run(args: argparse.Namespace) -> int:
         runner.wait()
     finally:
         report = runner.shutdown()
+        if publisher is not None:
+            publisher.stop()
         for s, h in old.items():
             signal.signal(s, h)
     try:
@@ -155,10 +212,18 @@ def run(args: argparse.Namespace) -> int:
             print(f"flightcore sitl: {line}", flush=True)
     except BrokenPipeError:                      # stdout closed (e.g. piped into head)
         pass
+    stats = runner.stats()
+    if publisher is not None:
+        stats["mqtt"] = publisher.stats()
+        m = stats["mqtt"]
+        print(f"flightcore sitl: mqtt: published {m['published']} rate_limited "
+              f"{m['rate_limited']} queue_dropped {m['queue_dropped']} unconfirmed "
+              f"{m['unconfirmed']} connects {m['connects']}"
+              + (f" error: {m['error']}" if m["error"] else ""), flush=True)
     if args.stats_json:
         try:
             with open(args.stats_json, "w") as f:
-                json.dump(runner.stats(), f, indent=2, default=str)
+                json.dump(stats, f, indent=2, default=str)
         except OSError as exc:
             print(f"flightcore sitl: cannot write {args.stats_json}: {exc}", file=sys.stderr)
             return 1

@@ -1,0 +1,177 @@
+"""``flightcore sitl --mqtt``: one vehicle's telemetry published from inside its own process.
+
+``VehicleMqtt`` runs the ordinary ``MqttBridge`` (``bridge.mqtt``: topics, schema, retained
+status and last will, rate limits, bounded queues with counted drops, reconnect with backoff)
+on its own asyncio loop in a daemon thread, fed by a ``TapReader`` (``bridge.mqtt_tap``) with
+every message the runner sends on the GCS link. The control thread never waits for it: the
+runner's I/O thread calls ``on_send`` (a rate-limit check and a bounded queue append), the
+MQTT thread does the JSON and the socket work. Reconnecting is always on: the vehicle keeps
+flying while the broker is away, what does not fit in the queues is dropped and counted.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+import uuid
+from dataclasses import dataclass, replace
+from typing import Any
+from urllib.parse import unquote, urlsplit
+
+from bridge.mqtt import MqttBridge
+from bridge.mqtt_options import BridgeOptions, MqttBridgeError
+from bridge.mqtt_queue import DropOldestQueue, RateLimiter
+from bridge.mqtt_reader import Sample
+from bridge.mqtt_tap import TapReader
+
+log = logging.getLogger("flightcore.mqtt")
+
+DEFAULT_PORT = 1883
+DEFAULT_PREFIX = "flightcore"
+GCS_LINK = 0                 # the link whose traffic is published (what `flightcore mqtt` reads)
+INBOX_MAX = 512              # as the runner's own receive bound
+
+
+@dataclass(frozen=True, slots=True)
+class MqttUrl:
+    """``mqtt://[USER@]HOST[:PORT][/PREFIX]`` split up (the password comes from elsewhere)."""
+
+    host: str
+    port: int = DEFAULT_PORT
+    username: str | None = None
+    prefix: str = DEFAULT_PREFIX
+
+    def __str__(self) -> str:
+        user = f"{self.username}@" if self.username else ""
+        return f"mqtt://{user}{self.host}:{self.port}/{self.prefix}"
+
+
+def parse_mqtt_url(text: str) -> MqttUrl:
+    """Parse ``mqtt://[USER@]HOST[:PORT][/PREFIX]``.
+
+    Raises
+    ------
+    MqttBridgeError
+        Not an ``mqtt://`` URL, no host, a bad port, a password in the URL (use the
+        environment), or a prefix with wildcards.
+    """
+    parts = urlsplit(text)
+    if parts.scheme != "mqtt":
+        raise MqttBridgeError(f"--mqtt {text!r}: expected mqtt://[USER@]HOST:PORT[/PREFIX]")
+    if parts.password is not None:
+        raise MqttBridgeError("--mqtt: no password in the URL (set $FLIGHTCORE_MQTT_PASSWORD)")
+    try:
+        port = parts.port or DEFAULT_PORT
+    except ValueError:
+        raise MqttBridgeError(f"--mqtt {text!r}: bad port") from None
+    host = parts.hostname
+    if not host:
+        raise MqttBridgeError(f"--mqtt {text!r}: no host")
+    prefix = parts.path.strip("/") or DEFAULT_PREFIX
+    if any(c in prefix for c in "#+\0") or "//" in prefix:
+        raise MqttBridgeError(f"--mqtt {text!r}: bad topic prefix {prefix!r}")
+    if parts.query or parts.fragment:
+        raise MqttBridgeError(f"--mqtt {text!r}: no query or fragment expected")
+    return MqttUrl(host, port, unquote(parts.username) if parts.username else None, prefix)
+
+
+def vehicle_options(url: MqttUrl, sysid: int, *, commands: bool = False,
+                    password: str | None = None, **more: Any) -> BridgeOptions:
+    """``BridgeOptions`` for vehicle ``sysid`` published to ``url`` (always reconnecting)."""
+    opts = BridgeOptions(f"sitl:sysid={sysid}", (url.host, url.port), prefix=url.prefix,
+                         retry=True, commands=commands, sysid=sysid, username=url.username,
+                         password=password,
+                         client_id=f"flightcore-sitl-{sysid}-{uuid.uuid4().hex[:8]}")
+    return replace(opts, **more) if more else opts
+
+
+class VehicleMqtt:
+    """The MQTT publisher of one in-process vehicle.
+
+    Parameters
+    ----------
+    opts : BridgeOptions
+        What to publish where (``vehicle_options``).
+    inbox : object with ``append`` and ``__len__``, or None
+        The vehicle's receiver (the runner's inbox of ``(msg, link)``); commands from MQTT go
+        there as if they had arrived on the GCS link. None: no commands.
+    """
+
+    def __init__(self, opts: BridgeOptions, inbox: Any | None = None) -> None:
+        self.opts = opts
+        self.inbox = inbox
+        self.tap: TapReader | None = None
+        self.early = 0                       # sent before the publisher was up (not queued)
+        self.error: BaseException | None = None
+        self.bridge = MqttBridge(opts, source=self._make_tap)
+        self._thread = threading.Thread(target=self._run, name="sitl-mqtt", daemon=True)
+
+    # -- called by the bridge (MQTT thread) ------------------------------------------------
+    def _make_tap(self, events: DropOldestQueue[Sample], telemetry: DropOldestQueue[Sample],
+                  limiter: RateLimiter) -> TapReader:
+        tap = TapReader(events, telemetry, types=self.opts.types, limiter=limiter,
+                        inject=self._inject if self.inbox is not None else None,
+                        source_system=self.opts.source_system,
+                        source_component=self.opts.source_component)
+        self.tap = tap
+        return tap
+
+    def _inject(self, msg: Any) -> bool:
+        inbox = self.inbox
+        if inbox is None or len(inbox) >= INBOX_MAX:
+            return False
+        inbox.append((msg, GCS_LINK))        # deque.append: atomic, the control thread drains
+        return True
+
+    # -- called by the runner (its I/O thread) ---------------------------------------------
+    def on_send(self, msg: Any, link: int) -> None:
+        """Tap for every outgoing message; publishes those of the GCS link. Never blocks."""
+        if link != GCS_LINK:
+            return
+        tap = self.tap
+        if tap is None:
+            self.early += 1
+            return
+        tap.feed(msg)
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            asyncio.run(self.bridge.run())
+        except MqttBridgeError as exc:          # e.g. credentials refused: say so, keep flying
+            self.error = exc
+            log.error("MQTT publisher stopped: %s", exc)
+        except Exception as exc:                 # never take the vehicle down with it
+            self.error = exc
+            log.exception("MQTT publisher failed")
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Publish ``offline`` and stop (bounded wait)."""
+        self.bridge.request_stop()
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
+
+    def stats(self) -> dict[str, Any]:
+        out = self.bridge.stats.as_dict()
+        tap = self.tap
+        out["before_start"] = self.early
+        out["commands_injected"] = tap.injected if tap else 0
+        out["commands_refused"] = tap.inject_refused if tap else 0
+        out["broker"] = f"{self.opts.broker[0]}:{self.opts.broker[1]}"
+        out["error"] = str(self.error) if self.error else None
+        return out
+
+
+def attach(runner: Any, on_send: Any) -> None:
+    """Call ``on_send(msg, link_index)`` for every message ``runner`` sends."""
+    send = runner._send
+    links = runner.links
+
+    def tapped(link: Any, msg: Any) -> None:
+        send(link, msg)
+        on_send(msg, links.index(link))
+    runner._send = tapped
