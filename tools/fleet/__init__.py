@@ -1,0 +1,1 @@
+"""Fleets: many vehicles at once (supervised SITL group, MQTT monitor, fleet flights)."""

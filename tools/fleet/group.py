@@ -1,0 +1,307 @@
+"""``flightcore sitl --count N``: N vehicles, one supervised ``flightcore sitl`` process each.
+
+One process per vehicle keeps every real-time loop in its own interpreter (no GIL shared
+between control loops), and a crash, failsafe or freeze of one vehicle cannot stop the others.
+The supervisor starts the children, forwards their output (ready lines as they are, the rest
+prefixed with the sysid), reports a child that exits on its own (and restarts it with
+``--restart K``), and on Ctrl-C/SIGTERM stops all of them and prints each one's loop health
+from its ``--stats-json``.
+
+Vehicle k (0..N-1) gets what ``--instance k`` would give it, or the explicitly given sysid and
+ports plus k; its home is ``k * spacing`` metres east of ``--home``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from flightcore.errors import FlightcoreError
+
+MAX_COUNT = 100
+STOP_WAIT_S = 15.0           # per child, after SIGINT, before SIGKILL
+TAIL_LINES = 20
+PR_SET_PDEATHSIG = 1
+PASS_VALUES = ("bind", "speed", "controller", "attitude_hz", "position_hz", "spin_us",
+               "scenario", "signing_key", "mqtt", "mqtt_rate", "duration")
+PASS_FLAGS = ("realtime", "commands")
+
+
+@dataclass(frozen=True, slots=True)
+class VehiclePlan:
+    """The command line of vehicle ``index``."""
+
+    index: int
+    sysid: int
+    argv: tuple[str, ...]
+    stats_path: Path
+
+
+def _offset_remote(text: str | None, k: int) -> str | None:
+    if text is None:
+        return None
+    host, _, port = text.rpartition(":")
+    try:
+        return f"{host}:{int(port) + k}"
+    except ValueError:
+        raise FlightcoreError(f"expected HOST:PORT, got {text!r}") from None
+
+
+def vehicle_argv(args: argparse.Namespace, k: int, stats_path: Path) -> tuple[int, list[str]]:
+    """(sysid, ``sitl`` arguments) of vehicle ``k`` of the group described by ``args``."""
+    from bridge.geo import Geo, to_geo
+    from tools.sitl_cli import API_BIND, API_REMOTE, GCS_BIND, GCS_REMOTE
+
+    n = args.instance + k
+    sysid = (1 + n) if args.sysid is None else args.sysid + k
+    gcs_port = (GCS_BIND + n) if args.gcs_port is None else args.gcs_port + k
+    api_port = (API_BIND + n) if args.api_port is None else args.api_port + k
+    gcs_remote = _offset_remote(args.gcs_remote, k) or f"127.0.0.1:{GCS_REMOTE + n}"
+    api_remote = _offset_remote(args.api_remote, k) or f"127.0.0.1:{API_REMOTE + n}"
+    home = to_geo(Geo(*args.home), (0.0, k * args.spacing, 0.0))
+    out = ["sitl", "--instance", str(n), "--sysid", str(sysid), "--gcs-port", str(gcs_port),
+           "--gcs-remote", gcs_remote, "--api-port", str(api_port), "--api-remote", api_remote,
+           "--home", f"{home.lat_deg:.9f}", f"{home.lon_deg:.9f}", f"{home.alt_m:.3f}",
+           "--stats-json", str(stats_path)]
+    for name in PASS_VALUES:
+        value = getattr(args, name)
+        if value is not None:
+            out += [f"--{name.replace('_', '-')}", str(value)]
+    out += [f"--{name}" for name in PASS_FLAGS if getattr(args, name)]
+    if args.log:
+        p = Path(args.log)
+        out += ["--log", str(p.with_name(f"{p.stem}_{sysid}{p.suffix or '.tlog'}"))]
+    return sysid, out
+
+
+def plan_group(args: argparse.Namespace, workdir: Path) -> list[VehiclePlan]:
+    """Every vehicle's command line; FlightcoreError on bad values (checked like one vehicle)."""
+    from tools.sitl_cli import build_mqtt, build_options
+
+    count = args.count
+    if not 1 <= count <= MAX_COUNT:
+        raise FlightcoreError(f"--count must be in 1..{MAX_COUNT}, got {count}")
+    if not (math.isfinite(args.spacing) and 0.0 <= args.spacing <= 1000.0):
+        raise FlightcoreError(f"--spacing must be in 0..1000 m, got {args.spacing}")
+    if args.restart < 0:
+        raise FlightcoreError("--restart must be >= 0")
+    from tools.cli import build_parser
+    parser = build_parser()
+    plans = []
+    for k in range(count):
+        stats = workdir / f"vehicle_{k}.json"
+        sysid, argv = vehicle_argv(args, k, stats)
+        child = parser.parse_args(argv)
+        build_options(child)                        # bad ports/sysids fail here, not later
+        build_mqtt(child, sysid)
+        plans.append(VehiclePlan(k, sysid, tuple(argv), stats))
+    sysids = [p.sysid for p in plans]
+    if len(set(sysids)) != len(sysids):
+        raise FlightcoreError("two vehicles would share a sysid")
+    return plans
+
+
+def _die_with_parent() -> None:
+    """In the child (Linux): SIGTERM when the supervisor dies, so no vehicle is orphaned."""
+    with contextlib.suppress(Exception):
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+@dataclass
+class Member:
+    """One supervised vehicle process."""
+
+    plan: VehiclePlan
+    proc: subprocess.Popen[str] | None = None
+    ready: bool = False
+    restarts: int = 0
+    exits: list[int] = field(default_factory=list)
+    tail: deque[str] = field(default_factory=lambda: deque(maxlen=TAIL_LINES))
+    reader: threading.Thread | None = None
+
+
+class SitlGroup:
+    """Starts, watches and stops the vehicles of ``plans``.
+
+    Parameters
+    ----------
+    plans : list of VehiclePlan
+        One per vehicle.
+    restart : int
+        Restarts allowed per vehicle that exits on its own.
+    out : text stream
+        Where forwarded output and reports go.
+    """
+
+    def __init__(self, plans: list[VehiclePlan], restart: int = 0,
+                 out: TextIO = sys.stdout) -> None:
+        self.members = [Member(p) for p in plans]
+        self.restart = restart
+        self.out = out
+        self.stop = threading.Event()
+        self._print_lock = threading.Lock()
+        self.announced = False
+
+    def say(self, line: str) -> None:
+        with self._print_lock, contextlib.suppress(BrokenPipeError, ValueError):
+            self.out.write(line + "\n")
+            self.out.flush()
+
+    def _spawn(self, m: Member) -> None:
+        cmd = [sys.executable, "-m", "tools.cli", *m.plan.argv]
+        with contextlib.suppress(FileNotFoundError):
+            m.plan.stats_path.unlink()
+        m.ready = False
+        m.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True, bufsize=1,
+                                  start_new_session=True, preexec_fn=_die_with_parent)
+        m.reader = threading.Thread(target=self._forward, args=(m, m.proc),
+                                    name=f"fleet-out-{m.plan.sysid}", daemon=True)
+        m.reader.start()
+
+    def _forward(self, m: Member, proc: subprocess.Popen[str]) -> None:
+        assert proc.stdout is not None
+        for raw in proc.stdout:
+            line = raw.rstrip("\n")
+            m.tail.append(line)
+            if line.startswith("flightcore sitl: ready "):
+                m.ready = True
+                self.say(line)
+            else:
+                self.say(f"[sysid {m.plan.sysid}] {line}")
+
+    def start(self) -> None:
+        for m in self.members:
+            self._spawn(m)
+
+    def watch(self, duration_s: float | None) -> None:
+        """Until stopped (or ``duration_s``): report exits, restart if allowed."""
+        end = math.inf if duration_s is None else time.monotonic() + duration_s
+        while not self.stop.is_set() and time.monotonic() < end:
+            if not self.announced and all(m.ready for m in self.members):
+                self.announced = True
+                ids = ",".join(str(m.plan.sysid) for m in self.members)
+                self.say(f"flightcore sitl: fleet ready count={len(self.members)} sysids={ids}")
+            for m in self.members:
+                self._check(m, duration_s is not None)
+            if duration_s is not None and all(m.proc is None for m in self.members):
+                return
+            self.stop.wait(0.2)
+
+    def _check(self, m: Member, timed: bool) -> None:
+        if m.proc is None:
+            return
+        code = m.proc.poll()
+        if code is None:
+            return
+        if m.reader is not None:
+            m.reader.join(2.0)
+        m.exits.append(code)
+        m.proc = None
+        if timed and code == 0:             # --duration ran out: a normal end
+            return
+        self.say(f"flightcore sitl: vehicle sysid {m.plan.sysid} exited on its own with code "
+                 f"{code}; the others keep running")
+        for line in list(m.tail)[-5:]:
+            self.say(f"  [sysid {m.plan.sysid}] {line}")
+        if m.restarts < self.restart:
+            m.restarts += 1
+            self.say(f"flightcore sitl: restarting sysid {m.plan.sysid} "
+                     f"({m.restarts}/{self.restart})")
+            self._spawn(m)
+
+    def shutdown(self) -> list[dict[str, Any]]:
+        """SIGINT to every running vehicle, bounded waits, then every vehicle's record."""
+        live = [m for m in self.members if m.proc is not None]
+        for m in live:
+            with contextlib.suppress(ProcessLookupError):
+                assert m.proc is not None
+                m.proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + STOP_WAIT_S
+        for m in live:
+            assert m.proc is not None
+            try:
+                m.proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                m.proc.kill()
+                m.proc.wait(5.0)
+                self.say(f"flightcore sitl: sysid {m.plan.sysid} did not stop, killed")
+            m.exits.append(m.proc.returncode)
+            if m.reader is not None:
+                m.reader.join(2.0)
+            m.proc = None
+        return [self.record(m) for m in self.members]
+
+    @staticmethod
+    def record(m: Member) -> dict[str, Any]:
+        stats: dict[str, Any] | None = None
+        with contextlib.suppress(OSError, ValueError):
+            stats = json.loads(m.plan.stats_path.read_text())
+        return {"sysid": m.plan.sysid, "index": m.plan.index, "exits": m.exits,
+                "restarts": m.restarts, "stats": stats}
+
+
+def health_table(records: list[dict[str, Any]]) -> list[str]:
+    """One line per vehicle: loop rate, misses, jitter, CPU, MQTT counters."""
+    lines = ["sysid  loop_hz  ticks    misses  freezes  jit_p99_us  jit_max_us  cpu_%  "
+             "mqtt_pub  mqtt_drop  exit"]
+    for r in records:
+        s = r["stats"]
+        exits = ",".join(str(c) for c in r["exits"]) or "-"
+        if s is None:
+            lines.append(f"{r['sysid']:>5}  (no loop health: the process died before writing "
+                         f"it)  exit {exits}")
+            continue
+        mq = s.get("mqtt") or {}
+        lines.append(f"{r['sysid']:>5}  {s['rate_hz']:7.1f}  {s['ticks']:>7}  "
+                     f"{s['deadline_misses']:>6}  {s['stalls']:>7}  {s['jitter_p99_us']:>10.0f}"
+                     f"  {s['jitter_max_us']:>10.0f}  {s['cpu_percent']:5.1f}  "
+                     f"{mq.get('published', '-'):>8}  {mq.get('queue_dropped', '-'):>9}  "
+                     f"{exits}")
+    return lines
+
+
+def run_group(args: argparse.Namespace) -> int:
+    """The ``--count`` form of ``flightcore sitl``."""
+    keep = args.stats_json
+    with tempfile.TemporaryDirectory(prefix="flightcore-fleet-") as tmp:
+        plans = plan_group(args, Path(tmp))
+        group = SitlGroup(plans, restart=args.restart)
+
+        def on_signal(signum: int, frame: Any) -> None:
+            group.stop.set()
+
+        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            group.start()
+            group.watch(args.duration)
+        finally:
+            records = group.shutdown()
+            for s, h in old.items():
+                signal.signal(s, h)
+        group.say("flightcore sitl: fleet loop health")
+        for line in health_table(records):
+            group.say(f"flightcore sitl: {line}")
+        if keep:
+            try:
+                Path(keep).write_text(json.dumps({"vehicles": records}, indent=2,
+                                                 default=str))
+            except OSError as exc:
+                print(f"flightcore sitl: cannot write {keep}: {exc}", file=sys.stderr)
+                return 1
+    failed = [r for r in records if any(c not in (0, -signal.SIGINT) for c in r["exits"])]
+    return 1 if failed else 0
+
