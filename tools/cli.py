@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "tools.fly_cli",     # fly, demo
     "tools.log_cli",     # log summary|report|export|params
     "tools.mqtt_cli",    # mqtt (MAVLink telemetry -> MQTT)
+    "tools.fleet_cli",   # fleet monitor (MQTT)
 )
 
 

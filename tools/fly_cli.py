@@ -28,8 +28,10 @@ def _fly(args: argparse.Namespace) -> int:
         raise ConfigError(f"--descent-speed must be 0.2..3 m/s, got {args.descent_speed:g}")
     if not 0.5 <= args.link_loss <= 30.0 or not 0.0 <= args.link_wait <= 600.0:
         raise ConfigError("--link-loss must be 0.5..30 s and --link-wait 0..600 s")
-    if not (1 <= args.sysid <= 255 and 0 <= args.compid <= 255):
-        raise ConfigError("--sysid must be 1..255 and --compid 0..255")
+    if not (1 <= args.source_sysid <= 255 and 0 <= args.compid <= 255):
+        raise ConfigError("--source-sysid must be 1..255 and --compid 0..255")
+    if args.sysid is not None and not 1 <= args.sysid <= 255:
+        raise ConfigError(f"--sysid must be 1..255, got {args.sysid}")
     if not 0.5 <= args.takeoff_alt <= 100.0:
         raise ConfigError(f"--takeoff-alt must be 0.5..100 m, got {args.takeoff_alt:g}")
     shape = resolve(TrajectorySpec(args.trajectory, args.duration, args.speed_scale,
@@ -41,8 +43,12 @@ def _fly(args: argparse.Namespace) -> int:
             Path("out") / "flights" / time.strftime("fly_%Y%m%d_%H%M%S.tlog"))
     out = sys.stderr if args.json else sys.stdout
     _sigterm_as_interrupt()
+    if args.fleet is not None:
+        from tools.fleet.fly import fly_fleet
+        return fly_fleet(args, endpoint)
     opts = FlyOptions(endpoint, args.rate, tlog, args.mission, args.takeoff_alt,
-                      args.timeout, args.health_timeout, sysid=args.sysid, compid=args.compid,
+                      args.timeout, args.health_timeout, sysid=args.source_sysid,
+                      compid=args.compid, target_sysid=args.sysid,
                       link_loss_s=args.link_loss, link_wait_s=args.link_wait,
                       descent_speed_m_s=args.descent_speed,
                       progress=False if args.no_progress else None)
@@ -129,7 +135,18 @@ def register(subparsers: Any) -> None:
     p.add_argument("--link-wait", type=float, default=15.0, metavar="S",
                    help="after a link loss keep asking for HOLD/LAND and wait this long for "
                         "the link (default %(default)g s)")
-    p.add_argument("--sysid", type=int, default=255, help="our MAVLink system id (default 255)")
+    p.add_argument("--sysid", type=int, default=None, metavar="K",
+                   help="fly the vehicle with system id K (a link shared by several vehicles; "
+                        "default: the first autopilot heard)")
+    p.add_argument("--source-sysid", type=int, default=255,
+                   help="our own MAVLink system id (default 255)")
+    p.add_argument("--fleet", type=int, default=None, metavar="N",
+                   help="fly the trajectory on N vehicles at once: vehicle k (0..N-1) on the "
+                        "--connect port + k (flightcore sitl --count N: --instance k's ports), "
+                        "sysid --sysid + k when given; each relative to its own takeoff point")
+    p.add_argument("--spacing", type=float, default=5.0, metavar="M",
+                   help="with --fleet: the east offset between neighbouring vehicles' homes, "
+                        "as given to flightcore sitl --count (reported; default %(default)g)")
     p.add_argument("--compid", type=int, default=190,
                    help="our MAVLink component id (default 190, MAV_COMP_ID_MISSIONPLANNER)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -54,6 +54,7 @@ class FlyOptions:
     sysid: int = 255
     compid: int = 190
     progress: bool | None = None
+    target_sysid: int | None = None        # fly this vehicle (None: the first autopilot heard)
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,7 +80,8 @@ class Commander:
     def __init__(self, shape: Shape, yaw_mode: YawMode, opts: FlyOptions,
                  out: TextIO = sys.stdout) -> None:
         self.shape, self.yaw_mode, self.opts, self.out = shape, yaw_mode, opts, out
-        self.link = Link(opts.endpoint, sysid=opts.sysid, compid=opts.compid, tlog=opts.tlog)
+        self.link = Link(opts.endpoint, sysid=opts.sysid, compid=opts.compid, tlog=opts.tlog,
+                         target_sysid=opts.target_sysid)
         self.phases = PhaseClock(self._say)
         self.streamer = Streamer(self.link, opts.rate_hz)
         self.progress = Progress(enabled=opts.progress,

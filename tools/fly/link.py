@@ -81,12 +81,14 @@ class Telemetry:
 
 
 class Link:
-    """A connection to one PX4-like vehicle at ``endpoint`` as GCS ``sysid``/``compid``."""
+    """A connection to one PX4-like vehicle at ``endpoint`` as GCS ``sysid``/``compid``:
+    the first autopilot heard, or the one with system id ``target_sysid`` (a shared link)."""
 
     def __init__(self, endpoint: Endpoint, *, sysid: int = 255, compid: int = 190,
-                 tlog: Path | None = None) -> None:
+                 tlog: Path | None = None, target_sysid: int | None = None) -> None:
         self.endpoint = endpoint
         self.sysid, self.compid = sysid, compid
+        self.target_sysid = target_sysid
         self.tel = Telemetry()
         self.acks: queue.Queue[Any] = queue.Queue()
         self.mission_rx: queue.Queue[Any] = queue.Queue()
@@ -191,7 +193,8 @@ class Link:
         with tel.lock:
             if tel.sysid == 0:
                 if (name != "HEARTBEAT" or msg.autopilot == px4.MAV_AUTOPILOT_INVALID
-                        or msg.type == px4.MAV_TYPE_GCS or src == self.sysid):
+                        or msg.type == px4.MAV_TYPE_GCS or src == self.sysid
+                        or self.target_sysid not in (None, src)):
                     return
                 tel.sysid, tel.compid = src, comp
             if src != tel.sysid or comp != tel.compid:
