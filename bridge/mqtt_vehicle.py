@@ -57,6 +57,8 @@ def parse_mqtt_url(text: str) -> MqttUrl:
         environment), or a prefix with wildcards.
     """
     parts = urlsplit(text)
+    if "#" in text or "+" in parts.path:
+        raise MqttBridgeError(f"--mqtt {text!r}: no MQTT wildcards in the prefix")
     if parts.scheme != "mqtt":
         raise MqttBridgeError(f"--mqtt {text!r}: expected mqtt://[USER@]HOST:PORT[/PREFIX]")
     if parts.password is not None:
