@@ -71,6 +71,9 @@ def register(subparsers: Any) -> None:
                         "inside the vehicle process; password from $FLIGHTCORE_MQTT_PASSWORD")
     g.add_argument("--mqtt-rate", type=float, default=10.0, metavar="HZ",
                    help="max rate per telemetry topic, 0 = no limit (default %(default)g)")
+    g.add_argument("--mqtt-queue", type=int, default=1000, metavar="N",
+                   help="messages kept while the broker is away; the oldest are dropped and "
+                        "counted beyond that (default %(default)s)")
     g.add_argument("--commands", action="store_true",
                    help='with --mqtt: accept {"cmd": "arm|disarm|land|rtl|hold"} on '
                         "<prefix>/<sysid>/cmd as a COMMAND_LONG into the vehicle (anyone who can "
@@ -166,13 +169,15 @@ def build_mqtt(args: argparse.Namespace, sysid: int) -> Any:
         raise FlightcoreError(f"${PASSWORD_ENV} is set but the --mqtt URL has no USER@")
     if not args.mqtt_rate >= 0:
         raise FlightcoreError("--mqtt-rate must be >= 0")
+    if args.mqtt_queue < 1:
+        raise FlightcoreError("--mqtt-queue must be >= 1")
     try:
         import aiomqtt  # noqa: F401
     except ImportError:
         raise FlightcoreError("aiomqtt is not installed (pip install 'flightcore[mqtt]')") \
             from None
     return vehicle_options(url, sysid, commands=args.commands, password=password,
-                           rate_hz=args.mqtt_rate)
+                           rate_hz=args.mqtt_rate, queue_size=args.mqtt_queue)
 
 
 def run(args: argparse.Namespace) -> int:

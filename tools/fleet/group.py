@@ -35,7 +35,7 @@ STOP_WAIT_S = 15.0           # per child, after SIGINT, before SIGKILL
 TAIL_LINES = 20
 PR_SET_PDEATHSIG = 1
 PASS_VALUES = ("bind", "speed", "controller", "attitude_hz", "position_hz", "spin_us",
-               "scenario", "signing_key", "mqtt", "mqtt_rate", "duration")
+               "scenario", "signing_key", "mqtt", "mqtt_rate", "mqtt_queue", "duration")
 PASS_FLAGS = ("realtime", "commands")
 
 

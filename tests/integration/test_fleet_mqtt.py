@@ -1,0 +1,155 @@
+"""Fleets against a real mosquitto: ``flightcore sitl --count N --mqtt``, ``fleet monitor``,
+``fly --fleet``, and a broker killed and restarted while a vehicle flies.
+
+Margins are for a loaded 2-core machine: short flights, generous timeouts, tolerances on what
+must hold (every sysid, every drop counted), not on speed."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from bridge.geo import Geo, to_ned
+from tests.integration.fleet_harness import FleetProc
+from tests.integration.test_mqtt_support import (
+    Mosquitto,
+    MqttTap,
+    free_tcp_port,
+    require_mosquitto,
+    wait_until,
+)
+
+CLI = [sys.executable, "-m", "tools.cli"]
+FATES = ("published", "rate_limited", "filtered", "queue_dropped", "unconfirmed",
+         "left_in_queue", "encode_errors")
+
+
+def assert_accounted(m: dict[str, Any]) -> None:
+    """Every message the vehicle sent on its GCS link is published, limited or dropped."""
+    assert m["error"] is None, m
+    assert m["received"] == sum(m[k] for k in FATES), m
+
+
+def test_five_vehicles_publish_under_five_sysids_and_the_monitor_shows_them(
+        tmp_path: Path) -> None:
+    with Mosquitto() as mq, MqttTap(mq.port, "fleet/#") as tap, \
+            FleetProc(5, ("--mqtt", f"mqtt://127.0.0.1:{mq.port}/fleet", "--spacing", "4"),
+                      sysid=21) as fleet:
+        for sysid in range(21, 26):
+            tap.wait(f"fleet/{sysid}/status", lambda m: m.json().get("online"), timeout_s=60.0)
+            tap.wait(f"fleet/{sysid}/GLOBAL_POSITION_INT", timeout_s=30.0)
+        pos = [tap.on(f"fleet/{s}/GLOBAL_POSITION_INT")[-1].json() for s in range(21, 26)]
+        home = Geo(pos[0]["lat"] / 1e7, pos[0]["lon"] / 1e7, 0.0)
+        east_m = [to_ned(home, p["lat"] / 1e7, p["lon"] / 1e7, 0.0)[1] for p in pos]
+        steps_m = [b - a for a, b in itertools.pairwise(east_m)]
+        assert all(abs(s - 4.0) < 0.2 for s in steps_m), steps_m     # homes 4 m apart, east
+        mon = subprocess.run([*CLI, "fleet", "monitor", "--broker", mq.broker, "--prefix",
+                              "fleet", "--json", "--duration", "4"], capture_output=True,
+                             text=True, timeout=60)
+        assert mon.returncode == 0, mon.stderr
+        last = json.loads(mon.stdout.strip().splitlines()[-1])
+        rows = {v["sysid"]: v for v in last["vehicles"]}
+        assert sorted(rows) == [21, 22, 23, 24, 25], last
+        for v in rows.values():
+            assert v["state"] == "online" and v["mode"] == "AUTO.LOITER" and not v["armed"], v
+            assert v["msg_rate_hz"] > 1.0 and v["link_age_s"] < 5.0, v
+            assert abs(v["lat_deg"] - 47.397742) < 1e-4 and v["battery_pct"] == 100, v
+        text = subprocess.run([*CLI, "fleet", "monitor", "--broker", mq.broker, "--prefix",
+                               "fleet", "--duration", "2.5"], capture_output=True, text=True,
+                              timeout=60)
+        table = text.stdout.strip().split("\n\n")[-1].splitlines()
+        assert table[0].split()[:2] == ["sysid", "state"] and len(table) == 6, text.stdout
+        stats = fleet.stop()
+        for sysid in range(21, 26):        # each vehicle says goodbye (retained)
+            tap.wait(f"fleet/{sysid}/status", lambda m: m.json().get("state") == "offline")
+    assert [v["sysid"] for v in stats["vehicles"]] == [21, 22, 23, 24, 25], fleet.output()
+    for v in stats["vehicles"]:
+        assert v["exits"] == [0] and v["stats"]["ticks"] > 0, v
+        assert v["stats"]["mqtt"]["connects"] == 1, v
+        assert_accounted(v["stats"]["mqtt"])
+    assert "fleet loop health" in fleet.output()
+
+
+def test_one_vehicle_dies_the_others_fly_on() -> None:
+    with FleetProc(2, ("--restart", "1")) as fleet:
+        first, second = fleet.pids()
+        subprocess.run(["kill", "-9", str(first)], check=True)
+        wait_until(lambda: any("exited on its own" in ln for ln in fleet.lines), 30.0,
+                   "the supervisor to report the crash")
+        wait_until(lambda: sum(ln.startswith("flightcore sitl: ready") for ln in fleet.lines)
+                   >= 3, 60.0, "the restarted vehicle")
+        assert second in fleet.pids()
+        stats = fleet.stop()
+    v0, v1 = stats["vehicles"]
+    assert v0["exits"][0] == -9 and v0["restarts"] == 1 and v0["exits"][-1] == 0, v0
+    assert v1["exits"] == [0] and v1["restarts"] == 0, v1
+
+
+def test_broker_killed_and_restarted_mid_flight_loses_only_counted_messages() -> None:
+    require_mosquitto()
+    port = free_tcp_port()
+    mq = Mosquitto(port).start()
+    try:
+        with MqttTap(port, "kr/#") as tap, \
+                FleetProc(1, ("--mqtt", f"mqtt://127.0.0.1:{port}/kr", "--mqtt-rate", "0",
+                           "--mqtt-queue", "50"),
+                          sysid=9) as fleet:
+            tap.client.reconnect_delay_set(0.1, 0.3)    # the subscriber is back at once
+            tap.wait("kr/9/status", lambda m: m.json().get("online"), timeout_s=60.0)
+            fly = subprocess.Popen([*CLI, "fly", "hover", "--duration", "14", "--no-log",
+                                    "--json", "--no-progress", "--connect",
+                                    f"udpin:127.0.0.1:{fleet.api_remote}"],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            tap.wait("kr/9/status", lambda m: m.json().get("armed") is True, timeout_s=90.0)
+            time.sleep(2.0)
+            mq.stop()                                       # the broker dies mid-flight
+            time.sleep(3.0)
+            mq = Mosquitto(port).start()                    # and comes back on the same port
+            back = time.monotonic()
+            tap.wait("kr/9/ATTITUDE", after=back, timeout_s=60.0)
+            out, err = fly.communicate(timeout=180)
+            assert fly.returncode == 0, err[-3000:]
+            result = json.loads(out)
+            assert result["ok"] and result["rmse_m"] < 0.2, result
+            got = Counter(m.topic.split("/")[-1] for m in tap.messages
+                          if not m.retain and m.topic.count("/") == 2
+                          and not m.topic.endswith("/status"))
+            stats = fleet.stop()
+    finally:
+        mq.stop()
+    v, = stats["vehicles"]
+    m = v["stats"]["mqtt"]
+    assert_accounted(m)
+    assert m["connects"] >= 2 and m["queue_dropped"] > 0, m     # 3 s away, 50 queued
+    # What the subscriber got is what was published, minus at most what was in flight when
+    # the broker died (QoS 0: written to the socket, counted as published, never delivered)
+    # and what was published on the new broker before the subscriber was back (< 0.3 s).
+    lost = m["published"] - sum(got.values())
+    print(f"published {m['published']} dropped {m['queue_dropped']} lost {lost}")
+    assert 0 <= lost <= 0.02 * m["published"] + 60, (lost, m)
+    assert m["by_type"]["ATTITUDE"] >= got["ATTITUDE"] > 0.5 * m["by_type"]["ATTITUDE"], m
+    assert v["exits"] == [0] and v["stats"]["ticks"] > 0, v
+
+
+def test_fly_fleet_three_vehicles_at_once() -> None:
+    with FleetProc(3, ("--spacing", "6")) as fleet:
+        fly = subprocess.run([*CLI, "fly", "hover", "--duration", "3", "--fleet", "3",
+                              "--spacing", "6", "--no-log", "--json", "--connect",
+                              f"udpin:127.0.0.1:{fleet.api_remote}", "--sysid", "1"],
+                             capture_output=True, text=True, timeout=300)
+        stats = fleet.stop()
+    assert fly.returncode == 0, fly.stderr[-4000:]
+    doc = json.loads(fly.stdout)
+    assert doc["ok"] and [v["sysid"] for v in doc["vehicles"]] == [1, 2, 3], doc
+    for v in doc["vehicles"]:
+        assert v["ok"] and v["landed"] and v["rmse_m"] < 0.2 and v["error_samples"] > 20, v
+        assert v["offset_east_m"] == 6.0 * v["vehicle"]
+    # all three were in the air at the same time: their tracking phases overlap
+    for v in stats["vehicles"]:
+        assert v["exits"] == [0] and v["stats"]["vehicle"].get("rx_position_target", 0) > 50, v
