@@ -19,7 +19,8 @@ def register(subparsers: Any) -> None:
         "sitl", help="run the simulated vehicle as a MAVLink 2 / UDP vehicle (PX4 SITL ports)",
         description="Run plant + cascade in real time as a PX4-like MAVLink vehicle. GCS link "
                     "binds 18570+N and sends to 14550+N; API link binds 14580+N and sends to "
-                    "14540+N; each answers whoever last talked to it.")
+                    "14540+N; each answers whoever last talked to it. SIGUSR1 restarts the "
+                    "loop-health record (steady state from then on).")
     p.add_argument("--instance", type=int, default=0, help="offset ports and sysid by N")
     p.add_argument("--sysid", type=int, default=None, help="MAVLink system id (default 1+N)")
     p.add_argument("--bind", default="127.0.0.1", help="address both links bind")
@@ -201,7 +202,11 @@ def run(args: argparse.Namespace) -> int:
     def on_signal(signum: int, frame: Any) -> None:
         runner.request_stop()
 
+    def on_usr1(signum: int, frame: Any) -> None:
+        runner.reanchor = True       # the control thread restarts its loop-health record
+
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, on_usr1)
     try:
         runner.start()
         print(runner.ready_line, flush=True)

@@ -223,6 +223,14 @@ class SitlGroup:
                      f"({m.restarts}/{self.restart})")
             self._spawn(m)
 
+    def signal_all(self, sig: int) -> None:
+        """Send ``sig`` to every running vehicle (SIGUSR1: restart their loop-health record,
+        e.g. once all have booted)."""
+        for m in self.members:
+            if m.proc is not None:
+                with contextlib.suppress(ProcessLookupError):
+                    m.proc.send_signal(sig)
+
     def shutdown(self) -> list[dict[str, Any]]:
         """SIGINT to every running vehicle, bounded waits, then every vehicle's record."""
         live = [m for m in self.members if m.proc is not None]
@@ -285,6 +293,8 @@ def run_group(args: argparse.Namespace) -> int:
             group.stop.set()
 
         old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, lambda *_: group.signal_all(
+            signal.SIGUSR1))
         try:
             group.start()
             group.watch(args.duration)

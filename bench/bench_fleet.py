@@ -1,0 +1,243 @@
+"""How many real-time vehicles one machine carries: ``flightcore sitl --count N --mqtt``.
+
+For each N of a staircase: start N vehicles (default rates: 500 Hz loop, PX4 stream sets,
+MQTT on at 10 Hz per topic into a local mosquitto), wait until all are up, restart their
+loop-health record (SIGUSR1: boot is not steady state), hold ``--hold`` s while a bare 500 Hz
+sleep loop runs beside them (the OS timer floor, same run) and an MQTT subscriber stamps every
+ATTITUDE, then stop them and read each vehicle's loop health. N holds when every vehicle keeps
+the loop bound of the reliability work: jitter p99 <= 1 ms, max lateness <= the floor loop's
+max + 1 ms, no deadline miss. On a loaded machine, where the floor loop itself is late, a
+second verdict compares with the floor (p99 <= floor p99 + 1 ms, max <= floor max + 1 ms).
+Reported per N: worst p99/max, misses, CPU per vehicle (% of one
+core, steady state, MQTT thread included) and the end-to-end telemetry latency from the moment
+the vehicle sends a state (the tap stamps it) to the MQTT subscriber, p50/p99.
+
+    .venv/bin/python -m bench fleet                  # staircase 1, 5, 10, 15, 20, 25, 30
+    .venv/bin/python -m bench fleet --json --counts 1,5,10 --hold 20
+    .venv/bin/python -m bench fleet --armed          # every vehicle armed on the ground
+                                                     # (full-rate physics, as when flying)
+
+Vehicles are idle (disarmed on the ground) unless ``--armed``. Load matters: the load average
+is printed with every step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+FLOOR_HZ = 500
+DEFAULT_COUNTS = (1, 5, 10, 15, 20, 25, 30)
+P99_BOUND_US = 1000.0
+MAX_MARGIN_US = 1000.0
+
+
+def floor_loop(seconds: float, hz: int = FLOOR_HZ) -> dict[str, float]:
+    """Wake-up lateness of a bare absolute-deadline sleep loop (the OS floor) [us]."""
+    period = 1.0 / hz
+    lat = []
+    t0 = time.perf_counter()
+    for k in range(1, int(seconds * hz) + 1):
+        dl = t0 + k * period
+        d = dl - time.perf_counter()
+        if d > 0:
+            time.sleep(d)
+        lat.append(time.perf_counter() - dl)
+    lat.sort()
+    return {"p50_us": _pct(lat, 0.5) * 1e6, "p99_us": _pct(lat, 0.99) * 1e6,
+            "max_us": lat[-1] * 1e6}
+
+
+def _pct(vals: list[float], q: float) -> float:
+    if not vals:
+        return math.nan
+    return vals[min(len(vals) - 1, max(0, math.ceil(q * len(vals)) - 1))]
+
+
+class LatencyTap:
+    """Subscribes to ``<prefix>/+/ATTITUDE``; latency = arrival - the payload's ``t``."""
+
+    def __init__(self, port: int, prefix: str) -> None:
+        import paho.mqtt.client as mqtt
+        self.lat: list[float] = []
+        self.armed: dict[str, bool] = {}
+        self.recording = False
+        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2,
+                                  client_id=f"bench-fleet-{os.getpid()}")
+        self.client.on_connect = lambda c, *a: c.subscribe(
+            [(f"{prefix}/+/ATTITUDE", 0), (f"{prefix}/+/status", 0)])
+        self.client.on_message = self._on_message
+        self.client.connect("127.0.0.1", port, keepalive=30)
+        self.client.loop_start()
+
+    def _on_message(self, client: Any, userdata: Any, msg: Any) -> None:
+        now = time.time()
+        if msg.topic.endswith("/status"):
+            with contextlib.suppress(ValueError, AttributeError):
+                self.armed[msg.topic] = bool(json.loads(msg.payload).get("armed"))
+            return
+        if self.recording and not msg.retain:
+            with contextlib.suppress(ValueError, KeyError, TypeError):
+                self.lat.append(now - float(json.loads(msg.payload)["t"]))
+
+    def stop(self) -> None:
+        self.client.disconnect()
+        self.client.loop_stop()
+
+
+def arm_all(gcs_base: int, count: int, sysid0: int) -> None:
+    """Arm every vehicle over its GCS link (auto-disarm on the ground switched off first)."""
+    from pymavlink.dialects.v20 import common as mav
+    packer = mav.MAVLink(None, srcSystem=250, srcComponent=190)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for k in range(count):
+            for msg in (mav.MAVLink_param_set_message(sysid0 + k, 1, b"COM_DISARM_PRFLT",
+                                                      -1.0, mav.MAV_PARAM_TYPE_REAL32),
+                        mav.MAVLink_command_long_message(sysid0 + k, 1,
+                                                         mav.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                         1, 0, 0, 0, 0, 0, 0)):
+                for _ in range(3):           # UDP: say it more than once
+                    s.sendto(msg.pack(packer), ("127.0.0.1", gcs_base + k))
+                    time.sleep(0.01)
+
+
+def run_step(count: int, hold_s: float, broker_port: int, armed: bool) -> dict[str, Any]:
+    """One N: start, settle, reset health, hold, stop; the step's numbers."""
+    sys.path.insert(0, str(REPO))
+    from tests.integration.fleet_harness import FleetProc
+
+    prefix = "bench"
+    tap = LatencyTap(broker_port, prefix)
+    t_boot = time.monotonic()
+    fleet = FleetProc(count, ("--mqtt", f"mqtt://127.0.0.1:{broker_port}/{prefix}"),
+                      ready_timeout_s=60.0 + 10.0 * count)
+    try:
+        fleet.start()
+        boot_s = time.monotonic() - t_boot
+        if armed:
+            arm_all(fleet.gcs, count, fleet.sysid)
+        time.sleep(3.0)
+        assert fleet.proc is not None
+        fleet.proc.send_signal(signal.SIGUSR1)       # steady state from here
+        time.sleep(0.2)
+        tap.recording = True
+        floor = subprocess.run([sys.executable, "-m", "bench.bench_fleet", "--floor",
+                                str(hold_s)], capture_output=True, text=True, cwd=REPO,
+                               timeout=hold_s * 3 + 60)
+        tap.recording = False
+        armed_now = sum(tap.armed.values())
+        load = os.getloadavg()
+        stats = fleet.stop()
+    finally:
+        fleet.stop()
+        tap.stop()
+    base = json.loads(floor.stdout)
+    vehicles = [v["stats"] for v in stats.get("vehicles", []) if v.get("stats")]
+    lat = sorted(tap.lat)
+    worst_p99 = max((v["jitter_p99_us"] for v in vehicles), default=math.nan)
+    worst_max = max((v["jitter_max_us"] for v in vehicles), default=math.nan)
+    misses = sum(v["deadline_misses"] for v in vehicles)
+    complete = len(vehicles) == count
+    holds = (complete and worst_p99 <= P99_BOUND_US
+             and worst_max <= base["max_us"] + MAX_MARGIN_US and misses == 0)
+    # on a loaded machine the floor loop itself misses: the same margins over the floor
+    near_floor = (complete and worst_p99 <= max(P99_BOUND_US, base["p99_us"] + MAX_MARGIN_US)
+                  and worst_max <= base["max_us"] + MAX_MARGIN_US)
+    mq = [v.get("mqtt") or {} for v in vehicles]
+    return {
+        "count": count, "holds": holds, "holds_vs_floor": near_floor, "armed": armed,
+        "boot_s": round(boot_s, 1),
+        "vehicles_reporting": len(vehicles),
+        "armed_at_end": armed_now,
+        "jitter_p99_us_worst": round(worst_p99), "jitter_max_us_worst": round(worst_max),
+        "floor_max_us": round(base["max_us"]), "floor_p99_us": round(base["p99_us"]),
+        "deadline_misses": misses,
+        "ticks": sum(v["ticks"] for v in vehicles),
+        "loop_hz_min": round(min((v["rate_hz"] for v in vehicles), default=math.nan), 1),
+        "cpu_per_vehicle_pct": round(sum(v["cpu_percent"] for v in vehicles)
+                                     / max(1, len(vehicles)), 2),
+        "cpu_total_pct": round(sum(v["cpu_percent"] for v in vehicles), 1),
+        "mqtt_published": sum(m.get("published", 0) for m in mq),
+        "mqtt_queue_dropped": sum(m.get("queue_dropped", 0) for m in mq),
+        "latency_n": len(lat),
+        "latency_p50_ms": round(_pct(lat, 0.5) * 1e3, 2) if lat else None,
+        "latency_p99_ms": round(_pct(lat, 0.99) * 1e3, 2) if lat else None,
+        "loadavg_1m": round(load[0], 2), "hold_s": hold_s,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m bench fleet",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="one JSON document on stdout")
+    ap.add_argument("--counts", default=",".join(map(str, DEFAULT_COUNTS)),
+                    help="the staircase of N (default %(default)s)")
+    ap.add_argument("--hold", type=float, default=20.0, help="steady-state seconds per N")
+    ap.add_argument("--armed", action="store_true", help="arm every vehicle on the ground")
+    ap.add_argument("--keep-going", action="store_true",
+                    help="climb the whole staircase even after an N that does not hold")
+    ap.add_argument("--floor", type=float, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.floor is not None:
+        print(json.dumps(floor_loop(args.floor)))
+        return
+    sys.path.insert(0, str(REPO))
+    from tests.integration.test_mqtt_support import Mosquitto, mosquitto_path
+    if mosquitto_path() is None:
+        print("bench fleet: needs mosquitto (apt-get install mosquitto)")
+        return
+    counts = [int(c) for c in args.counts.split(",") if c.strip()]
+    steps: list[dict[str, Any]] = []
+    out = sys.stderr if args.json else sys.stdout
+    ncpu = os.cpu_count() or 1
+    load0 = os.getloadavg()[0]
+    print(f"bench fleet: {ncpu} CPUs, load average {load0:.2f} at start; "
+          f"{'armed' if args.armed else 'idle (disarmed)'} vehicles, MQTT on, hold "
+          f"{args.hold:g} s per N", file=out, flush=True)
+    with Mosquitto() as mq:
+        for n in counts:
+            step = run_step(n, args.hold, mq.port, args.armed)
+            steps.append(step)
+            print(_line(step), file=out, flush=True)
+            if not (step["holds"] or step["holds_vs_floor"]) and not args.keep_going:
+                break
+            if step["cpu_total_pct"] > 90.0 * ncpu:
+                print("bench fleet: the vehicles use the whole machine, stopping", file=out)
+                break
+    held = [s["count"] for s in steps if s["holds"]]
+    near = [s["count"] for s in steps if s["holds_vs_floor"]]
+    summary = {"largest_n_holding": max(held) if held else 0,
+               "largest_n_holding_vs_floor": max(near) if near else 0, "cpus": ncpu,
+               "loadavg_1m_start": round(load0, 2),
+               "p99_bound_us": P99_BOUND_US, "max_margin_us": MAX_MARGIN_US, "steps": steps}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"largest N holding the loop bound: {summary['largest_n_holding']} (holding it "
+              f"relative to the floor loop beside them: "
+              f"{summary['largest_n_holding_vs_floor']})")
+
+
+def _line(s: dict[str, Any]) -> str:
+    verdict = "HOLDS" if s["holds"] else "near floor" if s["holds_vs_floor"] else "fails"
+    return (f"  N={s['count']:>3} {verdict}: jitter p99 worst "
+            f"{s['jitter_p99_us_worst']} us, max worst {s['jitter_max_us_worst']} us (floor "
+            f"max {s['floor_max_us']} us), misses {s['deadline_misses']} of {s['ticks']} "
+            f"ticks, CPU {s['cpu_per_vehicle_pct']} %/vehicle ({s['cpu_total_pct']} % total), "
+            f"MQTT latency p50 {s['latency_p50_ms']} ms p99 {s['latency_p99_ms']} ms "
+            f"(n={s['latency_n']}), boot {s['boot_s']} s, load {s['loadavg_1m']}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
