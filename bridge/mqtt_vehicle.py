@@ -24,12 +24,13 @@ from bridge.mqtt_options import BridgeOptions, MqttBridgeError
 from bridge.mqtt_queue import DropOldestQueue, RateLimiter
 from bridge.mqtt_reader import Sample
 from bridge.mqtt_tap import TapReader
+from bridge.streams import LinkKind
 
 log = logging.getLogger("flightcore.mqtt")
 
 DEFAULT_PORT = 1883
 DEFAULT_PREFIX = "flightcore"
-GCS_LINK = 0                 # the link whose traffic is published (what `flightcore mqtt` reads)
+GCS_LINK = 0                 # index of the GCS link: commands from MQTT arrive "on" it
 INBOX_MAX = 512              # as the runner's own receive bound
 
 
@@ -127,9 +128,9 @@ class VehicleMqtt:
         return True
 
     # -- called by the runner (its I/O thread) ---------------------------------------------
-    def on_send(self, msg: Any, link: int) -> None:
-        """Tap for every outgoing message; publishes those of the GCS link. Never blocks."""
-        if link != GCS_LINK:
+    def on_send(self, msg: Any, link: Any) -> None:
+        """``Runner.on_send`` tap: publishes what was sent on the GCS link. Never blocks."""
+        if link.kind is not LinkKind.GCS:
             return
         tap = self.tap
         if tap is None:
@@ -167,13 +168,3 @@ class VehicleMqtt:
         out["error"] = str(self.error) if self.error else None
         return out
 
-
-def attach(runner: Any, on_send: Any) -> None:
-    """Call ``on_send(msg, link_index)`` for every message ``runner`` sends."""
-    send = runner._send
-    links = runner.links
-
-    def tapped(link: Any, msg: Any) -> None:
-        send(link, msg)
-        on_send(msg, links.index(link))
-    runner._send = tapped

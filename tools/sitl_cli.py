@@ -194,9 +194,9 @@ def run(args: argparse.Namespace) -> int:
         raise FlightcoreError(f"cannot bind the links: {exc.strerror or exc}") from None
     publisher = None
     if mqtt_opts is not None:
-        from bridge.mqtt_vehicle import VehicleMqtt, attach
+        from bridge.mqtt_vehicle import VehicleMqtt
         publisher = VehicleMqtt(mqtt_opts, runner.inbox)
-        attach(runner, publisher.on_send)
+        runner.on_send.append(publisher.on_send)
         publisher.start()
 
     def on_signal(signum: int, frame: Any) -> None:

@@ -8,6 +8,7 @@ import json
 import math
 from collections import deque
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -20,6 +21,7 @@ from bridge.mqtt_queue import DropOldestQueue, RateLimiter
 from bridge.mqtt_reader import Sample
 from bridge.mqtt_tap import TapReader
 from bridge.mqtt_vehicle import MqttUrl, VehicleMqtt, parse_mqtt_url, vehicle_options
+from bridge.streams import LinkKind
 from tools.cli import build_parser
 from tools.fleet.monitor import FleetView, json_line, table_lines
 
@@ -123,14 +125,15 @@ def test_tap_without_receiver_cannot_command() -> None:
 def test_vehicle_mqtt_publishes_the_gcs_link_only() -> None:
     opts = vehicle_options(MqttUrl("127.0.0.1", 1883), 7)
     pub = VehicleMqtt(opts, inbox=deque())
-    pub.on_send(heartbeat(), 0)
+    gcs, api = SimpleNamespace(kind=LinkKind.GCS), SimpleNamespace(kind=LinkKind.API)
+    pub.on_send(heartbeat(), gcs)
     assert pub.early == 1                        # before the publisher is up: counted
     events: DropOldestQueue[Sample] = DropOldestQueue(16)
     tel: DropOldestQueue[Sample] = DropOldestQueue(16)
     tap = pub._make_tap(events, tel, RateLimiter(10.0))
     tap.start()
-    pub.on_send(heartbeat(), 1)                  # API link: not published
-    pub.on_send(heartbeat(), 0)
+    pub.on_send(heartbeat(), api)                # API link: not published
+    pub.on_send(heartbeat(), gcs)
     assert len(events) == 1
     assert opts.retry and opts.sysid == 7 and opts.client_id.startswith("flightcore-sitl-7-")
 
