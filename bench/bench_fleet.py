@@ -72,17 +72,22 @@ class LatencyTap:
         import paho.mqtt.client as mqtt
         self.lat: list[float] = []
         self.armed: dict[str, bool] = {}
+        self.homes: set[str] = set()       # vehicles whose controller is up (HOME_POSITION)
         self.recording = False
         self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2,
                                   client_id=f"bench-fleet-{os.getpid()}")
         self.client.on_connect = lambda c, *a: c.subscribe(
-            [(f"{prefix}/+/ATTITUDE", 0), (f"{prefix}/+/status", 0)])
+            [(f"{prefix}/+/ATTITUDE", 0), (f"{prefix}/+/status", 0),
+             (f"{prefix}/+/HOME_POSITION", 0)])
         self.client.on_message = self._on_message
         self.client.connect("127.0.0.1", port, keepalive=30)
         self.client.loop_start()
 
     def _on_message(self, client: Any, userdata: Any, msg: Any) -> None:
         now = time.time()
+        if msg.topic.endswith("/HOME_POSITION"):
+            self.homes.add(msg.topic)
+            return
         if msg.topic.endswith("/status"):
             with contextlib.suppress(ValueError, AttributeError):
                 self.armed[msg.topic] = bool(json.loads(msg.payload).get("armed"))
@@ -124,6 +129,11 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool) -> dict[s
                       ready_timeout_s=60.0 + 10.0 * count)
     try:
         fleet.start()
+        # the links are up at "ready"; the controller design follows (HOME_POSITION is sent
+        # once it is attached, and the vehicle's loop health starts there)
+        deadline = time.monotonic() + 60.0 + 10.0 * count
+        while len(tap.homes) < count and time.monotonic() < deadline:
+            time.sleep(0.2)
         boot_s = time.monotonic() - t_boot
         if armed:
             arm_all(fleet.gcs, count, fleet.sysid)

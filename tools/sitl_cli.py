@@ -186,6 +186,8 @@ def run(args: argparse.Namespace) -> int:
         from tools.fleet.group import run_group
         return run_group(args)
     from bridge.runner import Runner
+    from tools.fleet.group import die_with_supervisor
+    die_with_supervisor()
     opts = build_options(args)
     mqtt_opts = build_mqtt(args, opts.setup.sysid)
     try:

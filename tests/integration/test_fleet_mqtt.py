@@ -153,3 +153,44 @@ def test_fly_fleet_three_vehicles_at_once() -> None:
     # all three were in the air at the same time: their tracking phases overlap
     for v in stats["vehicles"]:
         assert v["exits"] == [0] and v["stats"]["vehicle"].get("rx_position_target", 0) > 50, v
+
+
+def test_mqtt_commands_go_into_the_vehicle_receiver_only_with_commands() -> None:
+    with Mosquitto() as mq, MqttTap(mq.port, "c/#") as tap, \
+            FleetProc(2, ("--mqtt", f"mqtt://127.0.0.1:{mq.port}/c", "--commands"),
+                      sysid=4) as fleet:
+        tap.wait("c/5/status", lambda m: m.json().get("online"), timeout_s=60.0)
+        deadline = time.monotonic() + 60.0            # the controller design takes a moment
+        while True:
+            sent = time.monotonic()
+            tap.publish("c/5/cmd", json.dumps({"cmd": "arm", "id": "a1"}))
+            res = tap.wait("c/5/cmd/result", lambda m: m.json()["id"] == "a1", after=sent)
+            assert res.json()["forwarded"] is True, res.json()
+            ack = tap.wait("c/5/COMMAND_ACK", lambda m: m.json()["command"] == 400,
+                           after=sent).json()
+            if ack["result"] == 0 or time.monotonic() > deadline:
+                break
+            time.sleep(0.5)                            # TEMPORARILY_REJECTED while booting
+        # the vehicle's own ACK, addressed to the identity the MQTT side speaks with
+        assert (ack["result"], ack["target_system"], ack["target_component"]) == (0, 254, 191)
+        tap.wait("c/5/status", lambda m: m.json().get("armed") is True, after=sent)
+        assert not any(m.json().get("armed") for m in tap.on("c/4/status"))   # only sysid 5
+        sent = time.monotonic()
+        tap.publish("c/5/cmd", json.dumps({"cmd": "takeoff"}))                # not whitelisted
+        bad = tap.wait("c/5/cmd/result", after=sent).json()
+        assert bad["forwarded"] is False and "not allowed" in bad["reason"], bad
+        tap.publish("c/5/cmd", json.dumps({"cmd": "disarm"}))
+        tap.wait("c/5/status", lambda m: m.json().get("armed") is False, after=sent)
+        stats = fleet.stop()
+    m = stats["vehicles"][1]["stats"]["mqtt"]
+    assert m["commands_injected"] >= 2 and m["commands_rejected"] == 1, m
+    assert stats["vehicles"][1]["stats"]["vehicle"]["rx_command"] >= 2, stats
+
+
+def test_mqtt_commands_are_off_by_default() -> None:
+    with Mosquitto() as mq, MqttTap(mq.port, "o/#") as tap, \
+            FleetProc(1, ("--mqtt", f"mqtt://127.0.0.1:{mq.port}/o"), sysid=3):
+        tap.wait("o/3/status", lambda m: m.json().get("online"), timeout_s=60.0)
+        tap.publish("o/3/cmd", json.dumps({"cmd": "arm"}))
+        time.sleep(2.0)
+        assert tap.on("o/3/cmd/result") == [] and tap.on("o/3/COMMAND_ACK") == []

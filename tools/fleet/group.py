@@ -17,6 +17,7 @@ import argparse
 import contextlib
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -34,6 +35,7 @@ MAX_COUNT = 100
 STOP_WAIT_S = 15.0           # per child, after SIGINT, before SIGKILL
 TAIL_LINES = 20
 PR_SET_PDEATHSIG = 1
+SUPERVISOR_ENV = "FLIGHTCORE_SUPERVISOR_PID"
 PASS_VALUES = ("bind", "speed", "controller", "attitude_hz", "position_hz", "spin_us",
                "scenario", "signing_key", "mqtt", "mqtt_rate", "mqtt_queue", "duration")
 PASS_FLAGS = ("realtime", "commands")
@@ -113,11 +115,17 @@ def plan_group(args: argparse.Namespace, workdir: Path) -> list[VehiclePlan]:
     return plans
 
 
-def _die_with_parent() -> None:
-    """In the child (Linux): SIGTERM when the supervisor dies, so no vehicle is orphaned."""
+def die_with_supervisor() -> None:
+    """In a vehicle started by the group (Linux): SIGTERM when the supervisor dies, so no
+    vehicle is orphaned. Called early by ``flightcore sitl``; a no-op outside a group."""
+    parent = os.environ.get(SUPERVISOR_ENV)
+    if not parent:
+        return
     with contextlib.suppress(Exception):
         import ctypes
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if str(os.getppid()) != parent:      # it died before the line above took effect
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 @dataclass
@@ -165,9 +173,10 @@ class SitlGroup:
         with contextlib.suppress(FileNotFoundError):
             m.plan.stats_path.unlink()
         m.ready = False
+        env = {**os.environ, SUPERVISOR_ENV: str(os.getpid())}
         m.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                   stderr=subprocess.STDOUT, text=True, bufsize=1,
-                                  start_new_session=True, preexec_fn=_die_with_parent)
+                                  start_new_session=True, env=env)
         m.reader = threading.Thread(target=self._forward, args=(m, m.proc),
                                     name=f"fleet-out-{m.plan.sysid}", daemon=True)
         m.reader.start()
