@@ -402,7 +402,8 @@ class MqttBridge:
 
     async def _command_loop(self, client: Any) -> None:
         """Forward whitelisted commands from ``<prefix>/+/cmd``; everything else is rejected."""
-        topic = f"{self.opts.prefix}/+/cmd"
+        only = self.opts.commands_for
+        topic = f"{self.opts.prefix}/{'+' if only is None else only}/cmd"
         await client.subscribe(topic, qos=1)
         log.warning("commands enabled: anyone who may publish on %s can arm, land, RTL, hold "
                     "(restrict it with broker ACLs)", topic)

@@ -66,6 +66,9 @@ class BridgeOptions:
         (where the vehicle must hear from us first).
     backoff_initial_s, backoff_max_s : float
         Reconnect delays under ``retry``: initial, doubling up to the maximum [s].
+    commands_for : int or None
+        Subscribe to the commands of this sysid only (one publisher per vehicle sharing a
+        broker: the others' commands are not ours to reject); None: ``<prefix>/+/cmd``.
     """
 
     @property
@@ -98,6 +101,7 @@ class BridgeOptions:
     heartbeat: bool | None = None
     backoff_initial_s: float = 0.5
     backoff_max_s: float = 10.0
+    commands_for: int | None = None
 
 
 @dataclass(slots=True)

@@ -83,7 +83,8 @@ def vehicle_options(url: MqttUrl, sysid: int, *, commands: bool = False,
                     password: str | None = None, **more: Any) -> BridgeOptions:
     """``BridgeOptions`` for vehicle ``sysid`` published to ``url`` (always reconnecting)."""
     opts = BridgeOptions(f"sitl:sysid={sysid}", (url.host, url.port), prefix=url.prefix,
-                         retry=True, commands=commands, sysid=sysid, username=url.username,
+                         retry=True, commands=commands, sysid=sysid, commands_for=sysid,
+                         username=url.username,
                          password=password,
                          client_id=f"flightcore-sitl-{sysid}-{uuid.uuid4().hex[:8]}")
     return replace(opts, **more) if more else opts

@@ -165,7 +165,7 @@ def test_mqtt_commands_go_into_the_vehicle_receiver_only_with_commands() -> None
             sent = time.monotonic()
             tap.publish("c/5/cmd", json.dumps({"cmd": "arm", "id": "a1"}))
             res = tap.wait("c/5/cmd/result", lambda m: m.json()["id"] == "a1", after=sent)
-            assert res.json()["forwarded"] is True, res.json()
+            assert res.json()["forwarded"] is True, res.json().get("reason")
             ack = tap.wait("c/5/COMMAND_ACK", lambda m: m.json()["command"] == 400,
                            after=sent).json()
             if ack["result"] == 0 or time.monotonic() > deadline:

@@ -135,7 +135,8 @@ def test_vehicle_mqtt_publishes_the_gcs_link_only() -> None:
     pub.on_send(heartbeat(), api)                # API link: not published
     pub.on_send(heartbeat(), gcs)
     assert len(events) == 1
-    assert opts.retry and opts.sysid == 7 and opts.client_id.startswith("flightcore-sitl-7-")
+    assert opts.retry and opts.sysid == opts.commands_for == 7
+    assert opts.client_id.startswith("flightcore-sitl-7-")
 
 
 @pytest.mark.parametrize(("url", "want"), [
