@@ -174,6 +174,7 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool) -> dict[s
         "floor_max_us": round(base["max_us"]), "floor_p99_us": round(base["p99_us"]),
         "deadline_misses": misses,
         "ticks": sum(v["ticks"] for v in vehicles),
+        "miss_fraction_of_wakeups": round(misses / max(1, sum(v["wakeups"] for v in vehicles)), 5),
         "loop_hz_min": round(min((v["rate_hz"] for v in vehicles), default=math.nan), 1),
         "cpu_per_vehicle_pct": round(sum(v["cpu_percent"] for v in vehicles)
                                      / max(1, len(vehicles)), 2),

@@ -109,6 +109,7 @@ class VehicleMqtt:
         self.early = 0                       # sent before the publisher was up (not queued)
         self.error: BaseException | None = None
         self.bridge = MqttBridge(opts, source=self._make_tap)
+        self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._run, name="sitl-mqtt", daemon=True)
 
     # -- called by the bridge (MQTT thread) ------------------------------------------------
@@ -143,9 +144,16 @@ class VehicleMqtt:
     def start(self) -> None:
         self._thread.start()
 
+    async def _main(self) -> None:
+        task = asyncio.create_task(self.bridge.run())
+        await asyncio.sleep(0)          # run() has set up its loop and stop event by now
+        if self._stopping.is_set():     # stop() came before that: it could not reach it
+            self.bridge.request_stop()
+        await task
+
     def _run(self) -> None:
         try:
-            asyncio.run(self.bridge.run())
+            asyncio.run(self._main())
         except MqttBridgeError as exc:          # e.g. credentials refused: say so, keep flying
             self.error = exc
             log.error("MQTT publisher stopped: %s", exc)
@@ -155,6 +163,7 @@ class VehicleMqtt:
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Publish ``offline`` and stop (bounded wait)."""
+        self._stopping.set()
         self.bridge.request_stop()
         if self._thread.is_alive():
             self._thread.join(timeout_s)
