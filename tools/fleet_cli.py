@@ -109,7 +109,7 @@ def _monitor(args: argparse.Namespace) -> int:
     try:
         if args.json:
             _json_loop(sub, end)
-        elif sys.stdout.isatty():
+        elif sys.stdout.isatty() and _curses_usable():
             _curses_loop(sub, end, args.broker)
         else:
             _text_loop(sub, end)
@@ -118,6 +118,16 @@ def _monitor(args: argparse.Namespace) -> int:
     finally:
         sub.stop()
     return 0
+
+
+def _curses_usable() -> bool:
+    """A terminal curses can drive (TERM known); else the plain text table."""
+    try:
+        import curses
+        curses.setupterm()
+    except Exception:              # ImportError, curses.error (unknown TERM)
+        return False
+    return True
 
 
 def _ticks(end: float) -> Any:

@@ -139,18 +139,21 @@ def test_broker_killed_and_restarted_mid_flight_loses_only_counted_messages() ->
 
 def test_fly_fleet_three_vehicles_at_once() -> None:
     with FleetProc(3, ("--spacing", "6")) as fleet:
+        t0 = time.monotonic()
         fly = subprocess.run([*CLI, "fly", "hover", "--duration", "3", "--fleet", "3",
                               "--spacing", "6", "--no-log", "--json", "--connect",
                               f"udpin:127.0.0.1:{fleet.api_remote}", "--sysid", "1"],
                              capture_output=True, text=True, timeout=300)
+        wall_s = time.monotonic() - t0
         stats = fleet.stop()
     assert fly.returncode == 0, fly.stderr[-4000:]
     doc = json.loads(fly.stdout)
+    # at once, not one after the other: the whole took less than two of its flights
+    assert wall_s < 2.0 * max(v["duration_s"] for v in doc["vehicles"]), wall_s
     assert doc["ok"] and [v["sysid"] for v in doc["vehicles"]] == [1, 2, 3], doc
     for v in doc["vehicles"]:
         assert v["ok"] and v["landed"] and v["rmse_m"] < 0.2 and v["error_samples"] > 20, v
         assert v["offset_east_m"] == 6.0 * v["vehicle"]
-    # all three were in the air at the same time: their tracking phases overlap
     for v in stats["vehicles"]:
         assert v["exits"] == [0] and v["stats"]["vehicle"].get("rx_position_target", 0) > 50, v
 

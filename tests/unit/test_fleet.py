@@ -262,3 +262,16 @@ def test_fly_sysid_targets_one_vehicle_on_a_shared_link() -> None:
         hb.pack(mav.MAVLink(None, srcSystem=sysid, srcComponent=1))
         link._on_message(hb, 1.0)
     assert link.target == (3, 1) and link.tel.heartbeats == 1
+
+
+def test_health_table_one_line_per_vehicle() -> None:
+    from tools.fleet.group import health_table
+    stats = {"rate_hz": 500.0, "ticks": 5000, "deadline_misses": 1, "stalls": 0,
+             "jitter_p99_us": 300.0, "jitter_max_us": 2000.0, "cpu_percent": 4.5,
+             "mqtt": {"published": 400, "queue_dropped": 3}}
+    lines = health_table([{"sysid": 1, "exits": [0], "stats": stats},
+                          {"sysid": 2, "exits": [-9], "stats": None}])
+    assert lines[0].split()[:2] == ["sysid", "loop_hz"] and len(lines) == 3
+    assert lines[1].split() == ["1", "500.0", "5000", "1", "0", "300", "2000", "4.5", "400",
+                                "3", "0"]
+    assert "no loop health" in lines[2] and "-9" in lines[2]
