@@ -197,3 +197,26 @@ def test_mqtt_commands_are_off_by_default() -> None:
         tap.publish("o/3/cmd", json.dumps({"cmd": "arm"}))
         time.sleep(2.0)
         assert tap.on("o/3/cmd/result") == [] and tap.on("o/3/COMMAND_ACK") == []
+
+
+def test_fly_sysid_on_a_link_two_vehicles_share() -> None:
+    """Two vehicles send their API link to the same port; ``fly --sysid 2`` flies only
+    sysid 2 (the other ignores setpoints and commands addressed to another system)."""
+    from tests.integration.sitl_harness import SitlPorts, SitlVehicle, distinct_free_ports
+    g1, r1, a1, g2, r2, a2, shared = distinct_free_ports(7)
+    with SitlVehicle(SitlPorts(g1, r1, a1, shared, sysid=1)) as one, \
+            SitlVehicle(SitlPorts(g2, r2, a2, shared, sysid=2)) as two:
+        fly = subprocess.run([*CLI, "fly", "hover", "--duration", "3", "--sysid", "2",
+                              "--no-log", "--json", "--no-progress", "--connect",
+                              f"udpin:127.0.0.1:{shared}"],
+                             capture_output=True, text=True, timeout=300)
+        one.stop()
+        two.stop()
+    assert fly.returncode == 0, fly.stderr[-3000:]
+    doc = json.loads(fly.stdout)
+    assert doc["ok"] and doc["rmse_m"] < 0.2, doc
+    assert "sysid 2" in fly.stderr
+    assert one.stats is not None and two.stats is not None
+    assert two.stats["vehicle"].get("rx_position_target", 0) > 50, two.stats["vehicle"]
+    assert one.stats["vehicle"].get("rx_position_target", 0) == 0, one.stats["vehicle"]
+    assert one.stats["vehicle"].get("not_for_us", 0) > 50, one.stats["vehicle"]
