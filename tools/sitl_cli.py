@@ -196,6 +196,11 @@ def run(args: argparse.Namespace) -> int:
         raise FlightcoreError(f"cannot bind the links: {exc.strerror or exc}") from None
     publisher = None
     if mqtt_opts is not None:
+        import logging
+        logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
+                            format="flightcore sitl: mqtt: %(message)s")
+        for noisy in ("mqtt", "aiomqtt", "paho"):
+            logging.getLogger(noisy).setLevel(logging.ERROR)
         from bridge.mqtt_vehicle import VehicleMqtt
         publisher = VehicleMqtt(mqtt_opts, runner.inbox)
         runner.on_send.append(publisher.on_send)
