@@ -199,7 +199,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--keep-going", action="store_true",
                     help="climb the whole staircase even after an N that does not hold")
     ap.add_argument("--floor", type=float, default=None, help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
+    args = ap.parse_args([] if argv is None else argv)
     if args.floor is not None:
         print(json.dumps(floor_loop(args.floor)))
         return
