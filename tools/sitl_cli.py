@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import sys
@@ -181,6 +182,21 @@ def build_mqtt(args: argparse.Namespace, sysid: int) -> Any:
                            rate_hz=args.mqtt_rate, queue_size=args.mqtt_queue)
 
 
+def _start_mqtt(runner: Any, opts: Any) -> Any:
+    """The in-process MQTT publisher of ``runner``'s vehicle, fed by its send tap."""
+    import logging
+
+    from bridge.mqtt_vehicle import VehicleMqtt
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
+                        format="flightcore sitl: mqtt: %(message)s")
+    for noisy in ("mqtt", "aiomqtt", "paho"):
+        logging.getLogger(noisy).setLevel(logging.ERROR)
+    publisher = VehicleMqtt(opts, runner.inbox)
+    runner.on_send.append(publisher.on_send)
+    publisher.start()
+    return publisher
+
+
 def run(args: argparse.Namespace) -> int:
     if args.count is not None:
         from tools.fleet.group import run_group
@@ -194,17 +210,7 @@ def run(args: argparse.Namespace) -> int:
         runner = Runner(opts)
     except OSError as exc:
         raise FlightcoreError(f"cannot bind the links: {exc.strerror or exc}") from None
-    publisher = None
-    if mqtt_opts is not None:
-        import logging
-        logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
-                            format="flightcore sitl: mqtt: %(message)s")
-        for noisy in ("mqtt", "aiomqtt", "paho"):
-            logging.getLogger(noisy).setLevel(logging.ERROR)
-        from bridge.mqtt_vehicle import VehicleMqtt
-        publisher = VehicleMqtt(mqtt_opts, runner.inbox)
-        runner.on_send.append(publisher.on_send)
-        publisher.start()
+    publisher = _start_mqtt(runner, mqtt_opts) if mqtt_opts is not None else None
 
     def on_signal(signum: int, frame: Any) -> None:
         runner.request_stop()
@@ -224,19 +230,16 @@ def run(args: argparse.Namespace) -> int:
             publisher.stop()
         for s, h in old.items():
             signal.signal(s, h)
-    try:
-        for line in report.lines():
-            print(f"flightcore sitl: {line}", flush=True)
-    except BrokenPipeError:                      # stdout closed (e.g. piped into head)
-        pass
     stats = runner.stats()
+    lines = [f"flightcore sitl: {line}" for line in report.lines()]
     if publisher is not None:
-        stats["mqtt"] = publisher.stats()
-        m = stats["mqtt"]
-        print(f"flightcore sitl: mqtt: published {m['published']} rate_limited "
-              f"{m['rate_limited']} queue_dropped {m['queue_dropped']} unconfirmed "
-              f"{m['unconfirmed']} connects {m['connects']}"
-              + (f" error: {m['error']}" if m["error"] else ""), flush=True)
+        m = stats["mqtt"] = publisher.stats()
+        lines.append(f"flightcore sitl: mqtt: published {m['published']} rate_limited "
+                     f"{m['rate_limited']} queue_dropped {m['queue_dropped']} unconfirmed "
+                     f"{m['unconfirmed']} connects {m['connects']}"
+                     + (f" error: {m['error']}" if m["error"] else ""))
+    with contextlib.suppress(BrokenPipeError):   # stdout closed (e.g. piped into head)
+        print("\n".join(lines), flush=True)
     if args.stats_json:
         try:
             with open(args.stats_json, "w") as f:
