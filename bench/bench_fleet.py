@@ -17,8 +17,10 @@ the vehicle sends a state (the tap stamps it) to the MQTT subscriber, p50/p99.
     .venv/bin/python -m bench fleet --armed          # every vehicle armed on the ground
                                                      # (full-rate physics, as when flying)
 
-Vehicles are idle (disarmed on the ground) unless ``--armed``. Load matters: the load average
-is printed with every step.
+Baselines in the same run: one vehicle without MQTT first (CPU per vehicle is also printed as
+a ratio to it) and the floor loop beside every step (jitter ratio). Vehicles are idle
+(disarmed on the ground) unless ``--armed``. Load matters: the load average is printed with
+every step.
 """
 
 from __future__ import annotations
@@ -117,7 +119,25 @@ def arm_all(gcs_base: int, count: int, sysid0: int) -> None:
                     time.sleep(0.01)
 
 
-def run_step(count: int, hold_s: float, broker_port: int, armed: bool) -> dict[str, Any]:
+def wait_home_udp(port: int, timeout_s: float) -> bool:
+    """Listen where a vehicle's GCS link sends until its HOME_POSITION (controller up)."""
+    from pymavlink.dialects.v20 import common as mav
+    parser = mav.MAVLink(None)
+    parser.robust_parsing = True
+    end = time.monotonic() + timeout_s
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", port))
+        s.settimeout(0.5)
+        while time.monotonic() < end:
+            with contextlib.suppress(TimeoutError):
+                data = s.recv(65535)
+                if any(m.get_type() == "HOME_POSITION" for m in parser.parse_buffer(data) or []):
+                    return True
+    return False
+
+
+def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
+             mqtt: bool = True) -> dict[str, Any]:
     """One N: start, settle, reset health, hold, stop; the step's numbers."""
     sys.path.insert(0, str(REPO))
     from tests.integration.fleet_harness import FleetProc
@@ -125,14 +145,16 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool) -> dict[s
     prefix = "bench"
     tap = LatencyTap(broker_port, prefix)
     t_boot = time.monotonic()
-    fleet = FleetProc(count, ("--mqtt", f"mqtt://127.0.0.1:{broker_port}/{prefix}"),
-                      ready_timeout_s=60.0 + 10.0 * count)
+    extra = ("--mqtt", f"mqtt://127.0.0.1:{broker_port}/{prefix}") if mqtt else ()
+    fleet = FleetProc(count, extra, ready_timeout_s=60.0 + 10.0 * count)
     try:
         fleet.start()
         # the links are up at "ready"; the controller design follows (HOME_POSITION is sent
         # once it is attached, and the vehicle's loop health starts there)
         deadline = time.monotonic() + 60.0 + 10.0 * count
-        while len(tap.homes) < count and time.monotonic() < deadline:
+        if not mqtt:
+            wait_home_udp(fleet.gcs_remote, deadline - time.monotonic())
+        while mqtt and len(tap.homes) < count and time.monotonic() < deadline:
             time.sleep(0.2)
         boot_s = time.monotonic() - t_boot
         if armed:
@@ -166,7 +188,7 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool) -> dict[s
                   and worst_max <= base["max_us"] + MAX_MARGIN_US)
     mq = [v.get("mqtt") or {} for v in vehicles]
     return {
-        "count": count, "holds": holds, "holds_vs_floor": near_floor, "armed": armed,
+        "count": count, "mqtt": mqtt, "holds": holds, "holds_vs_floor": near_floor, "armed": armed,
         "boot_s": round(boot_s, 1),
         "vehicles_reporting": len(vehicles),
         "armed_at_end": armed_now,
@@ -217,8 +239,17 @@ def main(argv: list[str] | None = None) -> None:
           f"{'armed' if args.armed else 'idle (disarmed)'} vehicles, MQTT on, hold "
           f"{args.hold:g} s per N", file=out, flush=True)
     with Mosquitto() as mq:
+        alone = run_step(1, args.hold, mq.port, args.armed, mqtt=False)
+        print(f"  baseline: 1 vehicle without MQTT: CPU {alone['cpu_per_vehicle_pct']} %, "
+              f"jitter p99 {alone['jitter_p99_us_worst']} us (floor p99 "
+              f"{alone['floor_p99_us']} us), misses {alone['deadline_misses']}, load "
+              f"{alone['loadavg_1m']}", file=out, flush=True)
         for n in counts:
             step = run_step(n, args.hold, mq.port, args.armed)
+            step["cpu_vs_alone"] = round(step["cpu_per_vehicle_pct"]
+                                         / max(alone["cpu_per_vehicle_pct"], 1e-9), 2)
+            step["jitter_p99_vs_floor"] = round(step["jitter_p99_us_worst"]
+                                                / max(step["floor_p99_us"], 1), 2)
             steps.append(step)
             print(_line(step), file=out, flush=True)
             if not (step["holds"] or step["holds_vs_floor"]) and not args.keep_going:
@@ -230,7 +261,7 @@ def main(argv: list[str] | None = None) -> None:
     near = [s["count"] for s in steps if s["holds_vs_floor"]]
     summary = {"largest_n_holding": max(held) if held else 0,
                "largest_n_holding_vs_floor": max(near) if near else 0, "cpus": ncpu,
-               "loadavg_1m_start": round(load0, 2),
+               "loadavg_1m_start": round(load0, 2), "baseline_without_mqtt": alone,
                "p99_bound_us": P99_BOUND_US, "max_margin_us": MAX_MARGIN_US, "steps": steps}
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -243,9 +274,11 @@ def main(argv: list[str] | None = None) -> None:
 def _line(s: dict[str, Any]) -> str:
     verdict = "HOLDS" if s["holds"] else "near floor" if s["holds_vs_floor"] else "fails"
     return (f"  N={s['count']:>3} {verdict}: jitter p99 worst "
-            f"{s['jitter_p99_us_worst']} us, max worst {s['jitter_max_us_worst']} us (floor "
+            f"{s['jitter_p99_us_worst']} us ({s['jitter_p99_vs_floor']}x floor p99), max worst "
+            f"{s['jitter_max_us_worst']} us (floor "
             f"max {s['floor_max_us']} us), misses {s['deadline_misses']} of {s['ticks']} "
-            f"ticks, CPU {s['cpu_per_vehicle_pct']} %/vehicle ({s['cpu_total_pct']} % total), "
+            f"ticks, CPU {s['cpu_per_vehicle_pct']} %/vehicle ({s['cpu_vs_alone']}x one "
+            f"vehicle without MQTT; {s['cpu_total_pct']} % total), "
             f"MQTT latency p50 {s['latency_p50_ms']} ms p99 {s['latency_p99_ms']} ms "
             f"(n={s['latency_n']}), boot {s['boot_s']} s, load {s['loadavg_1m']}")
 
