@@ -275,3 +275,19 @@ def test_health_table_one_line_per_vehicle() -> None:
     assert lines[1].split() == ["1", "500.0", "5000", "1", "0", "300", "2000", "4.5", "400",
                                 "3", "0"]
     assert "no loop health" in lines[2] and "-9" in lines[2]
+
+
+def test_fleet_flight_rows_and_table() -> None:
+    from tools.fleet.fly import FleetFlight, Sortie, render_rows
+    s = Sortie(1, "udpin:127.0.0.1:14541", 2, 5.0, ())
+    ok = FleetFlight._row(s, SimpleNamespace(returncode=0),
+                          json.dumps({"ok": True, "reason": "completed", "rmse_m": 0.012,
+                                      "max_error_m": 0.03, "error_samples": 500}))
+    bad = FleetFlight._row(Sortie(2, "udpin:127.0.0.1:14542", None, 10.0, ()),
+                           SimpleNamespace(returncode=1), "")
+    assert ok["ok"] and ok["sysid"] == 2 and ok["offset_east_m"] == 5.0
+    assert bad["ok"] is False and "no result (exit 1)" in bad["reason"]
+    text = render_rows([ok, bad]).splitlines()
+    assert text[0] == "fleet flight FAILED: 2 vehicles"
+    assert text[2].split()[:6] == ["1", "2", "5.0", "yes", "0.012", "0.030"]
+    assert text[3].split()[:4] == ["2", "-", "10.0", "NO"]
