@@ -7,7 +7,8 @@ sleep loop runs beside them (the OS timer floor, same run) and an MQTT subscribe
 ATTITUDE, then stop them and read each vehicle's loop health. N holds when every vehicle keeps
 the loop bound of the reliability work: jitter p99 <= 1 ms, max lateness <= the floor loop's
 max + 1 ms, no deadline miss. On a loaded machine, where the floor loop itself is late, a
-second verdict compares with the floor (p99 <= floor p99 + 1 ms, max <= floor max + 1 ms).
+second verdict compares with the floor (p99 <= floor p99 + 1 ms, max <= floor max + 1 ms,
+deadline misses per wake-up <= the floor loop's overruns per period + 0.1 %).
 Reported per N: worst p99/max, misses, CPU per vehicle (% of one
 core, steady state, MQTT thread included) and the end-to-end telemetry latency from the moment
 the vehicle sends a state (the tap stamps it) to the MQTT subscriber, p50/p99.
@@ -58,7 +59,8 @@ def floor_loop(seconds: float, hz: int = FLOOR_HZ) -> dict[str, float]:
         lat.append(time.perf_counter() - dl)
     lat.sort()
     return {"p50_us": _pct(lat, 0.5) * 1e6, "p99_us": _pct(lat, 0.99) * 1e6,
-            "max_us": lat[-1] * 1e6}
+            "max_us": lat[-1] * 1e6,
+            "overrun_fraction": sum(x > period for x in lat) / max(1, len(lat))}
 
 
 def _pct(vals: list[float], q: float) -> float:
@@ -184,8 +186,10 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
     holds = (complete and worst_p99 <= P99_BOUND_US
              and worst_max <= base["max_us"] + MAX_MARGIN_US and misses == 0)
     # on a loaded machine the floor loop itself misses: the same margins over the floor
+    wakeups = sum(v["wakeups"] for v in vehicles)
     near_floor = (complete and worst_p99 <= max(P99_BOUND_US, base["p99_us"] + MAX_MARGIN_US)
-                  and worst_max <= base["max_us"] + MAX_MARGIN_US)
+                  and worst_max <= base["max_us"] + MAX_MARGIN_US
+                  and misses <= (base["overrun_fraction"] + 0.001) * wakeups)
     mq = [v.get("mqtt") or {} for v in vehicles]
     return {
         "count": count, "mqtt": mqtt, "holds": holds, "holds_vs_floor": near_floor, "armed": armed,
@@ -196,7 +200,8 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
         "floor_max_us": round(base["max_us"]), "floor_p99_us": round(base["p99_us"]),
         "deadline_misses": misses,
         "ticks": sum(v["ticks"] for v in vehicles),
-        "miss_fraction_of_wakeups": round(misses / max(1, sum(v["wakeups"] for v in vehicles)), 5),
+        "miss_fraction_of_wakeups": round(misses / max(1, wakeups), 5),
+        "floor_overrun_fraction": round(base["overrun_fraction"], 5),
         "loop_hz_min": round(min((v["rate_hz"] for v in vehicles), default=math.nan), 1),
         "cpu_per_vehicle_pct": round(sum(v["cpu_percent"] for v in vehicles)
                                      / max(1, len(vehicles)), 2),
