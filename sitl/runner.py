@@ -1,7 +1,8 @@
 """Lockstep runner: plant and cascade at their fixed rates, as fast as the CPU allows.
 
 Loop order on plant tick k (time t = k / plant_hz):
-  1. sense: estimate from the plant state (ideal sensors)
+  1. sense -> estimate: the plant's true state (``ideal`` sensors), or the sensor models feeding
+     the estimator every tick (``sitl.sensing``; the cascade then flies on the estimate)
   2. position stage, when k is a multiple of plant_hz / position_hz
   3. attitude stage + mixer, when k is a multiple of plant_hz / attitude_hz
   4. exogenous input (disturbances, wind, failures) at t
@@ -26,6 +27,8 @@ from sitl.disturbances import Shape, Turbulence, Wind, exogenous
 from sitl.dynamics import Rotors, State, hover_rotors, hover_state
 from sitl.plant import ExitStatus, Plant, SafetyLimits
 from sitl.scenario import Scenario
+from sitl.sensing import EstimationMetrics, Sensing
+from sitl.sensors.params import SensorSuite
 
 DEFAULT_LIMITS = SafetyLimits()
 LOG_COLUMNS = ("t", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "p", "q", "r",
@@ -55,6 +58,9 @@ class RunResult:
     controller: str
     log: np.ndarray            # shape (n, len(LOG_COLUMNS)), columns as LOG_COLUMNS
     metrics: Metrics
+    sensors: str = "ideal"
+    estimation: EstimationMetrics | None = None    # None on the ideal path
+    est_log: np.ndarray | None = None              # columns as sitl.sensing.EST_COLUMNS
 
     def column(self, name: str) -> np.ndarray:
         return self.log[:, LOG_COLUMNS.index(name)]
@@ -69,6 +75,8 @@ class RunResult:
             "realtime_factor": m.realtime_factor, "exit_status": m.exit_status,
             "pulses": [{"start_s": a, "peak_error_m": b, "recovery_s": c}
                        for a, b, c in m.pulses],
+            "sensors": self.sensors,
+            "estimator": None if self.estimation is None else self.estimation.to_json(),
         }
 
 
@@ -80,8 +88,12 @@ def estimate(x: State, omega: Rotors, sf: tuple[float, float, float]) -> Estimat
 
 def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
         controller_name: str | None = None, limits: SafetyLimits = DEFAULT_LIMITS,
-        trajectory: Trajectory | None = None) -> RunResult:
-    """Fly ``scenario`` with ``config`` in lockstep and return the log and metrics."""
+        trajectory: Trajectory | None = None, sensors: SensorSuite | None = None) -> RunResult:
+    """Fly ``scenario`` with ``config`` in lockstep and return the log and metrics.
+
+    ``sensors`` (default: the scenario's, else ideal) other than ideal runs the sensor models
+    and the estimator every tick (this reference loop; no fast path for them yet).
+    """
     rates = Rates(scenario.plant_hz, config.position_hz, config.attitude_hz)
     traj = trajectory or scenario.trajectory()
     cascade = Cascade(config, scenario.vehicle(vehicle))
@@ -104,13 +116,21 @@ def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
     sat_ticks = 0
     disturbed = bool(profiles or failures or wind.turbulence is not Turbulence.NONE
                      or any(wind.mean_ned_m_s))
+    # ---- sense -> estimate seam: None = ideal (true state); else sensor models + estimator ----
+    suite = sensors if sensors is not None else scenario.sensors
+    sensing = None if suite.is_ideal else Sensing(suite, plant_params, rates.plant_hz, x0,
+                                                  scenario.seed)
+    # ---- end of seam setup ----
     for k in range(n_steps):
         t = k * dt
+        if sensing is not None:                       # seam: the sensors sample every tick
+            sensing.tick(t, plant.x, plant.omega, plant.specific_force_frd(w_exo))
         if k % att_every == 0:
             x = plant.x
             if k % pos_every == 0:
                 # The accelerometer feeds only the position stage (thrust/mass estimate).
-                est = estimate(x, plant.omega, plant.specific_force_frd(w_exo))
+                est = (estimate(x, plant.omega, plant.specific_force_frd(w_exo))
+                       if sensing is None else sensing.estimate(plant.omega))  # seam
                 ref = traj(t)
                 cascade.position_step(PositionTarget.from_ref(ref), est, t)
                 a = cascade.att_target
@@ -122,7 +142,8 @@ def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
                     status = ExitStatus.FLY_AWAY
                     break
             else:
-                est = estimate(x, plant.omega, (0.0, 0.0, 0.0))
+                est = (estimate(x, plant.omega, (0.0, 0.0, 0.0))
+                       if sensing is None else sensing.estimate(plant.omega))  # seam
             u = cascade.attitude_step(est, t)
             sat_ticks += cascade.saturated
         if disturbed:
@@ -135,7 +156,9 @@ def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
     sim_time = (k + 1) * dt if n_steps else 0.0
     return RunResult(scenario.name, controller_name or config.kind.value, log,
                      _metrics(log, scenario, status, sim_time, wall, pos_every * dt,
-                              sat_ticks * att_every * dt))
+                              sat_ticks * att_every * dt), suite.name,
+                     None if sensing is None else sensing.metrics(scenario.metrics_from_s),
+                     None if sensing is None else sensing.log())
 
 
 def _euler(q: tuple[float, float, float, float] | None) -> tuple[float, float, float]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -13,8 +13,9 @@ from flightcore.errors import ConfigError
 from flightcore.params import VehicleParams, read_toml
 from flightcore.trajectory import Trajectory, builtin
 from sitl.disturbances import Profile, RotorFailure, Turbulence
+from sitl.sensors.params import SensorSuite, load_suite
 
-_TABLES = {"scenario", "plant", "uncertainty", "disturbance", "wind", "rotor_failure"}
+_TABLES = {"scenario", "plant", "uncertainty", "disturbance", "wind", "rotor_failure", "sensors"}
 _SCENARIO_KEYS = {"description", "duration_s", "trajectory", "metrics_from_s", "plant_hz",
                   "initial_pos_ned_m"}
 _UNCERTAINTY_KEYS = {"mass", "inertia", "thrust_coeff", "drag_coeff"}
@@ -47,6 +48,7 @@ class Scenario:
     turbulence: Turbulence
     seed: int
     rotor_failures: tuple[RotorFailure, ...]
+    sensors: SensorSuite = field(default_factory=SensorSuite)   # [sensors]: suite + overrides
 
     def trajectory(self) -> Trajectory:
         return builtin(self.trajectory_name, duration_s=self.duration_s)
@@ -142,6 +144,14 @@ def parse_scenario(name: str, data: dict[str, Any]) -> Scenario:
             raise ConfigError(f"[[rotor_failure]] #{i + 1}: rotor must be 1..4")
         fails.append(RotorFailure(rotor, _num(rf, "t_s", "[[rotor_failure]]", required=True)))
 
+    sensors = data.get("sensors", {})
+    _no_unknown("[sensors]", sensors, {"suite", "home", "imu", "baro", "mag", "gps", "mocap",
+                                       "estimator"})
+    suite_name = sensors.get("suite", "ideal")
+    if not isinstance(suite_name, str):
+        raise ConfigError("[sensors] suite must be a name (ideal, mocap, gps) or a .toml path")
+    suite = load_suite(suite_name, {k: v for k, v in sensors.items() if k != "suite"})
+
     return Scenario(
         name=name, description=str(sc.get("description", "")), duration_s=duration,
         trajectory_name=traj,
@@ -149,7 +159,7 @@ def parse_scenario(name: str, data: dict[str, Any]) -> Scenario:
         else 0.0,
         plant_hz=plant_hz, initial_pos_ned_m=pos0, uncertainty=tuple(factors),
         linear_drag_n_s_m=drag, disturbances=profiles, wind_mean_ned_m_s=mean,
-        turbulence=turb, seed=seed, rotor_failures=tuple(fails),
+        turbulence=turb, seed=seed, rotor_failures=tuple(fails), sensors=suite,
     )
 
 
