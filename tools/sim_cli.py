@@ -33,43 +33,62 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="write the time series and PNG plots into this folder")
     p.add_argument("--format", choices=("csv", "parquet"), default="csv",
                    help="time-series file format for --out (parquet needs pyarrow)")
+    _sensors_arg(p)
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("paper", help="the paper's four cases x both controllers: table + figures")
     p.add_argument("--out", type=Path, default=None, help="write figures 2-4 (PNG) here")
     p.add_argument("--json", action="store_true", help="print a JSON list of the runs")
+    _sensors_arg(p)
     p.set_defaults(func=cmd_paper)
 
     p = sub.add_parser("scenarios", help="list the shipped scenarios")
     p.set_defaults(func=cmd_list)
 
 
+def _sensors_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sensors", default=None, metavar="ideal|mocap|gps|FILE.toml",
+                   help="fly on sensor models + the estimator (default: the scenario's "
+                        "[sensors], else ideal = the true state)")
+
+
 def _run(scenario: str, controller: str, vehicle: Path | None = None,
-         controllers_file: Path | None = None) -> RunResult:
+         controllers_file: Path | None = None, sensors: str | None = None) -> RunResult:
     from flightcore.config import load_controller
     from flightcore.params import load_vehicle
     from sitl.runner import run
     from sitl.scenario import load_scenario
+    from sitl.sensors import load_suite
 
     sc = load_scenario(scenario)
     cfg = load_controller(controller, controllers_file)
-    return run(sc, cfg, load_vehicle(vehicle), controller_name=controller)
+    suite = None if sensors is None else load_suite(sensors)
+    return run(sc, cfg, load_vehicle(vehicle), controller_name=controller, sensors=suite)
 
 
-def _run_pair(args: tuple[str, str]) -> RunResult:
-    return _run(*args)
+def _run_pair(args: tuple[str, str, str | None]) -> RunResult:
+    scenario, controller, sensors = args
+    return _run(scenario, controller, sensors=sensors)
 
 
 def format_table(rows: list[dict]) -> str:
     """A fixed-width table of run metrics (errors in mm)."""
     head = (f"{'scenario':<18} {'controller':<10} {'rmse[mm]':>10} {'max[mm]':>10} "
             f"{'rmse_all[mm]':>12} {'tilt[deg]':>9} {'sat[s]':>7} {'rt-factor':>9}  status")
+    estimated = any(r.get("estimator") for r in rows)
+    if estimated:
+        head = head.replace("  status", f" {'sensors':>8} {'est[mm]':>8} {'nees':>5}  status")
     lines = [head, "-" * len(head)]
     for r in rows:
+        est = ""
+        if estimated:
+            e = r.get("estimator") or {}
+            est = (f" {r.get('sensors', 'ideal'):>8} {e.get('pos_rmse_m', 0.0) * 1e3:>8.2f} "
+                   f"{e.get('nees_mean', float('nan')):>5.2f}")
         lines.append(f"{r['scenario']:<18} {r['controller']:<10} {r['rmse_m'] * 1e3:>10.2f} "
                      f"{r['max_error_m'] * 1e3:>10.2f} {r['rmse_all_m'] * 1e3:>12.2f} "
                      f"{r['max_tilt_deg']:>9.1f} {r['saturation_s']:>7.2f} "
-                     f"{r['realtime_factor']:>9.1f}  {r['exit_status']}")
+                     f"{r['realtime_factor']:>9.1f}{est}  {r['exit_status']}")
         for p in r.get("pulses", []):
             lines.append(f"{'':<18}   pulse at {p['start_s']:>5.1f} s: peak "
                          f"{p['peak_error_m'] * 1e3:8.1f} mm, back under 1 cm after "
@@ -78,7 +97,8 @@ def format_table(rows: list[dict]) -> str:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    result = _run(args.scenario, args.controller, args.vehicle, args.controllers_file)
+    result = _run(args.scenario, args.controller, args.vehicle, args.controllers_file,
+                  args.sensors)
     row = result.to_json()
     if args.out is not None:
         from tools.plots import error_figure, paper_figures
@@ -99,7 +119,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
 def cmd_paper(args: argparse.Namespace) -> int:
     from multiprocessing import get_context
 
-    jobs = [(sc, c) for c in CONTROLLERS for sc in PAPER_CASES]
+    if args.sensors is not None:
+        from sitl.sensors import load_suite
+
+        load_suite(args.sensors)                    # a bad name fails here, not in a worker
+    jobs = [(sc, c, args.sensors) for c in CONTROLLERS for sc in PAPER_CASES]
     with get_context("spawn").Pool(2) as pool:
         results = pool.map(_run_pair, jobs)
     rows = [r.to_json() for r in results]
@@ -115,6 +139,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
         return 0
     print("Paper helix (eq. 16), errors are 3-D position error vs the reference at the same "
           "instant; rmse/max over t >= 5 s.")
+    if args.sensors not in (None, "ideal"):
+        print(f"Flown on the '{args.sensors}' sensor models through the estimator; est = "
+              "estimator position error RMSE, nees = mean NEES (6 dof, pos+vel).")
     print(format_table(rows))
     print("The paper claims < 3 cm in all four cases; 'paper' is its controller as published.")
     if args.out is not None:
