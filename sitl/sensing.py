@@ -175,7 +175,10 @@ class Sensing:
         return np.array(self._rows, dtype=float).reshape(-1, len(EST_COLUMNS))
 
     def metrics(self, metrics_from_s: float) -> EstimationMetrics:
-        from scipy.stats import chi2
+        from scipy.special import gammaincinv
+
+        def chi2_ppf(q: float, dof: int) -> float:
+            return 2.0 * float(gammaincinv(0.5 * dof, q))
 
         log = self.log()
         nan = math.nan
@@ -188,8 +191,8 @@ class Sensing:
         per_s = max(1, round(1.0 / LOG_EVERY_S))
         sub = nees[::per_s]
         n = max(1, sub.size)
-        lo, hi = chi2.ppf(0.025, NEES_DOF * n) / n, chi2.ppf(0.975, NEES_DOF * n) / n
-        plo, phi = chi2.ppf(0.025, NEES_DOF), chi2.ppf(0.975, NEES_DOF)
+        lo, hi = chi2_ppf(0.025, NEES_DOF * n) / n, chi2_ppf(0.975, NEES_DOF * n) / n
+        plo, phi = chi2_ppf(0.025, NEES_DOF), chi2_ppf(0.975, NEES_DOF)
         inside = float(np.mean((nees >= plo) & (nees <= phi))) if nees.size else nan
         return EstimationMetrics(
             self.suite.name, float(np.sqrt(np.mean(L[:, 10] ** 2))), float(L[:, 10].max()),

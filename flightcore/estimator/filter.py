@@ -162,30 +162,31 @@ class Estimator:
         f[1] += (s.accel_frd_m_s2[1] - ba[1]) * e.dt
         f[2] += (s.accel_frd_m_s2[2] - ba[2]) * e.dt
         self._dt_sum += e.dt
-        if self._dt_sum >= 1.0 / p.filter_hz - 1e-9:
-            T = self._dt_sum
+        T = self._dt_sum
+        update = self._dt_sum * p.filter_hz >= 1.0 - 1e-6
+        if update:
             self.P = ekf.predict_covariance(self.P, self.core, (f[0] / T, f[1] / T, f[2] / T),
                                             T, p)
             self._f_sum = [0.0, 0.0, 0.0]
             self._dt_sum = 0.0
         while self._meas and self._meas[0][0] <= self.core_t + 1e-9:
             self._fuse(heapq.heappop(self._meas)[2])
-        self._correct_output(e)
-
-    def _correct_output(self, e: _Queued) -> None:
-        """Pull the output predictor towards the core (EKF2 calculateOutputStates)."""
-        p = self.params
         if p.delay_s <= 0.0:
             self.out = self.core
-            return
+        elif update:                # EKF2 corrects its output once per filter update
+            self._correct_output(e, T)
+
+    def _correct_output(self, e: _Queued, dt: float) -> None:
+        """Pull the output predictor towards the core (EKF2 calculateOutputStates)."""
+        p = self.params
         c, o, c0 = self._corr, e.out, e.corr
         core = self.core
         ea = quat_to_rotvec(qmul(core.q_ned_frd, qconj(o.q_ned_frd)))
         ev = core.vel_ned_m_s
         ep = core.pos_ned_m
-        ka = min(1.0, 0.5 * e.dt / p.delay_s)
-        kv = min(1.0, e.dt / p.tau_vel_s)
-        kp = min(1.0, e.dt / p.tau_pos_s)
+        ka = min(1.0, 0.5 * dt / p.delay_s)
+        kv = min(1.0, dt / p.tau_vel_s)
+        kp = min(1.0, dt / p.tau_pos_s)
         d = [0.0] * 9
         for i in range(3):
             d[i] = ka * (ea[i] - (c[i] - c0[i]))
