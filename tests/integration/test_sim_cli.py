@@ -60,3 +60,21 @@ def test_paper_table_json_and_figures(tmp_path: Path) -> None:
     for c in ("paper", "default"):
         for fig in ("fig2_trajectory_3d", "fig3_positions", "fig4_attitude"):
             assert (tmp_path / f"{fig}_{c}.png").stat().st_size > 10_000
+
+
+def test_sim_on_sensor_models(tmp_path: Path) -> None:
+    # A scenario that sets [sensors] itself; --sensors on the command line wins over it.
+    sc = tmp_path / "loss.toml"
+    sc.write_text('[scenario]\nduration_s = 14.0\ntrajectory = "paper-helix"\n'
+                  'metrics_from_s = 3.0\n[sensors]\nsuite = "gps"\n'
+                  '[sensors.gps]\noutages_s = [[2.0, 9.0]]\n')
+    row = json.loads(_flightcore("sim", str(sc), "--json").stdout)
+    assert row["sensors"] == "gps" and row["exit_status"] == "ok"
+    est = row["estimator"]
+    assert 0.5 < est["pos_valid_frac"] < 1.0          # invalid from 7 s (5 s without a fix)
+    row = json.loads(_flightcore("sim", str(sc), "--json", "--sensors", "mocap").stdout)
+    assert row["sensors"] == "mocap" and row["estimator"]["pos_valid_frac"] == 1.0
+    table = _flightcore("sim", str(sc), "--sensors", "mocap").stdout
+    assert "est[mm]" in table and "nees" in table
+    bad = _flightcore("sim", str(sc), "--sensors", "sonar")
+    assert bad.returncode != 0 and "unknown sensors 'sonar'" in bad.stderr
