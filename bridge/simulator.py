@@ -12,6 +12,7 @@ import math
 from collections import Counter
 from typing import Protocol
 
+from bridge.topics import SensorTelemetry
 from flightcore.params import VehicleParams
 from flightcore.stages import Estimate
 from sitl.dynamics import NO_EXO, rest_state
@@ -37,6 +38,10 @@ class SimulatorPort(Protocol):
 
     def step(self, u: Rotors, n: int, dt: float, armed: bool) -> ExitStatus:
         """Advance ``n`` plant steps of ``dt`` with rotor speeds ``u`` [rad/s]."""
+        ...
+
+    def telemetry(self) -> SensorTelemetry | None:
+        """Sensor samples and estimator status (None: ideal sensing, see bridge.sensed)."""
         ...
 
 
@@ -69,6 +74,9 @@ class Simulator:
     def at_rest(self) -> bool:
         p = self.plant
         return bool(p.landed and p.omega == (0.0, 0.0, 0.0, 0.0))
+
+    def telemetry(self) -> SensorTelemetry | None:
+        return None
 
     def step(self, u: Rotors, n: int, dt: float, armed: bool) -> ExitStatus:
         """Run the plant ``n`` steps; after a NaN or a ground crash it is reset at rest where

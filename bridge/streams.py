@@ -14,6 +14,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
+from bridge import sensor_streams
 from bridge.geo import to_geo
 from bridge.topics import Snapshot
 
@@ -77,6 +78,7 @@ def _sys_status(s: Snapshot) -> Any:
     # gyro/accel/mag/GPS health, no home), so clients waiting for health wait for it.
     health = (SENSORS if s.ready else SENSORS & ~(PREARM | GYRO | ACCEL | MAG | GPS)) \
         | GEOFENCE                                                    # no fence, no breach
+    health &= ~sensor_streams.unhealthy(s)            # no GPS fix / position invalid
     return mav.MAVLink_sys_status_message(SENSORS, SENSORS, health, 250, round(volts * 1000),
                                           current, round(frac * 100), 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
@@ -129,6 +131,8 @@ def _home_position(s: Snapshot) -> Any:
 
 
 def _gps_raw(s: Snapshot) -> Any:
+    if s.sensors is not None:                          # the GPS model's latest fix
+        return sensor_streams.gps_raw(s)
     g = to_geo(s.origin, s.pos_ned_m)
     v = s.vel_ned_m_s
     ground = math.hypot(v[0], v[1])
@@ -238,6 +242,10 @@ BUILDERS: dict[int, Callable[[Snapshot], Any]] = {
     mav.MAVLINK_MSG_ID_MISSION_CURRENT: _mission_current,
     mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: _autopilot_version,
     mav.MAVLINK_MSG_ID_ODOMETRY: _odometry,
+    mav.MAVLINK_MSG_ID_HIGHRES_IMU: sensor_streams.highres_imu,
+    mav.MAVLINK_MSG_ID_SCALED_IMU: sensor_streams.scaled_imu,
+    mav.MAVLINK_MSG_ID_SCALED_PRESSURE: sensor_streams.scaled_pressure,
+    mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS: sensor_streams.estimator_status,
 }
 
 

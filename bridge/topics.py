@@ -22,8 +22,10 @@ from pymavlink.dialects.v20 import common as mav
 from bridge.geo import Geo
 from bridge.modes import FlightMode, LandedState
 from flightcore.config import ControllerConfig
+from flightcore.estimator import BaroSample, EstimatorStatus, GpsFix, ImuSample, MagSample
 from flightcore.params import VehicleParams
 from flightcore.stages import AttitudeTarget, PositionTarget
+from sitl.sensors.params import SensorSuite
 
 ZURICH = Geo(47.397742, 8.545594, 488.0)
 
@@ -42,6 +44,7 @@ class VehicleSetup:
     home: Geo = ZURICH
     plant_hz: int = 1000
     plant: VehicleParams | None = None   # the simulated airframe if it differs from the model
+    sensors: SensorSuite | None = None   # sensor models + estimator (None/ideal: true state)
 
     @property
     def plant_params(self) -> VehicleParams:
@@ -124,6 +127,19 @@ class OffboardStatus:
     last_t_s: float                    # vehicle time of the last valid setpoint [s]
 
 
+class SensorTelemetry(NamedTuple):
+    """The sensor models' latest samples and the estimator's status (PX4 sensor_combined,
+    sensor_baro, sensor_mag, sensor_gps, estimator_status); None: the suite has no such sensor
+    or it has not sampled yet. ``estimator.pos_valid`` is the failsafe's "position invalid"
+    input (EKF2_NOAID_TOUT without horizontal aiding)."""
+
+    imu: ImuSample | None
+    baro: BaroSample | None
+    mag: MagSample | None
+    gps: GpsFix | None
+    estimator: EstimatorStatus
+
+
 class Snapshot(NamedTuple):
     """Immutable vehicle state for the telemetry streams (one per attitude tick)."""
 
@@ -149,3 +165,4 @@ class Snapshot(NamedTuple):
     mission_done: bool
     sysid: int
     compid: int
+    sensors: SensorTelemetry | None = None   # None: ideal sensing (true state)

@@ -33,7 +33,8 @@ from bridge.navigator import Navigator
 from bridge.offboard import OffboardInput
 from bridge.paramproto import Designer, Parameters
 from bridge.params import VEHICLE_PARAMS, ParamStore, airframe_params, controller_params
-from bridge.simulator import Simulator, SimulatorPort, is_crash
+from bridge.sensed import make_simulator
+from bridge.simulator import SimulatorPort, is_crash
 from bridge.topics import ZURICH, Out, Outbox, Snapshot, StreamAction, VehicleSetup
 from flightcore.cascade import Cascade, Rates
 from flightcore.config import ControllerConfig
@@ -80,7 +81,7 @@ class Vehicle:
         self.outbox = Outbox()
         self.stats: Counter[str] = Counter()
         out, stats, clock = self.outbox, self.stats, self._clock
-        self.sim: SimulatorPort = simulator or Simulator(setup.plant_params, stats)
+        self.sim: SimulatorPort = simulator or make_simulator(setup, stats)
         store = ParamStore(VEHICLE_PARAMS + airframe_params(setup.airframe)
                            + controller_params(cfg))
         store.set(store.index["MAV_SYS_ID"], setup.sysid)
@@ -300,7 +301,8 @@ class Vehicle:
                         est.rate_frd_rad_s, euler_to_quat(*est.euler_rad), cmdr.armed,
                         cmdr.mode, cmdr.landed, cmdr.ready, self.setup.home, cmdr.home_ned,
                         tgt, self.target_t, att, thrust, self.sim.battery, m.current,
-                        len(m.items), m.done, self.setup.sysid, self.setup.compid)
+                        len(m.items), m.done, self.setup.sysid, self.setup.compid,
+                        self.sim.telemetry())
 
 
 def _sync_designer(cascade: Cascade, config: ControllerConfig,

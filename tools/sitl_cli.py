@@ -49,6 +49,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--scenario", default=None, metavar="NAME|FILE",
                    help="simulate the plant of this scenario (mass/drag/... as in "
                         "'flightcore sim'); the controller keeps the nominal model")
+    p.add_argument("--sensors", default=None, metavar="ideal|mocap|gps|FILE.toml",
+                   help="fly on sensor models + the estimator (default: the --scenario's "
+                        "[sensors], else ideal = the true state); streams HIGHRES_IMU, "
+                        "GPS_RAW_INT, ESTIMATOR_STATUS ... from them")
     p.add_argument("--signing-key", default=None, metavar="KEY",
                    help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as "
                         "MAVProxy's 'signing key'); unsigned messages other than HEARTBEAT "
@@ -135,12 +139,14 @@ def build_options(args: argparse.Namespace) -> Any:
                            else args.api_port)
     airframe = load_vehicle()
     plant = None
+    sensors = None
     if args.scenario is not None:
         from sitl.scenario import load_scenario
         sc = load_scenario(args.scenario)
         if sc.plant_hz != 1000:
             raise FlightcoreError(f"scenario {args.scenario}: plant_hz must be 1000 here")
         plant = sc.plant_params(airframe)     # the plant with the scenario's uncertainty
+        sensors = sc.sensors
         airframe = sc.vehicle(airframe)         # the controller model, as in flightcore sim
     key = None
     if args.signing_key is not None:
@@ -148,7 +154,11 @@ def build_options(args: argparse.Namespace) -> Any:
         if not args.signing_key.strip():
             raise FlightcoreError("--signing-key must not be empty")
         key = signing_key(args.signing_key)
-    setup = VehicleSetup(cfg, airframe, sysid=sysid, home=Geo(lat, lon, alt), plant=plant)
+    if args.sensors is not None:
+        from sitl.sensors import load_suite
+        sensors = load_suite(args.sensors)
+    setup = VehicleSetup(cfg, airframe, sysid=sysid, home=Geo(lat, lon, alt), plant=plant,
+                         sensors=sensors)
     return RunnerOptions(setup, (args.bind, gcs_port), gcs_remote, (args.bind, api_port),
                          api_remote, speed=args.speed, log_path=args.log,
                          duration_s=args.duration, spin_us=args.spin_us,
