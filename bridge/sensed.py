@@ -59,6 +59,11 @@ class SensedSimulator(Simulator):
                                    self.seed)
         return self.sensing.estimate(self.plant.omega)
 
+    def at_rest(self) -> bool:
+        """Never: the sensors keep sampling (and the estimator running) on the ground, as on
+        hardware, so GPS_RAW_INT has a fix and the filter has converged before arming."""
+        return False
+
     def step(self, u: Rotors, n: int, dt: float, armed: bool) -> ExitStatus:
         status = ExitStatus.OK
         for _ in range(n):

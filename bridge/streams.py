@@ -61,6 +61,10 @@ DEFAULT_RATES: dict[int, tuple[float, float]] = {
     mav.MAVLINK_MSG_ID_ATTITUDE_TARGET: (2.0, 10.0),
     mav.MAVLINK_MSG_ID_MISSION_CURRENT: (1.0, 1.0),
     mav.MAVLINK_MSG_ID_ODOMETRY: (0.0, 30.0),      # us timestamps: precise tracking measurements
+    mav.MAVLINK_MSG_ID_HIGHRES_IMU: (0.0, 50.0),
+    mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS: (0.5, 1.0),
+    mav.MAVLINK_MSG_ID_SCALED_IMU: (0.0, 0.0),     # on request (PX4 streams it on USB only)
+    mav.MAVLINK_MSG_ID_SCALED_PRESSURE: (0.0, 0.0),
 }
 
 
