@@ -121,7 +121,7 @@ def estimator_status(s: Snapshot) -> Any:
     pos_h = _ratio(st.gps_pos, st.mocap_pos, axes=slice(0, 2))
     pos_v = _ratio(st.baro_hgt, st.gps_pos, st.mocap_pos, axes=slice(2, 3))
     return F.MAVLink_estimator_status_message(int(st.t_s * 1e6), flags, vel, pos_h, pos_v,
-                                              _ratio(st.heading), 0.0, 0.0,
+                                              _ratio(st.mag), 0.0, 0.0,
                                               math.sqrt(P[0] + P[1]), math.sqrt(P[2]))
 
 

@@ -22,6 +22,7 @@ from flightcore.frames import euler_to_quat, quat_to_euler
 from flightcore.params import VehicleParams
 from flightcore.stages import Estimate
 from sitl.dynamics import State
+from sitl.sensors.models import earth_field_ned_gauss
 from sitl.sensors.params import SensorSuite
 from sitl.sensors.rig import SensorRig, max_latency_s
 
@@ -43,14 +44,19 @@ def estimator_params(suite: SensorSuite, vehicle: VehicleParams) -> EstimatorPar
                        gyro_bias_rw_rad_s2_rthz=max(imu.gyro_bias_rw_rad_s2_rthz, 1e-6),
                        accel_bias_rw_m_s3_rthz=max(imu.accel_bias_rw_m_s3_rthz, 1e-5),
                        init_gyro_bias_rad_s=max(3.0 * imu.gyro_turn_on_bias_rad_s, 1e-3),
-                       init_accel_bias_m_s2=max(3.0 * imu.accel_turn_on_bias_m_s2, 1e-2))
+                       init_accel_bias_m_s2=max(imu.accel_turn_on_bias_m_s2, 1e-2))
+    if suite.mag is not None:                 # the field at home is known (EKF2: WMM tables)
+        base = replace(base, mag_field_ned_gauss=earth_field_ned_gauss(suite.mag),
+                       mag_noise_gauss=max(suite.mag.noise_gauss),
+                       mag_declination_rad=math.radians(suite.mag.declination_deg))
     known = {f.name for f in fields(EstimatorParams)}
     over = dict(suite.estimator)
     bad = sorted(set(over) - known)
     if bad:
         raise ConfigError(f"[estimator] unknown key(s): {', '.join(bad)}")
-    if "origin_lla" in over:
-        over["origin_lla"] = tuple(over["origin_lla"])
+    for key in ("origin_lla", "mag_field_ned_gauss"):
+        if isinstance(over.get(key), list | tuple):
+            over[key] = tuple(over[key])
     try:
         return replace(base, **over)
     except TypeError as exc:

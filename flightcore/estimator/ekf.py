@@ -69,7 +69,7 @@ def transition(nav: NavState, f_frd_m_s2: Vec3, dt: float) -> np.ndarray:
     fn = R @ np.asarray(f_frd_m_s2)
     Phi = np.eye(N)
     Phi[POS, VEL] = np.eye(3) * dt
-    Phi[VEL, ATT] = -_skew(fn) * dt
+    Phi[VEL, ATT] = -skew(fn) * dt
     Phi[VEL, BA] = -R * dt
     Phi[ATT, BG] = -R * dt
     return Phi
@@ -126,5 +126,6 @@ def rows(block: slice, axes: tuple[int, ...] = (0, 1, 2)) -> np.ndarray:
     return H
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
+def skew(v: np.ndarray) -> np.ndarray:
+    """The cross-product matrix [v]x."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])

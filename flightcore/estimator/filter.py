@@ -31,6 +31,7 @@ from flightcore.estimator.nav import (
     quat_to_dcm,
     quat_to_rotvec,
     rotate,
+    rotate_inverse,
     rotvec_to_quat,
     strapdown,
 )
@@ -56,12 +57,13 @@ class EstimatorStatus(NamedTuple):
     gps_pos: ekf.Innovation
     gps_vel: ekf.Innovation
     baro_hgt: ekf.Innovation
-    heading: ekf.Innovation
+    mag: ekf.Innovation                 # 3-axis field, or the heading alone
     mocap_pos: ekf.Innovation
     mocap_att: ekf.Innovation
     fused: int
     rejected: int
     late: int                           # measurements older than the horizon (fused at once)
+    yaw_resets: int = 0                 # heading reset to the magnetometer after rejections
 
 
 class _Queued(NamedTuple):
@@ -100,9 +102,11 @@ class Estimator:
         self._dt_sum = 0.0
         self._last_aid_t = t0_s
         self._last_hgt_t = t0_s
-        self._reports = dict.fromkeys(("gps_pos", "gps_vel", "baro_hgt", "heading", "mocap_pos",
+        self._reports = dict.fromkeys(("gps_pos", "gps_vel", "baro_hgt", "mag", "mocap_pos",
                                        "mocap_att"), NO_INNOVATION)
         self._fused = self._rejected = self._late = 0
+        self._mag_rejected_since: float | None = None
+        self._yaw_resets = 0
 
     # ---- inputs -------------------------------------------------------------------------
     def imu(self, s: ImuSample) -> None:
@@ -147,8 +151,8 @@ class Estimator:
         return EstimatorStatus(
             self.core_t, dr <= p.noaid_timeout_s, self.core_t - self._last_hgt_t
             <= p.noaid_timeout_s, dr, tuple(np.diag(self.P).tolist()), r["gps_pos"],
-            r["gps_vel"], r["baro_hgt"], r["heading"], r["mocap_pos"], r["mocap_att"],
-            self._fused, self._rejected, self._late)
+            r["gps_vel"], r["baro_hgt"], r["mag"], r["mocap_pos"], r["mocap_att"],
+            self._fused, self._rejected, self._late, self._yaw_resets)
 
     # ---- the core at the fusion horizon ---------------------------------------------------
     def _core_step(self, e: _Queued) -> None:
@@ -206,7 +210,10 @@ class Estimator:
         elif isinstance(m, BaroSample):
             self._fuse_baro(m)
         elif isinstance(m, MagSample):
-            self._fuse_heading(m)
+            if self.params.mag_field_ned_gauss is None:
+                self._fuse_heading(m)
+            else:
+                self._fuse_mag(m)
         else:
             self._fuse_mocap(m)
 
@@ -245,18 +252,65 @@ class Estimator:
                        (p.baro_noise_m ** 2,), p.baro_gate):
             self._last_hgt_t = self.core_t
 
+    def _mag_heading(self, m: MagSample) -> tuple[float, float, np.ndarray]:
+        """(measured yaw, estimated yaw, d yaw / d error-state) from the tilt-compensated field
+        plus declination, with the estimated roll and pitch."""
+        R = quat_to_dcm(self.core.q_ned_frd)
+        mn = rotate(R, m.field_frd_gauss)           # body -> NED with the estimated attitude
+        yaw, h = ekf.yaw_row(self.core)
+        cy, sy = math.cos(yaw), math.sin(yaw)        # undo the estimated yaw: heading frame
+        mx, my = cy * mn[0] + sy * mn[1], -sy * mn[0] + cy * mn[1]
+        return self.params.mag_declination_rad - math.atan2(my, mx), yaw, h
+
     def _fuse_heading(self, m: MagSample) -> None:
         """Tilt-compensated magnetic heading plus declination (EKF2 heading fusion)."""
         p = self.params
+        meas, yaw, h = self._mag_heading(m)
+        fused = self._apply("mag", (wrap_pi(meas - yaw),), h[None, :],
+                            (p.heading_noise_rad ** 2,), p.heading_gate)
+        self._watch_mag(m, fused)
+
+    def _watch_mag(self, m: MagSample, fused: bool) -> None:
+        """After ``mag_reset_s`` of rejected magnetometer samples, reset the heading to it (EKF2
+        resets its yaw to the magnetometer when mag fusion keeps failing its innovation test)."""
+        if fused:
+            self._mag_rejected_since = None
+            return
+        if self._mag_rejected_since is None:
+            self._mag_rejected_since = self.core_t
+            return
+        if self.core_t - self._mag_rejected_since < self.params.mag_reset_s:
+            return
+        meas, yaw, _ = self._mag_heading(m)
+        angle = wrap_pi(meas - yaw)
+        turn = rotvec_to_quat((0.0, 0.0, angle))                  # about NED down
+        self.core = self.core._replace(q_ned_frd=qnormalize(qmul(turn, self.core.q_ned_frd)))
+        self.out = self.out._replace(q_ned_frd=qnormalize(qmul(turn, self.out.q_ned_frd)))
+        P = self.P
+        P[8, :] = 0.0
+        P[:, 8] = 0.0
+        P[8, 8] = max(self.params.heading_noise_rad, 0.1) ** 2
+        c = self._corr                 # the output's past states did not turn: count it in
+        self._corr = (c[0], c[1], c[2] + angle, *c[3:])
+        self._yaw_resets += 1
+        self._mag_rejected_since = None
+
+    def _fuse_mag(self, m: MagSample) -> None:
+        """The body-frame field against R^T m_earth (EKF2 3-axis fusion, no field/bias states).
+
+        With q_true = exp(dtheta) q: m_body = R^T (I - [dtheta]x) m_e, so H_att = R^T [m_e]x.
+        """
+        p = self.params
+        me = p.mag_field_ned_gauss
         R = quat_to_dcm(self.core.q_ned_frd)
-        # Field in the heading (yaw-only) frame: rotate body -> NED, then undo the yaw.
-        mn = rotate(R, m.field_frd_gauss)
-        yaw, h = ekf.yaw_row(self.core)
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        mx, my = cy * mn[0] + sy * mn[1], -sy * mn[0] + cy * mn[1]
-        meas = p.mag_declination_rad - math.atan2(my, mx)
-        self._apply("heading", (wrap_pi(meas - yaw),), h[None, :], (p.heading_noise_rad ** 2,),
-                    p.heading_gate)
+        pred = rotate_inverse(R, me)
+        Rm = np.array(R).reshape(3, 3)
+        H = np.zeros((3, ekf.N))
+        H[:, ekf.ATT] = Rm.T @ ekf.skew(np.asarray(me))
+        r = p.mag_noise_gauss ** 2
+        fused = self._apply("mag", tuple(m.field_frd_gauss[i] - pred[i] for i in range(3)), H,
+                            (r, r, r), p.mag_gate)
+        self._watch_mag(m, fused)
 
     def _fuse_mocap(self, m: MocapPose) -> None:
         p = self.params

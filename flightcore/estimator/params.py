@@ -2,8 +2,8 @@
 
 Defaults follow PX4 EKF2's parameter defaults where they exist (src/modules/ekf2/params_*.yaml):
 innovation gates EKF2_GPS_P_GATE = EKF2_GPS_V_GATE = EKF2_BARO_GATE = EKF2_EVP_GATE = 5 SD,
-EKF2_HDG_GATE = 2.6 SD, dead-reckoning limit EKF2_NOAID_TOUT = 5 s, output predictor time
-constants EKF2_TAU_VEL = EKF2_TAU_POS = 0.25 s.
+EKF2_HDG_GATE = 2.6 SD, EKF2_MAG_GATE = 3 SD, dead-reckoning limit EKF2_NOAID_TOUT = 5 s,
+output predictor time constants EKF2_TAU_VEL = EKF2_TAU_POS = 0.25 s.
 """
 
 from __future__ import annotations
@@ -33,6 +33,11 @@ class EstimatorParams:
     gps_vel_noise_m_s: float = 0.3
     baro_noise_m: float = 0.1
     heading_noise_rad: float = 0.05
+    # 3-axis magnetometer fusion (EKF2 MAG_TYPE 3-axis) when the earth field is known; else the
+    # tilt-compensated heading alone. EKF2_MAG_NOISE 0.05 gauss, EKF2_MAG_GATE 3 SD.
+    mag_field_ned_gauss: Vec3 | None = None
+    mag_noise_gauss: float = 0.05
+    mag_reset_s: float = 1.0                 # heading reset after this long of rejected mag
     mocap_pos_noise_m: float = 1e-3
     mocap_att_noise_rad: float = 2e-3
     mag_declination_rad: float = 0.0
@@ -42,6 +47,7 @@ class EstimatorParams:
     gps_vel_gate: float = 5.0
     baro_gate: float = 5.0
     heading_gate: float = 2.6
+    mag_gate: float = 3.0
     mocap_gate: float = 5.0
     noaid_timeout_s: float = 5.0
     tau_vel_s: float = 0.25

@@ -80,15 +80,24 @@ def test_yaw_jacobian_matches_finite_difference():
         assert (math.atan2(R[3], R[0]) - yaw) / 1e-6 == pytest.approx(h[6 + i], abs=1e-4)
 
 
-def test_converges_from_a_wrong_initial_state():
+@pytest.mark.parametrize("calibrated", [True, False])
+def test_converges_from_a_wrong_initial_state(calibrated):
+    # 2-4 m, 0.6 m/s and 0.5 rad of heading wrong. With the IMU's turn-on biases (20 mg, 0.5
+    # deg/s) in a steady hover a horizontal accelerometer bias, a tilt and a rotation about the
+    # earth field are one unobservable direction: the heading then settles within
+    # |b| / g * tan(inclination) ~ 0.1 rad instead of the noise level.
     suite = load_suite("gps")
+    if calibrated:
+        suite = replace(suite, imu=replace(suite.imu, gyro_turn_on_bias_rad_s=0.0,
+                                           accel_turn_on_bias_m_s2=0.0))
     wrong = NavState((2.0, 3.5, -9.0), (0.5, -0.3, 0.2),
-                     euler_to_quat(0.05, -0.04, 0.4 + 0.5))    # 0.5 rad heading error
+                     euler_to_quat(0.05, -0.04, 0.4 + 0.5))
     s = Sensing(suite, VEHICLE, 1000, cruise(0.0), seed=1, nav0=wrong)
     assert errors(s, cruise(0.0))[0] > 2.0
     x = fly(s, 30.0)
     pos, vel, yaw = errors(s, x)
-    assert pos < 0.15 and vel < 0.1 and yaw < math.radians(5.0)
+    assert pos < 0.15 and vel < 0.1
+    assert yaw < math.radians(3.0 if calibrated else 10.0)
     assert s.status().pos_valid
 
 
@@ -149,3 +158,17 @@ def test_covariance_grows_without_aiding():
     for _ in range(100):
         P = ekf.predict_covariance(P, nav, (0.0, 0.0, -G), 0.01, p)
     assert P[0, 0] > p.init_pos_m ** 2 and np.all(np.linalg.eigvalsh(P) > 0)
+
+
+def test_heading_resets_to_the_magnetometer_when_fusion_keeps_failing():
+    # 2 rad of heading error with a 0.1 rad initial sigma: every mag sample fails its gate, so
+    # after mag_reset_s the heading is reset to the magnetometer (as EKF2's yaw reset).
+    suite = load_suite("gps")
+    suite = replace(suite, imu=replace(suite.imu, gyro_turn_on_bias_rad_s=0.0,
+                                       accel_turn_on_bias_m_s2=0.0))
+    s = Sensing(suite, VEHICLE, 1000, cruise(0.0), seed=5,
+                nav0=NavState((0.0, 2.0, -10.0), (0.0,) * 3, euler_to_quat(0.0, 0.0, 0.4 + 2.0)))
+    x = fly(s, 5.0)
+    st = s.status()
+    assert st.yaw_resets >= 1 and st.mag.fused
+    assert errors(s, x)[2] < math.radians(3.0)
