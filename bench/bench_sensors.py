@@ -4,12 +4,14 @@ Prints, per preset: tracking RMSE / max (t >= 5 s), the estimator's position err
 velocity and attitude error, the filter's NEES (6 dof, position + velocity, at its fusion
 horizon) with the 95 % chi-square bounds for its mean over samples 1 s apart and the share of
 samples inside the per-sample 95 % bounds, and the real-time factor as a ratio to ``ideal``
-measured in the same run. Targets (issue 14): mocap <= 5 mm / 2 cm, gps <= 10 cm RMSE.
+measured in the same run. Then the spread over seeds 0-5 (the sensor noise draws). Targets
+(issue 14): mocap <= 5 mm / 2 cm, gps <= 10 cm RMSE, NEES inside its 95 % bounds.
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 
 from flightcore.config import load_controller
 from flightcore.params import load_vehicle
@@ -42,6 +44,17 @@ def main() -> None:
                      f"{e.nees_in_bounds:>5.2f}")
         print(f"{line} {m.realtime_factor:>6.1f} {m.realtime_factor / base_rt:>8.2f}",
               flush=True)
+    print("\nover seeds 0-5:")
+    for name in PRESETS[1:]:
+        rows = [run(replace(sc, seed=seed), cfg, vehicle, sensors=load_suite(name))
+                for seed in range(6)]
+        rmse = [r.metrics.rmse_m * 1e3 for r in rows]
+        peak = [r.metrics.max_error_m * 1e3 for r in rows]
+        nees = [r.estimation.nees_mean for r in rows]
+        inside = sum(r.estimation.consistent for r in rows)
+        print(f"{name:<8} rmse {min(rmse):.2f}-{max(rmse):.2f} mm, max {min(peak):.1f}-"
+              f"{max(peak):.1f} mm, NEES {min(nees):.2f}-{max(nees):.2f} (mean "
+              f"{sum(nees) / len(nees):.2f}), inside the 95 % bounds in {inside}/6", flush=True)
 
 
 if __name__ == "__main__":

@@ -116,11 +116,13 @@ class Estimator:
             return
         self._last_imu_t = s.t_s
         self._gyro = s.gyro_frd_rad_s
-        g = self.params.gravity_m_s2
+        if self.params.delay_s <= 0.0:              # no horizon: the output is the core
+            self._core_step(_Queued(s, dt, self.out, self._corr))
+            return
         core = self.core
         self.out = strapdown(self.out._replace(gyro_bias_frd_rad_s=core.gyro_bias_frd_rad_s,
                                                accel_bias_frd_m_s2=core.accel_bias_frd_m_s2),
-                             s.gyro_frd_rad_s, s.accel_frd_m_s2, dt, g)
+                             s.gyro_frd_rad_s, s.accel_frd_m_s2, dt, self.params.gravity_m_s2)
         self._queue.append(_Queued(s, dt, self.out, self._corr))
         horizon = s.t_s - self.params.delay_s + 1e-9
         while self._queue and self._queue[0].imu.t_s <= horizon:
