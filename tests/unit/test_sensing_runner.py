@@ -67,3 +67,20 @@ def test_scenario_sensors_section_with_overrides():
         parse_scenario("s", {"scenario": {"duration_s": 5.0}, "sensors": {"suite": "radar"}})
     with pytest.raises(ConfigError, match="unknown key"):
         parse_scenario("s", {"scenario": {"duration_s": 5.0}, "sensors": {"bogus": 1}})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("suite", ["mocap", "gps"])
+def test_nees_consistent_over_the_50_s_helix(suite):
+    # The filter's position+velocity NEES (6 dof) over the paper helix: its mean inside the
+    # two-sided 95 % chi-square bounds (samples 1 s apart), ~95 % of samples inside the
+    # per-sample bounds; and the tracking targets of the issue.
+    r = run(load_scenario("paper-nominal"), load_controller("default"), load_vehicle(),
+            sensors=load_suite(suite))
+    e = r.estimation
+    assert e is not None and e.consistent, e
+    assert 0.85 < e.nees_in_bounds <= 1.0
+    if suite == "mocap":
+        assert r.metrics.rmse_m <= 0.005 and r.metrics.max_error_m <= 0.02
+    else:
+        assert r.metrics.rmse_m <= 0.10
