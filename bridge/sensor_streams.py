@@ -125,6 +125,24 @@ def estimator_status(s: Snapshot) -> Any:
                                               math.sqrt(P[0] + P[1]), math.sqrt(P[2]))
 
 
+URT_DIAG = (0, 6, 11, 15, 18, 20)          # diagonal of a 6x6 upper-right triangle (21)
+
+
+def odometry_covariance(s: Snapshot) -> tuple[list[float], list[float]]:
+    """ODOMETRY pose and velocity covariances (diagonals) from the filter; NaN-led (unknown)
+    with ideal sensing. The velocity variances are the NED ones, the rate variances the gyro
+    bias's (rate = gyro - bias)."""
+    if s.sensors is None:
+        unknown = [math.nan] + [0.0] * 20
+        return unknown, list(unknown)
+    P = s.sensors.estimator.cov_diag
+    pose, vel = [0.0] * 21, [0.0] * 21
+    for i, k in enumerate(URT_DIAG):
+        pose[k] = P[i] if i < 3 else P[6 + i - 3]
+        vel[k] = P[3 + i] if i < 3 else P[9 + i - 3]
+    return pose, vel
+
+
 def unhealthy(s: Snapshot) -> int:
     """SYS_STATUS sensor bits to report unhealthy: GPS without a 3-D fix, XY position control
     while the estimator's horizontal position is invalid (PX4 health_and_arming_checks)."""

@@ -223,10 +223,10 @@ def _odometry(s: Snapshot) -> Any:
     v = s.vel_ned_m_s
     vb = (R[0] * v[0] + R[3] * v[1] + R[6] * v[2], R[1] * v[0] + R[4] * v[1] + R[7] * v[2],
           R[2] * v[0] + R[5] * v[1] + R[8] * v[2])
-    nan21 = [math.nan] + [0.0] * 20
+    pose_cov, vel_cov = sensor_streams.odometry_covariance(s)
     return mav.MAVLink_odometry_message(int(s.t_s * 1e6 + 0.5), 1, 12, *s.pos_ned_m,
-                                        list(s.q_ned_frd), *vb, *s.rate_frd_rad_s, nan21,
-                                        nan21, 0, 6, 100)
+                                        list(s.q_ned_frd), *vb, *s.rate_frd_rad_s, pose_cov,
+                                        vel_cov, 0, 6, 100)
 
 
 BUILDERS: dict[int, Callable[[Snapshot], Any]] = {

@@ -51,6 +51,7 @@ def gps_loss() -> tuple[Lockstep, dict[str, object]]:
         "gps": msg(sim, mav.MAVLINK_MSG_ID_GPS_RAW_INT),
         "status": msg(sim, mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS),
         "sys": msg(sim, mav.MAVLINK_MSG_ID_SYS_STATUS),
+        "odom": msg(sim, mav.MAVLINK_MSG_ID_ODOMETRY),
     }
     sim.run_until(lambda v: not v.sim.telemetry().estimator.pos_valid, 40.0)
     seen["lost_t"] = sim.vehicle.sim.t_s
@@ -89,6 +90,8 @@ def test_gps_raw_and_estimator_status_with_a_fix(gps_loss) -> None:
     assert 0.0 < st.vel_ratio < 1.0 and 0.0 < st.mag_ratio < 1.0
     assert 0.0 < st.pos_horiz_accuracy < 0.5
     assert sys.onboard_control_sensors_health & XY and sys.onboard_control_sensors_health & GPS
+    cov = seen["odom"].pose_covariance                                  # PX4: URT, x at 0
+    assert 0.0 < cov[0] < 0.1 and 0.0 < cov[11] < 0.1 and 0.0 < cov[20] < 0.01
 
 
 def test_gps_loss_reported_as_position_invalid(gps_loss) -> None:
@@ -110,3 +113,4 @@ def test_ideal_vehicle_streams_the_sensor_messages_too() -> None:
     st = msg(sim, mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS)
     assert st.flags & POS_ABS
     assert msg(sim, mav.MAVLINK_MSG_ID_GPS_RAW_INT).fix_type == mav.GPS_FIX_TYPE_3D_FIX
+    assert math.isnan(msg(sim, mav.MAVLINK_MSG_ID_ODOMETRY).pose_covariance[0])
