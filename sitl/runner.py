@@ -15,11 +15,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 
 from flightcore.cascade import Cascade, Rates
 from flightcore.config import ControllerConfig
+from flightcore.errors import ConfigError
 from flightcore.params import VehicleParams
 from flightcore.stages import Estimate, PositionTarget
 from flightcore.trajectory import Trajectory
@@ -86,14 +88,46 @@ def estimate(x: State, omega: Rotors, sf: tuple[float, float, float]) -> Estimat
                     (x[7], x[9], x[11]), sf, omega)
 
 
+class Engine(Enum):
+    """Which implementation runs the loop: compiled kernels or the plain-Python reference."""
+
+    FAST = "fast"
+    REFERENCE = "reference"
+
+
+def resolve_engine(engine: Engine | str) -> Engine:
+    """``engine`` as an Engine; FAST falls back to REFERENCE (one warning) without numba."""
+    try:
+        chosen = Engine(engine)
+    except ValueError:
+        raise ConfigError(f"engine must be one of {[e.value for e in Engine]}, "
+                          f"got {engine!r}") from None
+    if chosen is Engine.FAST:
+        from flightcore.fast import available
+
+        if not available():
+            return Engine.REFERENCE
+    return chosen
+
+
 def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
         controller_name: str | None = None, limits: SafetyLimits = DEFAULT_LIMITS,
-        trajectory: Trajectory | None = None, sensors: SensorSuite | None = None) -> RunResult:
+        trajectory: Trajectory | None = None, sensors: SensorSuite | None = None,
+        engine: Engine | str = Engine.REFERENCE) -> RunResult:
     """Fly ``scenario`` with ``config`` in lockstep and return the log and metrics.
 
     ``sensors`` (default: the scenario's, else ideal) other than ideal runs the sensor models
     and the estimator every tick (this reference loop; no fast path for them yet).
+    ``engine`` ``"fast"`` runs the compiled kernels (``sitl.fast``) on the ideal-sensor path,
+    which give the same trajectory as this plain-Python loop (the reference), bit for bit;
+    ``wall_time_s`` then includes evaluating the reference trajectory at every position tick.
     """
+    if (sensors if sensors is not None else scenario.sensors).is_ideal \
+            and resolve_engine(engine) is Engine.FAST:
+        from sitl.fast.engine import run_one
+
+        return run_one(scenario, config, vehicle, controller_name=controller_name,
+                       limits=limits, trajectory=trajectory)  # type: ignore[return-value]
     rates = Rates(scenario.plant_hz, config.position_hz, config.attitude_hz)
     traj = trajectory or scenario.trajectory()
     cascade = Cascade(config, scenario.vehicle(vehicle))

@@ -1,0 +1,102 @@
+"""Compiled kernels of the cascade (numba, no fastmath): pure functions on float64 arrays.
+
+The plain-Python stages (``flightcore.stages``, ``flightcore.mixer``) are the reference; the
+kernels here follow them operation for operation, so both give the same numbers (to the last
+bits where both call the same libm functions). Import of numba is lazy and optional:
+``available()`` says whether the compiled path can be used.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+_NUMBA: Any = None
+_TRIED = False
+
+
+def available() -> bool:
+    """True when numba imports; otherwise warn once (one line) and return False."""
+    global _NUMBA, _TRIED
+    if not _TRIED:
+        _TRIED = True
+        try:
+            import numba
+        except Exception as exc:                    # ImportError, or a broken llvmlite
+            warnings.warn(f"numba unavailable ({exc.__class__.__name__}: {exc}); "
+                          f"using the reference engine", RuntimeWarning, stacklevel=2)
+        else:
+            _NUMBA = numba
+    return _NUMBA is not None
+
+
+def njit(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``numba.njit(cache=True, nogil=True)`` (no fastmath: results must match the reference).
+
+    Without numba the plain function is returned, so the modules still import.
+    """
+    try:
+        import numba
+    except Exception:
+        return fn
+    return numba.njit(cache=True, nogil=True)(fn)
+
+
+def pnjit(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``njit`` with ``parallel=True`` (loops over ``prange`` run on all cores)."""
+    try:
+        import numba
+    except Exception:
+        return fn
+    return numba.njit(cache=True, nogil=True, parallel=True)(fn)
+
+
+try:
+    from numba import prange
+except Exception:                                   # plain range without numba
+    prange = range
+
+
+def drop_stale_cache(*module_files: str) -> None:
+    """Delete numba's on-disk cache of these modules when any of their sources changed.
+
+    numba checks only the source file of the function it caches, so a compiled loop in one
+    module would keep inlined stale copies of kernels edited in another. A digest of all the
+    sources, kept beside the cache, catches that. Best effort: I/O errors are ignored.
+    """
+    import hashlib
+    from pathlib import Path
+
+    try:
+        files = [Path(f) for f in module_files]
+        digest = hashlib.sha256(b"".join(f.read_bytes() for f in files)).hexdigest()
+        dirs = {f.parent / "__pycache__" for f in files}
+        stamps = [d / "flightcore-fast.digest" for d in dirs]
+        if all(s.is_file() and s.read_text() == digest for s in stamps):
+            return
+        for f in files:
+            cache = f.parent / "__pycache__"
+            for pattern in (f"{f.stem}.*.nbi", f"{f.stem}.*.nbc"):
+                for old in cache.glob(pattern):
+                    old.unlink()
+        for s in stamps:
+            s.parent.mkdir(exist_ok=True)
+            s.write_text(digest)
+    except OSError:
+        pass
+
+
+def announce_compile(what: str, dispatcher: Any) -> None:
+    """Say on stderr (one line) when ``dispatcher`` has no on-disk cache yet: the first-ever
+    compile takes tens of seconds, later starts load the cache."""
+    try:
+        index = dispatcher._cache._cache_file._index_path   # numba's on-disk index
+    except AttributeError:
+        return
+    import os
+
+    if not os.path.exists(index) and not dispatcher.signatures:
+        print(f"flightcore: compiling the {what} (first run only, cached in "
+              f"{os.path.dirname(index)})", file=sys.stderr, flush=True)
