@@ -15,6 +15,7 @@ if TYPE_CHECKING:
 
 PAPER_CASES = ("paper-nominal", "paper-disturbance", "paper-plus10", "paper-minus10")
 CONTROLLERS = tuple(k.value for k in ControllerKind)
+ENGINES = ("fast", "reference")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,12 +35,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--format", choices=("csv", "parquet"), default="csv",
                    help="time-series file format for --out (parquet needs pyarrow)")
     _sensors_arg(p)
+    _engine_option(p)
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("paper", help="the paper's four cases x both controllers: table + figures")
     p.add_argument("--out", type=Path, default=None, help="write figures 2-4 (PNG) here")
     p.add_argument("--json", action="store_true", help="print a JSON list of the runs")
     _sensors_arg(p)
+    _engine_option(p)
     p.set_defaults(func=cmd_paper)
 
     p = sub.add_parser("scenarios", help="list the shipped scenarios")
@@ -52,8 +55,16 @@ def _sensors_arg(p: argparse.ArgumentParser) -> None:
                         "[sensors], else ideal = the true state)")
 
 
+def _engine_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--engine", choices=ENGINES, default="fast",
+                   help="fast: compiled kernels (numba; the first run compiles them once; "
+                        "sensor models run on the reference loop); reference: the plain-Python "
+                        "loop (same trajectory)")
+
+
 def _run(scenario: str, controller: str, vehicle: Path | None = None,
-         controllers_file: Path | None = None, sensors: str | None = None) -> RunResult:
+         controllers_file: Path | None = None, sensors: str | None = None,
+         engine: str = "reference") -> RunResult:
     from flightcore.config import load_controller
     from flightcore.params import load_vehicle
     from sitl.runner import run
@@ -63,12 +74,35 @@ def _run(scenario: str, controller: str, vehicle: Path | None = None,
     sc = load_scenario(scenario)
     cfg = load_controller(controller, controllers_file)
     suite = None if sensors is None else load_suite(sensors)
-    return run(sc, cfg, load_vehicle(vehicle), controller_name=controller, sensors=suite)
+    return run(sc, cfg, load_vehicle(vehicle), controller_name=controller, sensors=suite,
+               engine=engine)
 
 
-def _run_pair(args: tuple[str, str, str | None]) -> RunResult:
-    scenario, controller, sensors = args
-    return _run(scenario, controller, sensors=sensors)
+def _run_pair(args: tuple[str, str, str | None, str]) -> RunResult:
+    scenario, controller, sensors, engine = args
+    return _run(scenario, controller, sensors=sensors, engine=engine)
+
+
+def _paper_runs(engine: str, sensors: str | None) -> list[RunResult]:
+    """The paper's cases x both controllers: one batch per controller on the fast engine (ideal
+    sensors), else two processes over ``_run``."""
+    from sitl.runner import Engine, resolve_engine
+
+    if sensors is None and resolve_engine(engine) is Engine.FAST:
+        from flightcore.config import load_controller
+        from flightcore.params import load_vehicle
+        from sitl.batch import run_batch_logs
+        from sitl.scenario import load_scenario
+
+        vehicle = load_vehicle()
+        cases = [load_scenario(sc) for sc in PAPER_CASES]
+        return [r for c in CONTROLLERS
+                for r in run_batch_logs(cases, load_controller(c), vehicle)]
+    from multiprocessing import get_context
+
+    jobs = [(sc, c, sensors, engine) for c in CONTROLLERS for sc in PAPER_CASES]
+    with get_context("spawn").Pool(2) as pool:
+        return pool.map(_run_pair, jobs)
 
 
 def format_table(rows: list[dict]) -> str:
@@ -98,7 +132,7 @@ def format_table(rows: list[dict]) -> str:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     result = _run(args.scenario, args.controller, args.vehicle, args.controllers_file,
-                  args.sensors)
+                  args.sensors, args.engine)
     row = result.to_json()
     if args.out is not None:
         from tools.plots import error_figure, paper_figures
@@ -117,15 +151,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    from multiprocessing import get_context
-
     if args.sensors is not None:
         from sitl.sensors import load_suite
 
         load_suite(args.sensors)                    # a bad name fails here, not in a worker
-    jobs = [(sc, c, args.sensors) for c in CONTROLLERS for sc in PAPER_CASES]
-    with get_context("spawn").Pool(2) as pool:
-        results = pool.map(_run_pair, jobs)
+    results = _paper_runs(args.engine, args.sensors)
     rows = [r.to_json() for r in results]
     if args.out is not None:
         from tools.plots import error_figure, paper_figures

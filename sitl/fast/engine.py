@@ -196,7 +196,7 @@ def fly(p: Packed, *, log: np.ndarray | None = None, parallel: bool = True) -> f
     log_arr = log if log is not None else np.zeros((1, 1, lay.N_LOG))
     chunk = p.chunk_steps()
     noise = np.zeros((max(len(p.winds), 1), chunk, 3))
-    _announce(loop)
+    warm(parallel)
     wall0 = time.perf_counter()
     for k0 in range(0, p.n_steps_max, chunk):
         for row, wind in p.winds:
@@ -211,16 +211,37 @@ def fly(p: Packed, *, log: np.ndarray | None = None, parallel: bool = True) -> f
     return time.perf_counter() - wall0
 
 
-_ANNOUNCED = False
+_WARM: set[bool] = set()
 
 
-def _announce(loop: object) -> None:
-    global _ANNOUNCED
-    if not _ANNOUNCED:
-        _ANNOUNCED = True
-        from flightcore.fast import announce_compile
+def warm(parallel: bool = False) -> float:
+    """Compile (first run) or load from the on-disk cache the loop kernel; returns seconds.
 
-        announce_compile("simulation kernels", loop.fly)           # type: ignore[attr-defined]
+    Runs the kernel once on a finished one-vehicle batch, so timing a flight afterwards
+    measures the flight only.
+    """
+    from sitl.fast import loop
+
+    if parallel in _WARM:
+        return 0.0
+    t0 = time.perf_counter()
+    from flightcore.fast import announce_compile
+
+    announce_compile("parallel batch kernel" if parallel else "simulation kernels",
+                     loop.fly_batch if parallel else loop.fly)
+    vs = np.zeros((1, lay.N_VS))
+    vs[0, lay.VS_DONE] = 1.0
+    z = np.zeros
+    args = (0, 0, z((1, N_CP)), z((1, N_MEM)), z((1, lay.N_PP)), z((1, lay.N_SP)),
+            z((1, 1, lay.N_PR)), z((1, 1, lay.N_FA)), z((1, 1, lay.N_PU)), vs, z((1, lay.N_AC)),
+            z((1, N_TGT)), z((1, 1, 3)), z((1, 1, lay.N_LOG)))
+    for log_on in (False, True):
+        if parallel:
+            loop.fly_batch(*args, log_on)
+        else:
+            loop.fly(0, *args, log_on)
+    _WARM.add(parallel)
+    return time.perf_counter() - t0
 
 
 def status_of(p: Packed, i: int) -> ExitStatus:
@@ -243,6 +264,7 @@ def run_one(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams
     from sitl.runner import LOG_COLUMNS, RunResult, _metrics
 
     designed(config, scenario.vehicle(vehicle))            # gain design is not loop time
+    warm()                                                 # nor compiling / cache loading
     wall0 = time.perf_counter()
     p = pack([scenario], config, vehicle, limits=limits, trajectory=trajectory)
     n_rows = max(-(-p.n_steps_max // int(p.sp[0, lay.SP_POS_EVERY])), 1)
