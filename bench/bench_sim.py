@@ -3,13 +3,19 @@
 Prints the real-time factor of ``flightcore sim paper-nominal`` (default controller, position
 100 Hz, attitude 500 Hz, plant RK4 1000 Hz), the cost of one plant RK4 step with plain floats,
 the same step written on tiny numpy arrays (the baseline, measured in the same run), and the
-ratio. Target (issue 2): >= 50x real time on the plain-float path.
+ratio. Target (issue 2): >= 50x real time on the plain-float path. Then the same flight on the
+compiled engine (``rtf_fast``, target >= 300x) beside the plain path (``rtf_reference``), and
+the warm start (a fresh process loading the cached kernels, target < 1 s). ``--json``: one
+JSON object.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 
@@ -19,7 +25,7 @@ from flightcore.config import load_controller
 from flightcore.params import VehicleParams, load_vehicle
 from sitl.dynamics import NO_EXO, hover_rotors, hover_state, make_derivative
 from sitl.integrators import rk4_step
-from sitl.runner import run
+from sitl.runner import Engine, resolve_engine, run
 from sitl.scenario import load_scenario
 
 
@@ -70,7 +76,18 @@ def _per_step(fn: Callable[[], object], n: int) -> float:
     return best
 
 
-def main() -> None:
+def warm_start_s() -> float:
+    """Seconds a fresh process adds to the reference's start for the compiled engine: importing
+    numba and loading the cached kernels (after what both engines import)."""
+    code = ("import sitl.runner, sitl.scenario, flightcore.design, time; t = time.perf_counter(); "
+            "from sitl.fast import engine; engine.warm(); print(time.perf_counter() - t)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=600)
+    return float(out.stdout.split()[-1])
+
+
+def main(argv: list[str] | None = None) -> None:
+    as_json = "--json" in (argv or [])
     P = load_vehicle()
     x = hover_state(P, pos_ned_m=(0.0, 0.0, -5.0))
     u = hover_rotors(P)
@@ -82,14 +99,29 @@ def main() -> None:
     assert np.allclose(rk4_numpy(xa, ua, 1e-3, P), rk4_step(deriv, x, u, u, u, zero, NO_EXO, 1e-3))
 
     sc, cfg = load_scenario("paper-nominal"), load_controller("default")
+    fast_available = resolve_engine("fast") is Engine.FAST
     run(sc, cfg, P)                                     # warm-up (imports, gain design)
-    factors, cpu_factors = [], []
+    if fast_available:
+        run(sc, cfg, P, engine="fast")                  # compiles once, or loads the cache
+    factors, cpu_factors, fast_factors = [], [], []
     for _ in range(5):
         cpu0 = time.process_time()
         m = run(sc, cfg, P).metrics
         cpu_factors.append(m.sim_time_s / (time.process_time() - cpu0))
         factors.append(m.realtime_factor)
-    rtf = max(factors)
+        if fast_available:
+            fast_factors.append(max(run(sc, cfg, P, engine="fast").metrics.realtime_factor
+                                    for _ in range(3)))
+    rtf, rtf_fast = max(factors), max(fast_factors, default=math.nan)
+    warm = warm_start_s() if fast_available else math.nan
+    load = os.getloadavg()[0]
+    if as_json:
+        print(json.dumps({
+            "rtf_fast": rtf_fast, "rtf_reference": rtf, "fast_over_reference": rtf_fast / rtf,
+            "rtf_reference_cpu": max(cpu_factors), "warm_start_s": warm,
+            "rk4_step_floats_us": float_step * 1e6, "rk4_step_numpy_us": numpy_step * 1e6,
+            "target_rtf_fast": 300.0, "load_avg_1m": load, "cpus": os.cpu_count()}))
+        return
     print(f"plant RK4 step, plain floats : {float_step * 1e6:7.2f} us")
     print(f"plant RK4 step, tiny numpy   : {numpy_step * 1e6:7.2f} us   (baseline, same run)")
     print(f"ratio numpy / floats         : {numpy_step / float_step:7.1f} x")
@@ -98,10 +130,14 @@ def main() -> None:
           f"target >= 50x)")
     print(f"  same runs on process CPU time (what other load cannot inflate): "
           f"{max(cpu_factors):.1f}x ({', '.join(f'{v:.1f}' for v in cpu_factors)}); "
-          f"load average now {os.getloadavg()[0]:.2f}")
+          f"load average now {load:.2f}")
     budget_numpy = 1.0 / (1.0 / rtf - float_step * 1000 + numpy_step * 1000)
     print(f"same loop with the numpy plant (estimated from the step costs): {budget_numpy:.1f}x")
+    print(f"compiled engine (--engine fast, same flight, bit-identical): real-time factor "
+          f"{rtf_fast:.0f}x = {rtf_fast / rtf:.1f}x the reference (runs: "
+          f"{', '.join(f'{v:.0f}' for v in fast_factors)}; target >= 300x); warm start "
+          f"(import numba + load the cached kernels) {warm:.2f} s")
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

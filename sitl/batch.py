@@ -22,6 +22,7 @@ import numpy as np
 
 from flightcore.config import ControllerConfig
 from flightcore.params import VehicleParams
+from sitl.plant import SafetyLimits
 from sitl.runner import (
     DEFAULT_LIMITS,
     LOG_COLUMNS,
@@ -32,7 +33,6 @@ from sitl.runner import (
     resolve_engine,
     run,
 )
-from sitl.plant import SafetyLimits
 from sitl.scenario import Scenario
 
 

@@ -34,6 +34,9 @@ CHUNK_STEPS = 2000
 """Most plant ticks per kernel call when some flight has turbulence (48 kB of noise each)."""
 NOISE_BUDGET_BYTES = 64 << 20
 """Bound on the turbulence noise held for one chunk of a whole batch; shortens the chunk."""
+PARALLEL_CHUNK = 16
+"""Vehicles per work item of the parallel loop: threads take items as they come free, so a
+core stolen by other load does not hold the whole batch back (static halves would)."""
 _SHAPES = {Shape.PULSE: lay.SHAPE_PULSE, Shape.STEP: lay.SHAPE_STEP, Shape.RAMP: lay.SHAPE_RAMP}
 _STATUS = list(ExitStatus)
 
@@ -102,21 +105,24 @@ def pack(scenarios: Sequence[Scenario], config: ControllerConfig, vehicle: Vehic
     tables: dict[tuple, int] = {}
     chunks: list[np.ndarray] = []
     n_rows = 0
-    cp_cache: dict[VehicleParams, np.ndarray] = {}
-    pp_cache: dict[tuple[VehicleParams, float], np.ndarray] = {}
+    cp_cache: dict[float | None, np.ndarray] = {}            # by the scenario's airframe
+    pp_cache: dict[tuple, tuple[np.ndarray, tuple[float, ...]]] = {}
     for i, sc in enumerate(scenarios):
         rates = Rates(sc.plant_hz, config.position_hz, config.attitude_hz)
         dt = 1.0 / rates.plant_hz
         n_steps = round(sc.duration_s * rates.plant_hz)
         p.n_steps_max = max(p.n_steps_max, n_steps)
-        model = sc.vehicle(vehicle)
-        if model not in cp_cache:
-            cp_cache[model] = pack_controller(designed(config, model), model)
-        p.cp[i] = cp_cache[model]
-        plant_params = sc.plant_params(vehicle)
-        if (plant_params, dt) not in pp_cache:
-            pp_cache[plant_params, dt] = lay.pack_plant(plant_params, dt, limits)
-        p.pp[i] = pp_cache[plant_params, dt]
+        drag = sc.linear_drag_n_s_m
+        if drag not in cp_cache:
+            model = sc.vehicle(vehicle)
+            cp_cache[drag] = pack_controller(designed(config, model), model)
+        p.cp[i] = cp_cache[drag]
+        plant_key = (drag, sc.uncertainty, dt)
+        if plant_key not in pp_cache:
+            plant_params = sc.plant_params(vehicle)
+            pp_cache[plant_key] = (lay.pack_plant(plant_params, dt, limits),
+                                   hover_rotors(plant_params))
+        p.pp[i], omega0 = pp_cache[plant_key]
 
         key = (id(trajectory), sc.duration_s) if trajectory is not None else \
             (sc.trajectory_name, sc.duration_s)
@@ -162,10 +168,10 @@ def pack(scenarios: Sequence[Scenario], config: ControllerConfig, vehicle: Vehic
             p.winds.append((len(p.winds), wind))
             p.vs[i, lay.VS_GUST:lay.VS_GUST + 3] = wind._gust
 
-        x0 = hover_state(plant_params, pos_ned_m=sc.initial_pos_ned_m)
+        x0 = hover_state(vehicle, pos_ned_m=sc.initial_pos_ned_m)
         vs = p.vs[i]
         vs[lay.VS_X:lay.VS_X + 12] = x0
-        vs[lay.VS_OMEGA:lay.VS_OMEGA + 4] = hover_rotors(plant_params)
+        vs[lay.VS_OMEGA:lay.VS_OMEGA + 4] = omega0
         vs[lay.VS_W:lay.VS_W + 13] = w0
         vs[lay.VS_LANDED] = float(x0[4] >= 0.0)
         vs[lay.VS_K_END] = -1.0
@@ -204,7 +210,10 @@ def fly(p: Packed, *, log: np.ndarray | None = None, parallel: bool = True) -> f
         args = (k0, k0 + chunk, p.cp, p.mem, p.pp, p.sp, p.prof, p.fail, p.pulse, p.vs, p.acc,
                 p.ref, noise, log_arr, log is not None)
         if parallel:
-            loop.fly_batch(*args)
+            import numba
+
+            with numba.parallel_chunksize(PARALLEL_CHUNK):
+                loop.fly_batch(*args)
         else:
             for v in range(p.n):
                 loop.fly(v, *args)

@@ -86,6 +86,15 @@ def _nanmax(cur, v):
 
 
 @njit
+def _row19(a, r):
+    """Row ``r`` of a 2-D array as a tuple of 19 floats (no array view in the hot loop: views
+    of arrays shared by all threads update one reference count and serialise the cores)."""
+    return (a[r, 0], a[r, 1], a[r, 2], a[r, 3], a[r, 4], a[r, 5], a[r, 6], a[r, 7], a[r, 8],
+            a[r, 9], a[r, 10], a[r, 11], a[r, 12], a[r, 13], a[r, 14], a[r, 15], a[r, 16],
+            a[r, 17], a[r, 18])
+
+
+@njit
 def _record(v, j, t, x, omega, tgt, mem, sp, acc, pulse, log, log_on):
     """Metrics (and the log row) of one position tick; returns the 3-D error [m]."""
     ex, ey, ez = x[0] - tgt[T_POS], x[2] - tgt[T_POS + 1], x[4] - tgt[T_POS + 2]
@@ -101,29 +110,22 @@ def _record(v, j, t, x, omega, tgt, mem, sp, acc, pulse, log, log_on):
         acc[AC_SUMSQ_SEL] += err * err
         acc[AC_N_SEL] += 1.0
     for i in range(int(sp[SP_N_PULSE])):
-        pu = pulse[v, i]
-        if pu[PU_START] <= t < pu[PU_END]:
-            pu[PU_PEAK] = _nanmax(pu[PU_PEAK], err) if pu[PU_N] > 0.0 else err
-            pu[PU_N] += 1.0
+        if pulse[v, i, PU_START] <= t < pulse[v, i, PU_END]:
+            n = pulse[v, i, PU_N]
+            pulse[v, i, PU_PEAK] = _nanmax(pulse[v, i, PU_PEAK], err) if n > 0.0 else err
+            pulse[v, i, PU_N] = n + 1.0
             if err >= RECOVERY_BAND_M:
-                pu[PU_LAST_ABOVE] = t
+                pulse[v, i, PU_LAST_ABOVE] = t
     if log_on:
-        row = log[v, j]
-        row[0] = t
-        row[1], row[2], row[3] = x[0], x[2], x[4]
-        row[4], row[5], row[6] = x[1], x[3], x[5]
-        row[7], row[8], row[9] = x[6], x[8], x[10]
-        row[10], row[11], row[12] = x[7], x[9], x[11]
-        row[13], row[14], row[15] = tgt[T_POS], tgt[T_POS + 1], tgt[T_POS + 2]
-        row[16] = tgt[T_YAW]
         if mem[M_Q_SET] != 0.0:
             r, p, y = quat_to_euler(mem[M_Q], mem[M_Q + 1], mem[M_Q + 2], mem[M_Q + 3])
         else:
             r = p = y = math.nan
-        row[17], row[18], row[19] = r, p, y
-        row[20] = mem[M_THRUST]
-        row[21], row[22], row[23], row[24] = omega
-        row[25] = mem[M_CASCADE_SAT]
+        row = (t, x[0], x[2], x[4], x[1], x[3], x[5], x[6], x[8], x[10], x[7], x[9], x[11],
+               tgt[T_POS], tgt[T_POS + 1], tgt[T_POS + 2], tgt[T_YAW], r, p, y, mem[M_THRUST],
+               omega[0], omega[1], omega[2], omega[3], mem[M_CASCADE_SAT])
+        for c in range(26):
+            log[v, j, c] = row[c]
     return err
 
 
@@ -134,7 +136,10 @@ def fly(v, k0, k_stop, cp_all, mem_all, pp_all, sp_all, prof, fail, pulse, vs_al
     vs = vs_all[v]
     if vs[VS_DONE] != 0.0:
         return
-    cp, mem, pp, sp, acc = cp_all[v], mem_all[v], pp_all[v], sp_all[v], acc_all[v]
+    # Private copies: a view of an array shared by all threads would bump its one reference
+    # count from every core.
+    cp, mem, pp = cp_all[v].copy(), mem_all[v].copy(), pp_all[v].copy()
+    sp, acc = sp_all[v].copy(), acc_all[v].copy()
     dt = pp[PP_DT]
     n_steps = int(sp[SP_N_STEPS])
     pos_every, att_every = int(sp[SP_POS_EVERY]), int(sp[SP_ATT_EVERY])
@@ -168,7 +173,7 @@ def fly(v, k0, k_stop, cp_all, mem_all, pp_all, sp_all, prof, fail, pulse, vs_al
                 est = (x[0], x[2], x[4], x[1], x[3], x[5], x[6], x[8], x[10], x[7], x[9], x[11],
                        sf[0], sf[1], sf[2], omega[0], omega[1], omega[2], omega[3])
                 j = k // pos_every
-                tgt = ref[ref_row + j]
+                tgt = _row19(ref, ref_row + j)
                 position_step(cp, mem, tgt, est, t, pos_dt)
                 err = _record(v, j, t, x, omega, tgt, mem, sp, acc, pulse, log, log_on)
                 if err > max_error:
@@ -182,12 +187,12 @@ def fly(v, k0, k_stop, cp_all, mem_all, pp_all, sp_all, prof, fail, pulse, vs_al
         if disturbed:
             m0, m1, m2 = sp[SP_WIND], sp[SP_WIND + 1], sp[SP_WIND + 2]
             if turb:
-                z = noise[noise_row, k - k0]
-                g0 = wa * g0 + ws * z[0]
-                g1 = wa * g1 + ws * z[1]
-                g2 = wa * g2 + ws * z[2]
+                kk = k - k0
+                g0 = wa * g0 + ws * noise[noise_row, kk, 0]
+                g1 = wa * g1 + ws * noise[noise_row, kk, 1]
+                g2 = wa * g2 + ws * noise[noise_row, kk, 2]
                 m0, m1, m2 = m0 + g0, m1 + g1, m2 + g2
-            w = exogenous(t, prof[v], n_prof, fail[v], n_fail, m0, m1, m2)
+            w = exogenous(t, prof, fail, v, n_prof, n_fail, m0, m1, m2)
         cmd = (mem[M_CMD], mem[M_CMD + 1], mem[M_CMD + 2], mem[M_CMD + 3])
         x, omega, landed, st = plant_step(pp, x, omega, landed, cmd, w, dt)
         if st != ST_OK:
@@ -209,6 +214,8 @@ def fly(v, k0, k_stop, cp_all, mem_all, pp_all, sp_all, prof, fail, pulse, vs_al
         vs[VS_K_END] = k_last
     if status != ST_OK or k >= n_steps:
         vs[VS_DONE] = 1.0
+    mem_all[v, :] = mem
+    acc_all[v, :] = acc
 
 
 @pnjit

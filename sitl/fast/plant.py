@@ -190,43 +190,43 @@ def specific_force_frd(pp, x, omega, landed, w):
 
 
 @njit
-def _profile_value(prof, t):
+def _profile_value(shape, start, mag, dur, t):
     """``sitl.disturbances.Profile.value``."""
-    dt = t - prof[PR_START]
+    dt = t - start
     if dt < 0.0:
         return 0.0
-    shape = prof[PR_SHAPE]
-    mag = prof[PR_MAG]
     if shape == SHAPE_STEP:
         return mag
     if shape == SHAPE_PULSE:
-        return mag if dt < prof[PR_DUR] else 0.0
-    return mag * pymin(1.0, dt / prof[PR_DUR]) if prof[PR_DUR] > 0 else mag
+        return mag if dt < dur else 0.0
+    return mag * pymin(1.0, dt / dur) if dur > 0 else mag
 
 
 @njit
-def exogenous(t, prof, n_prof, fail, n_fail, wind0, wind1, wind2):
-    """``sitl.disturbances.exogenous``: the 13-tuple held over the next plant step."""
+def exogenous(t, prof, fail, v, n_prof, n_fail, wind0, wind1, wind2):
+    """``sitl.disturbances.exogenous`` for vehicle ``v``: the 13-tuple held over the next step
+    (``prof``/``fail`` indexed in place, no views)."""
     f0 = f1 = f2 = f3 = f4 = f5 = 0.0
     for i in range(n_prof):
-        slot = int(prof[i, PR_SLOT])
-        v = _profile_value(prof[i], t)
+        slot = int(prof[v, i, PR_SLOT])
+        val = _profile_value(prof[v, i, PR_SHAPE], prof[v, i, PR_START], prof[v, i, PR_MAG],
+                             prof[v, i, PR_DUR], t)
         if slot == 0:
-            f0 += v
+            f0 += val
         elif slot == 1:
-            f1 += v
+            f1 += val
         elif slot == 2:
-            f2 += v
+            f2 += val
         elif slot == 3:
-            f3 += v
+            f3 += val
         elif slot == 4:
-            f4 += v
+            f4 += val
         else:
-            f5 += v
+            f5 += val
     e0 = e1 = e2 = e3 = 1.0
     for i in range(n_fail):
-        if t >= fail[i, FA_T]:
-            r = int(fail[i, FA_ROTOR])
+        if t >= fail[v, i, FA_T]:
+            r = int(fail[v, i, FA_ROTOR])
             if r == 0:
                 e0 = 0.0
             elif r == 1:

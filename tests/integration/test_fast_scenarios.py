@@ -9,12 +9,12 @@ import pytest
 
 pytest.importorskip("numba")
 
-from flightcore.config import load_controller  # noqa: E402
-from flightcore.params import load_vehicle  # noqa: E402
-from sitl.batch import run_batch  # noqa: E402
-from sitl.runner import run  # noqa: E402
-from sitl.scenario import load_scenario, shipped_names  # noqa: E402
-from tests.unit.test_fast_engine import assert_same_run  # noqa: E402
+from flightcore.config import load_controller
+from flightcore.params import load_vehicle
+from sitl.batch import run_batch
+from sitl.runner import run
+from sitl.scenario import load_scenario, shipped_names
+from tests.unit.test_fast_engine import assert_same_run
 
 pytestmark = pytest.mark.slow
 VEHICLE = load_vehicle()

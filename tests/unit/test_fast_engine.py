@@ -15,14 +15,14 @@ import pytest
 
 pytest.importorskip("numba")
 
-from flightcore.config import load_controller  # noqa: E402
-from flightcore.errors import ConfigError  # noqa: E402
-from flightcore.fast.kernels import pyhypot, pysquare  # noqa: E402
-from flightcore.params import load_vehicle  # noqa: E402
-from sitl import batch  # noqa: E402
-from sitl.fast import engine as fast_engine  # noqa: E402
-from sitl.runner import resolve_engine, run  # noqa: E402
-from sitl.scenario import load_scenario, parse_scenario, shipped_names  # noqa: E402
+from flightcore.config import load_controller
+from flightcore.errors import ConfigError
+from flightcore.fast.kernels import pyhypot, pysquare
+from flightcore.params import load_vehicle
+from sitl import batch
+from sitl.fast import engine as fast_engine
+from sitl.runner import resolve_engine, run
+from sitl.scenario import load_scenario, parse_scenario, shipped_names
 
 CONTROLLERS = ("default", "paper")
 VEHICLE = load_vehicle()
