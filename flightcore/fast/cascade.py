@@ -1,0 +1,94 @@
+"""``FastCascade``: ``flightcore.cascade.Cascade``'s interface over the compiled kernels.
+
+Same methods and attributes (position_step, attitude_step, set_attitude_target, reset,
+redesign, memory, att_target, rotor_cmd, saturated), same numbers; each step is one nogil call
+into ``flightcore.fast.kernels``. For a real-time loop that wants the GIL free while the
+controller runs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flightcore.config import ControllerConfig
+from flightcore.design import Gains, design
+from flightcore.fast import kernels
+from flightcore.fast.layout import (
+    M_CASCADE_SAT,
+    M_CMD,
+    M_SAT,
+    N_TGT,
+    est_tuple,
+    memory_to_stage,
+    new_memory,
+    pack_controller,
+    pack_target,
+    set_attitude_target,
+)
+from flightcore.params import VehicleParams
+from flightcore.stages import AttitudeTarget, Estimate, PositionMemory, PositionTarget
+
+
+class FastCascade:
+    """Position + attitude loops and mixer for one vehicle, compiled (see ``Cascade``).
+
+    Parameters
+    ----------
+    config : ControllerConfig
+        Which cascade and its weights; gains are designed here (python-control).
+    model : VehicleParams
+        The controller's vehicle model.
+    """
+
+    def __init__(self, config: ControllerConfig, model: VehicleParams) -> None:
+        self.model = model
+        self.gains: Gains = design(config, model)
+        self._cp = pack_controller(self.gains, model)
+        self._mem = new_memory()
+        self._tgt = np.zeros(N_TGT)
+
+    @property
+    def config(self) -> ControllerConfig:
+        return self.gains.config
+
+    @property
+    def memory(self) -> PositionMemory:
+        return memory_to_stage(self._mem)[0]
+
+    @property
+    def att_target(self) -> AttitudeTarget:
+        return memory_to_stage(self._mem)[1]
+
+    @property
+    def rotor_cmd(self) -> tuple[float, float, float, float]:
+        m = self._mem
+        return (float(m[M_CMD]), float(m[M_CMD + 1]), float(m[M_CMD + 2]), float(m[M_CMD + 3]))
+
+    @property
+    def saturated(self) -> bool:
+        return bool(self._mem[M_CASCADE_SAT])
+
+    def redesign(self, config: ControllerConfig) -> None:
+        """Swap in new weights/gains (raises ConfigError and keeps the old ones if invalid)."""
+        gains = design(config, self.model)
+        self.gains, self._cp = gains, pack_controller(gains, self.model)
+
+    def reset(self) -> None:
+        """Forget integrators and estimates (``Cascade.reset``)."""
+        self._mem[:M_SAT + 1] = 0.0
+
+    def position_step(self, target: PositionTarget, est: Estimate, t: float,
+                      dt: float | None = None) -> AttitudeTarget:
+        """One position-loop step at ``t`` [s]; ``dt`` [s] as ``Cascade.position_step``."""
+        step = 1.0 / self.config.position_hz if dt is None else dt
+        kernels.position_step(self._cp, self._mem, pack_target(target, self._tgt),
+                              est_tuple(est), float(t), float(step))
+        return self.att_target
+
+    def set_attitude_target(self, att: AttitudeTarget) -> None:
+        """Bypass the position loop (offboard attitude / rate setpoints)."""
+        set_attitude_target(self._mem, att)
+
+    def attitude_step(self, est: Estimate, t: float) -> tuple[float, float, float, float]:
+        kernels.attitude_step(self._cp, self._mem, est_tuple(est), float(t))
+        return self.rotor_cmd

@@ -1,0 +1,87 @@
+"""``FastPlant``: ``sitl.plant.Plant``'s interface over the compiled plant kernels.
+
+Same constructor, attributes (x, omega, landed, status, params, limits) and methods (step,
+specific_force_frd), same numbers (RK4 only), plus ``advance(cmd, w, dt, n)``: n plant steps
+with a held command in one nogil call (what a real-time loop runs between attitude ticks).
+"""
+
+from __future__ import annotations
+
+from flightcore.errors import ConfigError
+from flightcore.fast import njit
+from flightcore.params import VehicleParams
+from sitl.dynamics import NO_EXO, Rotors, State, rest_state
+from sitl.fast.layout import ST_OK, pack_plant
+from sitl.fast.plant import plant_step, specific_force_frd
+from sitl.integrators import Integrator
+from sitl.plant import ExitStatus, SafetyLimits
+
+_STATUS = list(ExitStatus)
+
+
+@njit
+def advance_kernel(pp, x, omega, landed, cmd, w, dt, n):
+    """Up to ``n`` plant steps with command ``cmd``; stops at the first failure.
+
+    Returns (x, omega, landed, status code of the last step, steps run).
+    """
+    st = ST_OK
+    done = 0
+    for _ in range(n):
+        x, omega, landed, st = plant_step(pp, x, omega, landed, cmd, w, dt)
+        done += 1
+        if st != ST_OK:
+            break
+    return x, omega, landed, st, done
+
+
+def _floats(values: tuple[float, ...]) -> tuple[float, ...]:
+    return tuple(float(v) for v in values)
+
+
+class FastPlant:
+    """Motors + dynamics integrated with RK4, ground contact at down = 0 (see ``Plant``)."""
+
+    def __init__(self, params: VehicleParams, x0: State | None = None,
+                 omega0: Rotors = (0.0, 0.0, 0.0, 0.0), *,
+                 integrator: Integrator = Integrator.RK4,
+                 limits: SafetyLimits | None = None) -> None:
+        if integrator is not Integrator.RK4:
+            raise ConfigError("the compiled plant integrates with RK4 only")
+        self.params = params
+        self.x: State = _floats(x0 if x0 is not None else rest_state())
+        self.omega: Rotors = _floats(omega0)             # type: ignore[assignment]
+        self.limits = limits or SafetyLimits()
+        self.landed = self.x[4] >= 0.0
+        self.status = ExitStatus.OK
+        self._dt = -1.0
+        self._pp = None
+
+    def _params_for(self, dt: float):
+        if dt != self._dt:
+            self._pp, self._dt = pack_plant(self.params, dt, self.limits), dt
+        return self._pp
+
+    def step(self, cmd: Rotors, w: tuple[float, ...], dt: float) -> ExitStatus:
+        """Advance ``dt`` [s] with rotor speed commands ``cmd`` [rad/s] and exogenous ``w``."""
+        return self.advance(cmd, w, dt, 1)[0]
+
+    def advance(self, cmd: Rotors, w: tuple[float, ...], dt: float, n: int,
+                ) -> tuple[ExitStatus, int]:
+        """``n`` steps of ``dt`` [s] with a held command, stopping at the first failure.
+
+        Returns the status (sticky, as ``Plant.status``) and the number of steps run.
+        """
+        x, omega, landed, code, done = advance_kernel(
+            self._params_for(float(dt)), self.x, self.omega, self.landed, _floats(cmd),
+            w if w is NO_EXO else _floats(w), float(dt), int(n))
+        self.x, self.omega, self.landed = x, omega, landed
+        if code != ST_OK:
+            self.status = _STATUS[code]
+        return self.status, done
+
+    def specific_force_frd(self, w: tuple[float, ...] = NO_EXO) -> tuple[float, float, float]:
+        """What an ideal accelerometer reads now [m/s^2], FRD (``Plant.specific_force_frd``)."""
+        pp = self._params_for(self._dt if self._dt > 0 else 1e-3)
+        return specific_force_frd(pp, self.x, self.omega, self.landed,
+                                  w if w is NO_EXO else _floats(w))
