@@ -11,12 +11,25 @@ from __future__ import annotations
 import math
 
 from flightcore.cascade import Cascade
+from flightcore.config import ControllerConfig
 from flightcore.params import VehicleParams
 from flightcore.stages import AttitudeTarget, Estimate, PositionTarget
 
 IDLE_THRUST_FRACTION = 0.1            # armed on the ground: rotors carry 10 % of the weight
 Rotors = tuple[float, float, float, float]
 STOPPED: Rotors = (0.0, 0.0, 0.0, 0.0)
+
+
+def make_cascade(config: ControllerConfig, model: VehicleParams,
+                 engine: str = "reference") -> Cascade:
+    """The cascade, or its compiled twin ``flightcore.fast.cascade.FastCascade`` for
+    ``engine="fast"`` (same calls and numbers; without numba: Cascade, with one warning)."""
+    from sitl.runner import Engine, resolve_engine
+
+    if resolve_engine(engine) is Engine.FAST:
+        from flightcore.fast.cascade import FastCascade
+        return FastCascade(config, model)  # type: ignore[return-value]
+    return Cascade(config, model)
 
 
 class Control:

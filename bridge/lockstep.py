@@ -19,13 +19,13 @@ class Lockstep:
 
     def __init__(self, setup: VehicleSetup | None = None, *, controller: str = "default",
                  gcs_sysid: int = 255, gcs_compid: int = 190) -> None:
-        from flightcore.cascade import Cascade
+        from bridge.control import make_cascade
         from flightcore.config import load_controller
         from flightcore.params import load_vehicle
         if setup is None:
             setup = VehicleSetup(load_controller(controller), load_vehicle())
         self.vehicle = Vehicle(setup)
-        self.vehicle.attach_cascade(Cascade(setup.controller, setup.airframe))
+        self.vehicle.attach_cascade(make_cascade(setup.controller, setup.airframe, setup.engine))
         self.gcs = mav.MAVLink(None, srcSystem=gcs_sysid, srcComponent=gcs_compid)
         self.parser = mav.MAVLink(None, srcSystem=setup.sysid, srcComponent=setup.compid)
         self.parser.robust_parsing = True

@@ -172,9 +172,9 @@ class Runner:
 
     # ------------------------------------------------------------------ design
     def _design_initial(self) -> None:
-        from flightcore.cascade import Cascade
+        from bridge.control import make_cascade
         s = self.opts.setup
-        cascade = Cascade(s.controller, s.airframe)
+        cascade = make_cascade(s.controller, s.airframe, s.engine)
         self.inbox.append(lambda: self._attach(cascade))
 
     def _attach(self, cascade: Any) -> None:

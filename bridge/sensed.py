@@ -88,7 +88,7 @@ def make_simulator(setup: VehicleSetup, stats: Counter[str]) -> SimulatorPort:
     """The world of ``setup``: the true-state plant, or sensor models + estimator."""
     suite = setup.sensors
     if suite is None or suite.is_ideal:
-        return Simulator(setup.plant_params, stats)
+        return Simulator(setup.plant_params, stats, engine=setup.engine)
     h = setup.home
     return SensedSimulator(setup.plant_params, stats, suite, setup.plant_hz,
                            (h.lat_deg, h.lon_deg, h.alt_m))

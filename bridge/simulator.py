@@ -56,10 +56,12 @@ class Simulator:
         The vehicle's counters (plant failures are counted here).
     """
 
-    def __init__(self, params: VehicleParams, stats: Counter[str]) -> None:
+    def __init__(self, params: VehicleParams, stats: Counter[str], *,
+                 engine: str = "reference") -> None:
         self.params = params
         self.stats = stats
-        self.plant = Plant(params, rest_state(), (0.0, 0.0, 0.0, 0.0))
+        self._plant_cls = plant_class(engine)
+        self.plant = self._plant_cls(params, rest_state(), (0.0, 0.0, 0.0, 0.0))
         self.battery = 1.0
         self.est = self._estimate()
 
@@ -83,11 +85,17 @@ class Simulator:
         it was (the caller disarms). Returns the first failure, else OK."""
         plant = self.plant
         status = ExitStatus.OK
-        for _ in range(n):
-            if plant.step(u, NO_EXO, dt) is not ExitStatus.OK:
+        advance = getattr(plant, "advance", None)        # the compiled plant: one call
+        if advance is not None:
+            if advance(u, NO_EXO, dt, n)[0] is not ExitStatus.OK:
                 status = plant.status
                 self._failure(status)
-                break
+        else:
+            for _ in range(n):
+                if plant.step(u, NO_EXO, dt) is not ExitStatus.OK:
+                    status = plant.status
+                    self._failure(status)
+                    break
         self.est = self._estimate()
         if armed and not is_crash(status):
             self.battery = max(0.0, self.battery - n * dt / BATTERY_LIFE_S)
@@ -99,9 +107,21 @@ class Simulator:
             x = self.plant.x
             yaw = x[10] if math.isfinite(x[10]) else 0.0
             n, e = (x[0], x[2]) if math.isfinite(x[0] + x[2]) else (0.0, 0.0)
-            self.plant = Plant(self.params, rest_state(pos_ned_m=(n, e, 0.0), yaw_rad=yaw))
+            self.plant = self._plant_cls(self.params,
+                                         rest_state(pos_ned_m=(n, e, 0.0), yaw_rad=yaw))
         else:
             self.plant.status = ExitStatus.OK
+
+
+def plant_class(engine: str) -> type:
+    """``sitl.plant.Plant``, or its compiled twin ``sitl.fast.realtime.FastPlant`` for
+    ``engine="fast"`` (same calls and numbers; without numba: Plant, with one warning)."""
+    from sitl.runner import Engine, resolve_engine
+
+    if resolve_engine(engine) is Engine.FAST:
+        from sitl.fast.realtime import FastPlant
+        return FastPlant
+    return Plant
 
 
 def is_crash(status: ExitStatus) -> bool:

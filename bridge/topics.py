@@ -45,6 +45,7 @@ class VehicleSetup:
     plant_hz: int = 1000
     plant: VehicleParams | None = None   # the simulated airframe if it differs from the model
     sensors: SensorSuite | None = None   # sensor models + estimator (None/ideal: true state)
+    engine: str = "reference"            # plant + cascade: "fast" (compiled) or "reference"
 
     @property
     def plant_params(self) -> VehicleParams:

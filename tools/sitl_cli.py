@@ -57,6 +57,8 @@ def register(subparsers: Any) -> None:
                    help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as "
                         "MAVProxy's 'signing key'); unsigned messages other than HEARTBEAT "
                         "and RADIO_STATUS are then dropped and counted")
+    p.add_argument("--engine", choices=("fast", "reference"), default="fast",
+                   help="plant + cascade: fast (compiled, numba) or reference (plain Python)")
     p.add_argument("--realtime", action="store_true",
                    help="ask for SCHED_FIFO priority for the loop threads (Linux, root or "
                         "CAP_SYS_NICE); off by default: a real-time thread that falls behind "
@@ -158,7 +160,7 @@ def build_options(args: argparse.Namespace) -> Any:
         from sitl.sensors import load_suite
         sensors = load_suite(args.sensors)
     setup = VehicleSetup(cfg, airframe, sysid=sysid, home=Geo(lat, lon, alt), plant=plant,
-                         sensors=sensors)
+                         sensors=sensors, engine=args.engine)
     return RunnerOptions(setup, (args.bind, gcs_port), gcs_remote, (args.bind, api_port),
                          api_remote, speed=args.speed, log_path=args.log,
                          duration_s=args.duration, spin_us=args.spin_us,

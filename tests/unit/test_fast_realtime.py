@@ -9,18 +9,18 @@ import pytest
 
 pytest.importorskip("numba")
 
-from flightcore.cascade import Cascade  # noqa: E402
-from flightcore.config import load_controller  # noqa: E402
-from flightcore.errors import ConfigError  # noqa: E402
-from flightcore.fast.cascade import FastCascade  # noqa: E402
-from flightcore.frames import euler_to_quat  # noqa: E402
-from flightcore.params import load_vehicle  # noqa: E402
-from flightcore.stages import AttitudeTarget, PositionTarget  # noqa: E402
-from sitl.dynamics import NO_EXO, hover_rotors, rest_state  # noqa: E402
-from sitl.fast.realtime import FastPlant  # noqa: E402
-from sitl.integrators import Integrator  # noqa: E402
-from sitl.plant import ExitStatus, Plant  # noqa: E402
-from sitl.runner import estimate  # noqa: E402
+from flightcore.cascade import Cascade
+from flightcore.config import load_controller
+from flightcore.errors import ConfigError
+from flightcore.fast.cascade import FastCascade
+from flightcore.frames import euler_to_quat
+from flightcore.params import load_vehicle
+from flightcore.stages import AttitudeTarget, PositionTarget
+from sitl.dynamics import NO_EXO, hover_rotors, rest_state
+from sitl.fast.realtime import FastPlant
+from sitl.integrators import Integrator
+from sitl.plant import ExitStatus, Plant
+from sitl.runner import estimate
 
 VEHICLE = load_vehicle()
 DT = 1e-3
