@@ -59,33 +59,39 @@ except Exception:                                   # plain range without numba
     prange = range
 
 
-def drop_stale_cache(*module_files: str) -> None:
-    """Delete numba's on-disk cache of these modules when any of their sources changed.
+def drop_stale_cache(stamp: str, sources: list[str], cached: list[str]) -> None:
+    """Delete numba's on-disk cache of the ``cached`` module files when any of ``sources``
+    changed.
 
     numba checks only the source file of the function it caches, so a compiled loop in one
     module would keep inlined stale copies of kernels edited in another. A digest of all the
-    sources, kept beside the cache, catches that. Best effort: I/O errors are ignored.
+    sources, kept beside the cache as ``<stamp>.digest``, catches that. Best effort: I/O errors
+    are ignored (a read-only install keeps its cache).
     """
     import hashlib
     from pathlib import Path
 
     try:
-        files = [Path(f) for f in module_files]
-        digest = hashlib.sha256(b"".join(f.read_bytes() for f in files)).hexdigest()
-        dirs = {f.parent / "__pycache__" for f in files}
-        stamps = [d / "flightcore-fast.digest" for d in dirs]
-        if all(s.is_file() and s.read_text() == digest for s in stamps):
+        digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in sources)).hexdigest()
+        first = Path(cached[0])
+        mark = first.parent / "__pycache__" / f"flightcore-fast-{stamp}.digest"
+        if mark.is_file() and mark.read_text() == digest:
             return
-        for f in files:
-            cache = f.parent / "__pycache__"
+        for f in map(Path, cached):
             for pattern in (f"{f.stem}.*.nbi", f"{f.stem}.*.nbc"):
-                for old in cache.glob(pattern):
+                for old in (f.parent / "__pycache__").glob(pattern):
                     old.unlink()
-        for s in stamps:
-            s.parent.mkdir(exist_ok=True)
-            s.write_text(digest)
+        mark.parent.mkdir(exist_ok=True)
+        mark.write_text(digest)
     except OSError:
         pass
+
+
+def here(*names: str) -> list[str]:
+    """Paths of the named modules of this package (for ``drop_stale_cache``)."""
+    from pathlib import Path
+
+    return [str(Path(__file__).parent / f"{n}.py") for n in names]
 
 
 def announce_compile(what: str, dispatcher: Any) -> None:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from flightcore.fast import njit
+from flightcore.fast import drop_stale_cache, here, njit
 from flightcore.fast.layout import (
     CP_ARM,
     CP_B,
@@ -68,6 +68,9 @@ from flightcore.fast.layout import (
     T_YAW,
     T_YAW_RATE,
 )
+
+KERNEL_SOURCES = here("__init__", "layout", "kernels")
+drop_stale_cache("kernels", KERNEL_SOURCES, here("kernels"))
 
 
 @njit

@@ -3,3 +3,11 @@
 The plain-Python plant (``sitl.plant``, ``sitl.dynamics``, ``sitl.motors``) is the reference;
 the kernels here repeat it operation for operation on float64 arrays (numba, no fastmath).
 """
+
+from pathlib import Path as _Path
+
+from flightcore.fast import drop_stale_cache as _drop
+from flightcore.fast import here as _here
+
+_MINE = [str(_Path(__file__).parent / f"{n}.py") for n in ("layout", "plant", "loop", "realtime")]
+_drop("sitl", _here("__init__", "layout", "kernels") + _MINE, _MINE[1:])

@@ -20,12 +20,13 @@ import numpy as np
 from flightcore.cascade import Rates
 from flightcore.config import ControllerConfig
 from flightcore.design import Gains, design
+from flightcore.errors import ConfigError
 from flightcore.fast.layout import N_CP, N_MEM, N_TGT, pack_controller
 from flightcore.params import VehicleParams
 from flightcore.stages import PositionTarget
 from flightcore.trajectory import Trajectory
 from sitl.disturbances import Kind, Shape, Turbulence, Wind, exogenous
-from sitl.dynamics import hover_rotors, hover_state
+from sitl.dynamics import hover_state
 from sitl.fast import layout as lay
 from sitl.plant import ExitStatus, SafetyLimits
 from sitl.scenario import Scenario
@@ -106,7 +107,7 @@ def pack(scenarios: Sequence[Scenario], config: ControllerConfig, vehicle: Vehic
     chunks: list[np.ndarray] = []
     n_rows = 0
     cp_cache: dict[float | None, np.ndarray] = {}            # by the scenario's airframe
-    pp_cache: dict[tuple, tuple[np.ndarray, tuple[float, ...]]] = {}
+    pp_cache: dict[tuple[float | None, float], np.ndarray] = {}
     for i, sc in enumerate(scenarios):
         rates = Rates(sc.plant_hz, config.position_hz, config.attitude_hz)
         dt = 1.0 / rates.plant_hz
@@ -117,12 +118,9 @@ def pack(scenarios: Sequence[Scenario], config: ControllerConfig, vehicle: Vehic
             model = sc.vehicle(vehicle)
             cp_cache[drag] = pack_controller(designed(config, model), model)
         p.cp[i] = cp_cache[drag]
-        plant_key = (drag, sc.uncertainty, dt)
-        if plant_key not in pp_cache:
-            plant_params = sc.plant_params(vehicle)
-            pp_cache[plant_key] = (lay.pack_plant(plant_params, dt, limits),
-                                   hover_rotors(plant_params))
-        p.pp[i], omega0 = pp_cache[plant_key]
+        if (drag, dt) not in pp_cache:
+            pp_cache[drag, dt] = lay.pack_plant(sc.vehicle(vehicle), dt, limits)
+        p.pp[i], omega0 = scaled_plant(pp_cache[drag, dt], sc.uncertainty)
 
         key = (id(trajectory), sc.duration_s) if trajectory is not None else \
             (sc.trajectory_name, sc.duration_s)
@@ -179,6 +177,36 @@ def pack(scenarios: Sequence[Scenario], config: ControllerConfig, vehicle: Vehic
             vs[lay.VS_DONE] = 1.0
     p.ref = np.concatenate(chunks) if chunks else p.ref
     return p
+
+
+_FACTORS = ("mass", "inertia", "thrust_coeff", "drag_coeff")
+
+
+def scaled_plant(base: np.ndarray, uncertainty: tuple[tuple[str, float], ...],
+                 ) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+    """PP row with ``Scenario.plant_params``' scale factors applied to ``base``, and the hover
+    rotor speeds of that plant; the same products as ``VehicleParams.scaled`` (and its
+    checks), without building a VehicleParams per flight."""
+    f = dict(uncertainty)
+    unknown = sorted(set(f) - set(_FACTORS))
+    if unknown:
+        raise ConfigError(f"unknown uncertainty factor(s): {', '.join(unknown)}")
+    fm, fi = f.get("mass", 1.0), f.get("inertia", 1.0)
+    fb, fd = f.get("thrust_coeff", 1.0), f.get("drag_coeff", 1.0)
+    for name, v in (("mass", fm), ("inertia", fi), ("thrust_coeff", fb), ("drag_coeff", fd)):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
+                or v <= 0.0:
+            raise ConfigError(f"uncertainty {name} must be a finite number > 0, got {v!r}")
+    pp = base.copy()
+    pp[lay.PP_M] = base[lay.PP_M] * fm
+    pp[lay.PP_IXX] = base[lay.PP_IXX] * fi
+    pp[lay.PP_IYY] = base[lay.PP_IYY] * fi
+    pp[lay.PP_IZZ] = base[lay.PP_IZZ] * fi
+    pp[lay.PP_IR] = base[lay.PP_IR] * fi
+    pp[lay.PP_B] = base[lay.PP_B] * fb
+    pp[lay.PP_D] = base[lay.PP_D] * fd
+    wh = math.sqrt(float(pp[lay.PP_M]) * float(pp[lay.PP_G]) / (4.0 * float(pp[lay.PP_B])))
+    return pp, (wh, wh, wh, wh)
 
 
 def wind_constants(wind: Wind, dt: float) -> tuple[float, float]:

@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import math
 
-import flightcore.fast
-import sitl.fast
-from flightcore.fast import drop_stale_cache, njit, pnjit, prange
+from flightcore.fast import njit, pnjit, prange
 from flightcore.fast.kernels import attitude_step, position_step, quat_to_euler
 from flightcore.fast.layout import (
     CP_POS_DT,
@@ -67,16 +65,6 @@ from sitl.fast.layout import (
     VS_X,
 )
 from sitl.fast.plant import exogenous, plant_step, specific_force_frd
-
-
-def _sources() -> list[str]:
-    from pathlib import Path
-
-    return sorted(str(p) for pkg in (flightcore.fast, sitl.fast)
-                  for p in Path(pkg.__file__).parent.glob("*.py"))
-
-
-drop_stale_cache(*_sources())
 
 
 @njit

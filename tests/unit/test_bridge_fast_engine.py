@@ -9,13 +9,13 @@ import pytest
 
 pytest.importorskip("numba")
 
-from bridge.lockstep import Lockstep  # noqa: E402
-from bridge.modes import FlightMode  # noqa: E402
-from bridge.topics import VehicleSetup  # noqa: E402
-from flightcore.config import load_controller  # noqa: E402
-from flightcore.fast.cascade import FastCascade  # noqa: E402
-from flightcore.params import load_vehicle  # noqa: E402
-from sitl.fast.realtime import FastPlant  # noqa: E402
+from bridge.lockstep import Lockstep
+from bridge.modes import FlightMode
+from bridge.topics import VehicleSetup
+from flightcore.config import load_controller
+from flightcore.fast.cascade import FastCascade
+from flightcore.params import load_vehicle
+from sitl.fast.realtime import FastPlant
 
 ARM, TAKEOFF, LAND, SET_MODE = 400, 22, 21, 176
 NAN = math.nan

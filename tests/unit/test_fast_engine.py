@@ -146,3 +146,17 @@ def test_engine_names():
     with pytest.raises(ConfigError, match="engine"):
         resolve_engine("turbo")
     assert resolve_engine("reference").value == "reference"
+
+
+def test_without_numba_the_reference_runs_with_one_warning(monkeypatch):
+    import sys
+
+    import flightcore.fast as fast
+
+    monkeypatch.setattr(fast, "_TRIED", False)
+    monkeypatch.setattr(fast, "_NUMBA", None)
+    monkeypatch.setitem(sys.modules, "numba", None)          # import numba -> ImportError
+    with pytest.warns(RuntimeWarning, match="reference engine"):
+        assert resolve_engine("fast").value == "reference"
+    sc, cfg = short("paper-nominal", 0.5), load_controller("paper")
+    assert np.array_equal(run(sc, cfg, VEHICLE, engine="fast").log, run(sc, cfg, VEHICLE).log)
