@@ -28,6 +28,25 @@ from flightcore.fast.layout import (
 from flightcore.params import VehicleParams
 from flightcore.stages import AttitudeTarget, Estimate, PositionMemory, PositionTarget
 
+_WARM: list[bool] = []
+
+
+def warm() -> None:
+    """Compile (first-ever run) or load from the disk cache the kernels this class calls, once
+    per process, so the first control step of a real-time loop does not stall on it."""
+    if _WARM:
+        return
+    from flightcore.fast import announce_compile
+    from flightcore.fast.layout import N_CP, N_EST
+
+    announce_compile("controller kernels", kernels.position_step)
+    cp, mem, tgt = np.zeros(N_CP), new_memory(), np.zeros(N_TGT)
+    cp[:] = 1.0
+    est = (0.0,) * N_EST
+    kernels.position_step(cp, mem, tgt, est, 0.0, 0.01)
+    kernels.attitude_step(cp, mem, est, 0.0)
+    _WARM.append(True)
+
 
 class FastCascade:
     """Position + attitude loops and mixer for one vehicle, compiled (see ``Cascade``).
@@ -46,6 +65,7 @@ class FastCascade:
         self._cp = pack_controller(self.gains, model)
         self._mem = new_memory()
         self._tgt = np.zeros(N_TGT)
+        warm()
 
     @property
     def config(self) -> ControllerConfig:

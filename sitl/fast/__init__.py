@@ -9,5 +9,8 @@ from pathlib import Path as _Path
 from flightcore.fast import drop_stale_cache as _drop
 from flightcore.fast import here as _here
 
-_MINE = [str(_Path(__file__).parent / f"{n}.py") for n in ("layout", "plant", "loop", "realtime")]
-_drop("sitl", _here("__init__", "layout", "kernels") + _MINE, _MINE[1:])
+# The compiled loop and plant steps inline the kernels of flightcore.fast and of layout/plant.
+_DIR = _Path(__file__).parent
+_drop("sitl", _here("__init__", "layout", "kernels") + [str(_DIR / f"{n}.py") for n in
+                                                         ("layout", "plant")],
+      [str(_DIR / f"{n}.py") for n in ("plant", "loop", "realtime")])

@@ -39,6 +39,26 @@ def _floats(values: tuple[float, ...]) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
 
 
+_WARM: list[bool] = []
+
+
+def warm() -> None:
+    """Compile (first-ever run) or load from the disk cache the plant kernels, once per
+    process, so the first step of a real-time loop does not stall on it."""
+    if _WARM:
+        return
+    import numpy as np
+
+    from flightcore.fast import announce_compile
+    from sitl.fast.layout import N_PP
+
+    announce_compile("plant kernels", advance_kernel)
+    pp, x, still = np.ones(N_PP), _floats(rest_state()), (0.0, 0.0, 0.0, 0.0)
+    advance_kernel(pp, x, still, False, still, NO_EXO, 1e-3, 1)
+    specific_force_frd(pp, x, still, False, NO_EXO)
+    _WARM.append(True)
+
+
 class FastPlant:
     """Motors + dynamics integrated with RK4, ground contact at down = 0 (see ``Plant``)."""
 
@@ -48,6 +68,7 @@ class FastPlant:
                  limits: SafetyLimits | None = None) -> None:
         if integrator is not Integrator.RK4:
             raise ConfigError("the compiled plant integrates with RK4 only")
+        warm()
         self.params = params
         self.x: State = _floats(x0 if x0 is not None else rest_state())
         self.omega: Rotors = _floats(omega0)             # type: ignore[assignment]
