@@ -54,7 +54,7 @@ def run_batch(scenarios: Sequence[Scenario], config: ControllerConfig, vehicle: 
     p = fe.pack(scenarios, config, vehicle, limits=limits)
     wall = fe.fly(p)
     share = wall / len(scenarios)
-    return [fe.metrics(p, i, sc, share) for i, sc in enumerate(scenarios)]  # type: ignore[misc]
+    return [fe.metrics(p, i, share) for i in range(len(scenarios))]
 
 
 def run_batch_logs(scenarios: Sequence[Scenario], config: ControllerConfig,

@@ -127,7 +127,7 @@ def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
         from sitl.fast.engine import run_one
 
         return run_one(scenario, config, vehicle, controller_name=controller_name,
-                       limits=limits, trajectory=trajectory)  # type: ignore[return-value]
+                       limits=limits, trajectory=trajectory)
     rates = Rates(scenario.plant_hz, config.position_hz, config.attitude_hz)
     traj = trajectory or scenario.trajectory()
     cascade = Cascade(config, scenario.vehicle(vehicle))

@@ -14,6 +14,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from sitl.dynamics import hover_state
 from sitl.fast import layout as lay
 from sitl.plant import ExitStatus, SafetyLimits
 from sitl.scenario import Scenario
+
+if TYPE_CHECKING:                      # sitl.runner imports this module lazily
+    from sitl.runner import Metrics, RunResult
 
 CHUNK_STEPS = 2000
 """Most plant ticks per kernel call when some flight has turbulence (48 kB of noise each)."""
@@ -296,7 +300,7 @@ def saturation_s(p: Packed, i: int) -> float:
 
 def run_one(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
             controller_name: str | None, limits: SafetyLimits,
-            trajectory: Trajectory | None) -> object:
+            trajectory: Trajectory | None) -> RunResult:
     """``sitl.runner.run`` on the compiled engine: the same RunResult (log and metrics)."""
     from sitl.runner import LOG_COLUMNS, RunResult, _metrics
 
@@ -316,7 +320,7 @@ def run_one(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams
     return RunResult(scenario.name, controller_name or config.kind.value, rows, metrics)
 
 
-def metrics(p: Packed, i: int, scenario: Scenario, wall_s: float) -> object:
+def metrics(p: Packed, i: int, wall_s: float) -> Metrics:
     """``sitl.runner.Metrics`` of flight ``i`` from the accumulators (no log needed).
 
     Same definitions as ``sitl.runner._metrics``; the sums run in tick order where numpy sums
