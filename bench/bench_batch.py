@@ -29,7 +29,7 @@ from sitl.runner import run
 from sitl.scenario import load_scenario
 
 SIZES = (1, 10, 100, 1_000, 10_000, 100_000)
-BUDGET = 40_000_000            # vehicle-steps per size
+BUDGET = 20_000_000            # vehicle-steps per size
 TARGET_N, TARGET_STEPS_S = 10_000, 5e6
 
 
