@@ -76,14 +76,16 @@ def _per_step(fn: Callable[[], object], n: int) -> float:
     return best
 
 
-def warm_start_s() -> float:
-    """Seconds a fresh process adds to the reference's start for the compiled engine: importing
-    numba and loading the cached kernels (after what both engines import)."""
+def warm_start_s() -> tuple[float, float]:
+    """Wall and CPU seconds a fresh process adds to the reference's start for the compiled
+    engine: importing numba and loading the cached kernels (after what both engines import)."""
     code = ("import sitl.runner, sitl.scenario, flightcore.design, time; t = time.perf_counter(); "
-            "from sitl.fast import engine; engine.warm(); print(time.perf_counter() - t)")
+            "c = time.process_time(); from sitl.fast import engine; engine.warm(); "
+            "print(time.perf_counter() - t, time.process_time() - c)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=600)
-    return float(out.stdout.split()[-1])
+    wall, cpu = out.stdout.split()[-2:]
+    return float(wall), float(cpu)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -113,12 +115,13 @@ def main(argv: list[str] | None = None) -> None:
             fast_factors.append(max(run(sc, cfg, P, engine="fast").metrics.realtime_factor
                                     for _ in range(3)))
     rtf, rtf_fast = max(factors), max(fast_factors, default=math.nan)
-    warm = warm_start_s() if fast_available else math.nan
+    warm, warm_cpu = warm_start_s() if fast_available else (math.nan, math.nan)
     load = os.getloadavg()[0]
     if as_json:
         print(json.dumps({
             "rtf_fast": rtf_fast, "rtf_reference": rtf, "fast_over_reference": rtf_fast / rtf,
             "rtf_reference_cpu": max(cpu_factors), "warm_start_s": warm,
+            "warm_start_cpu_s": warm_cpu,
             "rk4_step_floats_us": float_step * 1e6, "rk4_step_numpy_us": numpy_step * 1e6,
             "target_rtf_fast": 300.0, "load_avg_1m": load, "cpus": os.cpu_count()}))
         return
@@ -136,7 +139,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"compiled engine (--engine fast, same flight, bit-identical): real-time factor "
           f"{rtf_fast:.0f}x = {rtf_fast / rtf:.1f}x the reference (runs: "
           f"{', '.join(f'{v:.0f}' for v in fast_factors)}; target >= 300x); warm start "
-          f"(import numba + load the cached kernels) {warm:.2f} s")
+          f"(import numba + load the cached kernels) {warm:.2f} s wall, {warm_cpu:.2f} s CPU")
 
 
 if __name__ == "__main__":
