@@ -44,3 +44,21 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the numba kernels once (or load them from the disk cache) before any test runs:
+    a `flightcore sitl` subprocess started by a test would otherwise compile them inside its
+    ready-line timeout on a fresh checkout."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return
+    from flightcore.fast.cascade import warm as warm_cascade
+    from sitl.fast import engine
+    from sitl.fast.realtime import warm as warm_plant
+
+    engine.warm()
+    engine.warm(parallel=True)
+    warm_plant()
+    warm_cascade()
