@@ -11,7 +11,8 @@ plus at most 48 kB of turbulence noise for a turbulent flight (less in large bat
 noise of one chunk is bounded by ``sitl.fast.engine.NOISE_BUDGET_BYTES`` for the whole batch),
 plus the reference trajectory tables shared by all flights with the same trajectory and timing
 (152 B per position tick). Metrics are accumulated on the fly: no log unless asked
-(``run_batch_logs``, 208 B per flight and position tick).
+(``run_batch_logs``, 208 B per flight and position tick). Flights on sensor models (a
+non-ideal ``Scenario.sensors``) have no compiled path yet: they fly the reference loop.
 """
 
 from __future__ import annotations
@@ -47,14 +48,21 @@ def run_batch(scenarios: Sequence[Scenario], config: ControllerConfig, vehicle: 
     """
     if not scenarios:
         return []
-    if resolve_engine(engine) is Engine.REFERENCE:
+    fast = [i for i, sc in enumerate(scenarios) if sc.sensors.is_ideal]
+    if resolve_engine(engine) is Engine.REFERENCE or not fast:
         return [run(sc, config, vehicle, limits=limits).metrics for sc in scenarios]
     from sitl.fast import engine as fe
 
-    p = fe.pack(scenarios, config, vehicle, limits=limits)
+    p = fe.pack([scenarios[i] for i in fast], config, vehicle, limits=limits)
     wall = fe.fly(p)
-    share = wall / len(scenarios)
-    return [fe.metrics(p, i, share) for i in range(len(scenarios))]
+    share = wall / len(fast)
+    out: list[Metrics | None] = [None] * len(scenarios)
+    for j, i in enumerate(fast):
+        out[i] = fe.metrics(p, j, share)
+    for i, sc in enumerate(scenarios):              # sensor models: the reference loop
+        if out[i] is None:
+            out[i] = run(sc, config, vehicle, limits=limits).metrics
+    return out  # type: ignore[return-value]
 
 
 def run_batch_logs(scenarios: Sequence[Scenario], config: ControllerConfig,
@@ -64,8 +72,9 @@ def run_batch_logs(scenarios: Sequence[Scenario], config: ControllerConfig,
     returns them (metrics computed from the logs, exactly as the single-vehicle runner does)."""
     if not scenarios:
         return []
-    if resolve_engine(engine) is Engine.REFERENCE:
-        return [run(sc, config, vehicle, limits=limits) for sc in scenarios]
+    if resolve_engine(engine) is Engine.REFERENCE or \
+            not all(sc.sensors.is_ideal for sc in scenarios):
+        return [run(sc, config, vehicle, limits=limits, engine=engine) for sc in scenarios]
     from sitl.fast import engine as fe
     from sitl.fast import layout as lay
 

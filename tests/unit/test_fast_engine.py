@@ -160,3 +160,18 @@ def test_without_numba_the_reference_runs_with_one_warning(monkeypatch):
         assert resolve_engine("fast").value == "reference"
     sc, cfg = short("paper-nominal", 0.5), load_controller("paper")
     assert np.array_equal(run(sc, cfg, VEHICLE, engine="fast").log, run(sc, cfg, VEHICLE).log)
+
+
+def test_sensor_models_fly_the_reference_loop():
+    """Sensor models + estimator have no compiled path: those flights run the reference."""
+    from sitl.sensors import load_suite
+
+    cfg = load_controller("default")
+    ideal = short("wind-hover", 1.0)
+    sensed = replace(ideal, sensors=load_suite("mocap"))
+    metrics = batch.run_batch([ideal, sensed], cfg, VEHICLE)
+    ref = run(sensed, cfg, VEHICLE)
+    assert metrics[1].rmse_all_m == ref.metrics.rmse_all_m
+    assert run(sensed, cfg, VEHICLE, engine="fast").sensors == ref.sensors == "mocap"
+    assert metrics[0].rmse_all_m == pytest.approx(run(ideal, cfg, VEHICLE).metrics.rmse_all_m,
+                                                  rel=1e-12)
