@@ -130,9 +130,11 @@ def test_broker_killed_and_restarted_mid_flight_loses_only_counted_messages() ->
     # What the subscriber got is what was published, minus at most what was in flight when
     # the broker died (QoS 0: written to the socket, counted as published, never delivered)
     # and what was published on the new broker before the subscriber was back (< 0.3 s).
+    # A publish that raised when the broker died is counted "unconfirmed", not published,
+    # though its bytes may have reached the broker and the subscriber: the lower bound.
     lost = m["published"] - sum(got.values())
     print(f"published {m['published']} dropped {m['queue_dropped']} lost {lost}")
-    assert 0 <= lost <= 0.02 * m["published"] + 60, (lost, m)
+    assert -m["unconfirmed"] <= lost <= 0.02 * m["published"] + 60, (lost, m)
     assert m["by_type"]["ATTITUDE"] >= got["ATTITUDE"] > 0.5 * m["by_type"]["ATTITUDE"], m
     assert v["exits"] == [0] and v["stats"]["ticks"] > 0, v
 
