@@ -15,14 +15,26 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
+from bridge import failsafe
+from bridge.failsafe import Action, FailsafeFlags, FailsafeMemory, FailsafeParams, NavState
 from bridge.modes import FlightMode, LandedState, Refusal, check_transition
 from bridge.params import ParamStore
-from bridge.topics import OffboardStatus, Outbox, VehicleStatus
+from bridge.safety import SafetyMonitor
+from bridge.topics import Outbox, VehicleStatus
 from flightcore.stages import Estimate, PositionTarget
 
 LAND_DETECT_S = 0.3                   # resting on the ground this long = landed
 TAKEOFF_DETECT_M = 0.1                # above the ground this far = airborne
 ModeListener = Callable[[FlightMode, PositionTarget | None], None]
+
+# PX4 nav state <-> the mode this vehicle flies for it (no sticks: ALTCTL/STAB/DESCEND as LAND)
+NAV_OF_MODE = {FlightMode.HOLD: NavState.AUTO_LOITER, FlightMode.TAKEOFF: NavState.AUTO_TAKEOFF,
+               FlightMode.MISSION: NavState.AUTO_MISSION, FlightMode.RTL: NavState.AUTO_RTL,
+               FlightMode.LAND: NavState.AUTO_LAND, FlightMode.OFFBOARD: NavState.OFFBOARD,
+               FlightMode.POSCTL: NavState.POSCTL, FlightMode.TERMINATION: NavState.TERMINATION}
+MODE_OF_NAV = {nav: mode for mode, nav in NAV_OF_MODE.items()} | {
+    NavState.ALTCTL: FlightMode.LAND, NavState.STAB: FlightMode.LAND,
+    NavState.DESCEND: FlightMode.LAND}
 
 
 class Commander:
@@ -46,7 +58,14 @@ class Commander:
         self.stats = stats
         self.clock = clock
         self.estimate = estimate
-        self.mode = FlightMode.HOLD
+        self.mode = FlightMode.HOLD           # the nav state flown
+        self.user_mode = FlightMode.HOLD      # what the user (or the navigator) asked for
+        self._mode_set = False                # a mode was set since the last failsafe step
+        self.safety = SafetyMonitor(self.param, outbox)     # the failsafe conditions
+        self.fs_memory = FailsafeMemory()
+        self.fs_action = Action.NONE
+        self.in_failsafe = False
+        self._offboard_lost = False
         self.armed = False
         self.landed = LandedState.ON_GROUND
         self.ready = False                    # controller designed: arming allowed
@@ -67,7 +86,13 @@ class Commander:
 
     # ------------------------------------------------------------------ modes
     def set_mode(self, mode: FlightMode, hold: PositionTarget | None = None) -> None:
-        """Enter ``mode`` (no checks); the listeners run its entry actions."""
+        """Enter ``mode`` as the user's intention (no checks); the listeners run its entry
+        actions. A failsafe decides on the next step whether it flies (PX4 UserModeIntention)."""
+        self.user_mode = mode
+        self._mode_set = True
+        self._fly(mode, hold)
+
+    def _fly(self, mode: FlightMode, hold: PositionTarget | None = None) -> None:
         if mode is not self.mode:
             self.out.statustext(mav.MAV_SEVERITY_INFO, f"Mode: {mode.px4_name}")
         self.mode = mode
@@ -93,6 +118,9 @@ class Commander:
         if not self.ready:
             self.out.statustext(mav.MAV_SEVERITY_WARNING, "Arming denied: controller initialising")
             return "initialising"
+        if self.fs_action is Action.TERMINATE:
+            self.out.statustext(mav.MAV_SEVERITY_CRITICAL, "Arming denied: flight terminated")
+            return "terminated"
         if not force and self.mode in (FlightMode.LAND, FlightMode.RTL):
             self.out.statustext(mav.MAV_SEVERITY_WARNING,
                                 f"Arming denied: not in {self.mode.px4_name}")
@@ -174,22 +202,37 @@ class Commander:
             if delay > 0.0 and t - self.armed_t >= delay:
                 self.force_disarm("Disarmed: no takeoff")
 
-    def failsafe(self, t: float, offboard: OffboardStatus) -> None:
-        """The failsafe step: every failsafe condition is evaluated here, once per position
-        step, after land detection and before the mode's setpoint is computed.
-
-        Today one condition: offboard setpoints lost while in OFFBOARD (COM_OF_LOSS_T,
-        COM_OBL_RC_ACT).
-        """
-        if self.mode is not FlightMode.OFFBOARD or offboard.live:
+    def failsafe(self, t: float, flags: FailsafeFlags) -> None:
+        """The failsafe step (PX4 Commander + FailsafeBase::update), once per position step,
+        after land detection and before the mode's setpoint is computed: the conditions
+        ``flags`` (bridge.safety) and the parameters give an action; its nav state flies while
+        it lasts, the user's mode again when it clears. Disarm disarms; Terminate stops the
+        motors for good (``motors_on``)."""
+        params = FailsafeParams.from_lookup(self.param)
+        state = failsafe.VehicleState(self.armed, NAV_OF_MODE[self.user_mode])
+        self.fs_memory, d = failsafe.update(self.fs_memory, t, state, flags, params,
+                                            self._mode_set)
+        self._mode_set = False
+        lost = flags.offboard_lost and self.armed and self.user_mode is FlightMode.OFFBOARD
+        if lost and not self._offboard_lost:
+            self.stats["offboard_loss"] += 1
+        self._offboard_lost = lost
+        for notice in d.notices:
+            self.out.statustext(notice.severity, notice.text)
+        if d.action is not self.fs_action:
+            self.stats[f"failsafe_{d.action.name.lower()}"] += 1
+        self.fs_action = d.action
+        self.in_failsafe = d.in_failsafe
+        if d.action is Action.DISARM and self.armed:
+            self.force_disarm("Disarmed by failsafe")
             return
-        action = int(self.param("COM_OBL_RC_ACT"))
-        self.stats["offboard_loss"] += 1
-        in_air = self.landed is not LandedState.ON_GROUND and self.armed
-        new = FlightMode.HOLD
-        if in_air and action == 3:
-            new = FlightMode.RTL
-        elif in_air and action == 4:
-            new = FlightMode.LAND
-        self.out.statustext(mav.MAV_SEVERITY_WARNING, f"Failsafe: offboard lost, {new.px4_name}")
-        self.set_mode(new)
+        if d.action is Action.TERMINATE and self.mode is not FlightMode.TERMINATION:
+            self.out.statustext(mav.MAV_SEVERITY_CRITICAL, "Flight termination active")
+        mode = MODE_OF_NAV.get(d.nav_state, self.user_mode)
+        if mode is not self.mode:
+            self._fly(mode)
+
+    @property
+    def motors_on(self) -> bool:
+        """Armed and not terminated (PX4 actuator_armed.force_failsafe stops the outputs)."""
+        return self.armed and self.fs_action is not Action.TERMINATE

@@ -214,6 +214,26 @@ def change_speed(v: Core, cmd: Command) -> int:
     return ACCEPTED
 
 
+def inject_failure(v: Core, cmd: Command) -> int:
+    """MAV_CMD_INJECT_FAILURE (PX4 FailureInjector): motors off / ok, only with SYS_FAILURE_EN;
+    instance 0 = every motor. Other units and types are UNSUPPORTED."""
+    if int(v.param("SYS_FAILURE_EN")) != 1:
+        v.outbox.statustext(mav.MAV_SEVERITY_CRITICAL, "Failure injection disabled")
+        return DENIED
+    unit, kind, instance = cmd.p(1), cmd.p(2), cmd.p(3)
+    if unit is None or kind is None or round(unit) != mav.FAILURE_UNIT_SYSTEM_MOTOR \
+            or round(kind) not in (mav.FAILURE_TYPE_OK, mav.FAILURE_TYPE_OFF):
+        return UNSUPPORTED
+    which = round(instance) if instance is not None else 0
+    if not 0 <= which <= 4:
+        return DENIED
+    for rotor in (1, 2, 3, 4) if which == 0 else (which,):
+        v.sim.set_rotor_failed(rotor, round(kind) == mav.FAILURE_TYPE_OFF)
+    v.outbox.statustext(mav.MAV_SEVERITY_WARNING, f"CMD_INJECT_FAILURE, motor {which} "
+                        f"{'off' if round(kind) == mav.FAILURE_TYPE_OFF else 'ok'}")
+    return ACCEPTED
+
+
 HANDLERS: dict[int, Callable[[Core, Command], int]] = {
     mav.MAV_CMD_COMPONENT_ARM_DISARM: arm_disarm,
     mav.MAV_CMD_DO_SET_MODE: set_mode,
@@ -229,6 +249,7 @@ HANDLERS: dict[int, Callable[[Core, Command], int]] = {
     mav.MAV_CMD_GET_HOME_POSITION: get_home,
     mav.MAV_CMD_SET_MESSAGE_INTERVAL: set_message_interval,
     mav.MAV_CMD_DO_CHANGE_SPEED: change_speed,
+    mav.MAV_CMD_INJECT_FAILURE: inject_failure,
 }
 
 

@@ -148,7 +148,15 @@ def _params(fn: Callable[[paramproto.Parameters, Any, int], None]
     return handler
 
 
+def on_heartbeat(v: Core, msg: Any, link: int) -> None:
+    """A ground station's HEARTBEAT keeps the GCS link alive (PX4 telemetry_status
+    heartbeat_type_gcs -> Commander::dataLinkCheck)."""
+    if int(msg.type) == mav.MAV_TYPE_GCS:
+        v.commander.safety.gcs_heartbeat(v.clock())
+
+
 HANDLERS: dict[str, Callable[[Core, Any, int], None]] = {
+    "HEARTBEAT": on_heartbeat,
     "COMMAND_LONG": on_command,
     "COMMAND_INT": on_command,
     "SET_MODE": on_set_mode,

@@ -3,7 +3,8 @@
 Upload: MISSION_COUNT -> vehicle requests each item with MISSION_REQUEST_INT (re-requested after
 ``ITEM_TIMEOUT_S``, ``RETRIES`` times) -> MISSION_ITEM_INT -> MISSION_ACK. Download:
 MISSION_REQUEST_LIST -> MISSION_COUNT -> items on request. Only mission_type 0 (the mission)
-is stored; fence and rally plans are answered as empty / unsupported.
+is flown; mission_type 2 (the geofence) is stored for bridge.geofence; rally plans are answered
+as empty / unsupported.
 """
 
 from __future__ import annotations
@@ -32,6 +33,13 @@ INVALID_SEQUENCE = mav.MAV_MISSION_INVALID_SEQUENCE
 OPERATION_CANCELLED = mav.MAV_MISSION_OPERATION_CANCELLED
 MISSION_TYPE_MISSION = mav.MAV_MISSION_TYPE_MISSION
 MISSION_TYPE_ALL = mav.MAV_MISSION_TYPE_ALL
+MISSION_TYPE_FENCE = mav.MAV_MISSION_TYPE_FENCE
+FENCE_COMMANDS = frozenset({
+    mav.MAV_CMD_NAV_FENCE_RETURN_POINT, mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+    mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+    mav.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION})
+GLOBAL_FRAMES = frozenset({mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                           mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 
 NAV_WAYPOINT = mav.MAV_CMD_NAV_WAYPOINT
 NAV_LOITER_UNLIM = mav.MAV_CMD_NAV_LOITER_UNLIM
@@ -92,12 +100,15 @@ class Upload(NamedTuple):
     link: int
     last_request_t: float
     retries: int
+    mission_type: int = MISSION_TYPE_MISSION
 
 
 def item_from_msg(msg: Any, seq: int) -> MissionItem | int:
     """A MissionItem from MISSION_ITEM_INT / MISSION_ITEM, or a MAV_MISSION_RESULT error."""
     ps = (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4))
     frame, command = int(msg.frame), int(msg.command)
+    if int(getattr(msg, "mission_type", 0)) == MISSION_TYPE_FENCE:
+        return _fence_item(msg, seq, ps)
     if frame not in FRAMES:
         return UNSUPPORTED_FRAME
     if command not in SUPPORTED_COMMANDS:
@@ -120,6 +131,29 @@ def item_from_msg(msg: Any, seq: int) -> MissionItem | int:
     if command == NAV_LOITER_TIME and not (math.isfinite(ps[0]) and 0 <= ps[0] <= 3600):
         return INVALID
     return MissionItem(seq, frame, command, int(msg.autocontinue), ps, x, y, z)
+
+
+def _fence_item(msg: Any, seq: int, ps: tuple[float, float, float, float]
+                ) -> MissionItem | int:
+    """A geofence vertex/circle (global frames only, as PX4's mission_fence_point)."""
+    frame, command = int(msg.frame), int(msg.command)
+    if frame not in GLOBAL_FRAMES:
+        return UNSUPPORTED_FRAME
+    if command not in FENCE_COMMANDS:
+        return UNSUPPORTED
+    if msg.get_type() == "MISSION_ITEM_INT":
+        x, y = int(msg.x), int(msg.y)
+    elif math.isfinite(msg.x) and math.isfinite(msg.y):
+        x, y = round(float(msg.x) * 1e7), round(float(msg.y) * 1e7)
+    else:
+        return INVALID
+    if not (abs(x) <= 900_000_000 and abs(y) <= 1_800_000_000):
+        return INVALID
+    return MissionItem(seq, frame, command, int(msg.autocontinue), ps, x, y, float(msg.z))
+
+
+def _accept_all(items: tuple[MissionItem, ...]) -> int:
+    return ACCEPTED
 
 
 def _never() -> bool:
@@ -161,6 +195,8 @@ class MissionProtocol:
         self.active: Callable[[], bool] = _never
         self.on_change: Callable[[], None] = _nothing
         self.items: tuple[MissionItem, ...] = ()
+        self.fence: tuple[MissionItem, ...] = ()     # mission_type FENCE (bridge.geofence)
+        self.on_fence: Callable[[tuple[MissionItem, ...]], int] = _accept_all
         self.current = 0
         self.done = False
         self.reached: int = -1
@@ -208,30 +244,33 @@ class MissionProtocol:
 
     def _request(self, up: Upload) -> None:
         seq = len(up.items)
-        self.v.send(mav.MAVLink_mission_request_int_message(up.peer[0], up.peer[1], seq, 0),
-                    up.link)
+        self.v.send(mav.MAVLink_mission_request_int_message(up.peer[0], up.peer[1], seq,
+                                                            up.mission_type), up.link)
+
+    def _list(self, mission_type: int) -> tuple[MissionItem, ...]:
+        return self.fence if mission_type == MISSION_TYPE_FENCE else self.items
 
     def on_count(self, msg: Any, link: int) -> None:
         mtype = int(getattr(msg, "mission_type", 0))
-        if mtype != MISSION_TYPE_MISSION:
+        if mtype not in (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE):
             self._ack(msg, link, ACCEPTED if msg.count == 0 else UNSUPPORTED, mtype)
             return
         count = int(msg.count)
         if count > MAX_ITEMS:
             self.v.stats["bad_input"] += 1
-            self._ack(msg, link, NO_SPACE)
+            self._ack(msg, link, NO_SPACE, mtype)
             return
         if count == 0:
-            self._store(())
-            self._ack(msg, link, ACCEPTED)
+            self._ack(msg, link, self._store_type((), mtype), mtype)
             return
-        up = Upload(count, (), (msg.get_srcSystem(), msg.get_srcComponent()), link, self.v.t, 0)
+        up = Upload(count, (), (msg.get_srcSystem(), msg.get_srcComponent()), link, self.v.t, 0,
+                    mtype)
         self.upload = up
         self._request(up)
 
     def on_item(self, msg: Any, link: int) -> None:
         up = self.upload
-        if up is None or int(getattr(msg, "mission_type", 0)) != MISSION_TYPE_MISSION:
+        if up is None or int(getattr(msg, "mission_type", 0)) != up.mission_type:
             self.v.stats["mission_unexpected_item"] += 1
             return
         seq = int(msg.seq)
@@ -241,24 +280,35 @@ class MissionProtocol:
                 return
             self.v.stats["bad_input"] += 1
             self.upload = None
-            self._ack(msg, link, INVALID_SEQUENCE)
+            self._ack(msg, link, INVALID_SEQUENCE, up.mission_type)
             return
         item = item_from_msg(msg, seq)
         if isinstance(item, int):
             self.v.stats["bad_input"] += 1
             self.v.stats["mission_item_refused"] += 1
             self.upload = None
-            self._ack(msg, link, item)
+            self._ack(msg, link, item, up.mission_type)
             return
         items = (*up.items, item)
         if len(items) == up.count:
             self.upload = None
-            self._store(items)
-            self._ack(msg, link, ACCEPTED)
-            self.v.statustext(6, f"Mission uploaded: {len(items)} items")
+            result = self._store_type(items, up.mission_type)
+            self._ack(msg, link, result, up.mission_type)
+            if result == ACCEPTED and up.mission_type == MISSION_TYPE_MISSION:
+                self.v.statustext(6, f"Mission uploaded: {len(items)} items")
             return
         self.upload = up._replace(items=items, last_request_t=self.v.t, retries=0)
         self._request(self.upload)
+
+    def _store_type(self, items: tuple[MissionItem, ...], mission_type: int) -> int:
+        """Store an uploaded plan of ``mission_type``; the MAV_MISSION_RESULT to answer."""
+        if mission_type != MISSION_TYPE_FENCE:
+            self._store(items)
+            return ACCEPTED
+        result = self.on_fence(items)
+        if result == ACCEPTED:
+            self.fence = items
+        return result
 
     def _store(self, items: tuple[MissionItem, ...]) -> None:
         self.items = items
@@ -270,29 +320,32 @@ class MissionProtocol:
 
     def on_request_list(self, msg: Any, link: int) -> None:
         mtype = int(getattr(msg, "mission_type", 0))
-        count = len(self.items) if mtype == MISSION_TYPE_MISSION else 0
+        count = len(self._list(mtype)) if mtype in (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE) \
+            else 0
         self.v.send(mav.MAVLink_mission_count_message(msg.get_srcSystem(),
                                                       msg.get_srcComponent(), count, mtype),
                     link)
 
     def on_request(self, msg: Any, link: int) -> None:
         seq = int(msg.seq)
-        if int(getattr(msg, "mission_type", 0)) != MISSION_TYPE_MISSION or \
-                not 0 <= seq < len(self.items):
+        mtype = int(getattr(msg, "mission_type", 0))
+        plan = self._list(mtype)
+        if mtype not in (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE) or not 0 <= seq < len(plan):
             self.v.stats["bad_input"] += 1
-            self._ack(msg, link, INVALID_SEQUENCE, int(getattr(msg, "mission_type", 0)))
+            self._ack(msg, link, INVALID_SEQUENCE, mtype)
             return
-        it = self.items[seq]
+        it = plan[seq]
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        current = int(seq == self.current and mtype == MISSION_TYPE_MISSION)
         if msg.get_type() == "MISSION_REQUEST":
             scale = 1e-7 if it.frame in (0, 3, 5, 6) else 1e-4
             out = mav.MAVLink_mission_item_message(
-                src[0], src[1], seq, it.frame, it.command, int(seq == self.current),
-                it.autocontinue, *it.params, it.x * scale, it.y * scale, it.z, 0)
+                src[0], src[1], seq, it.frame, it.command, current,
+                it.autocontinue, *it.params, it.x * scale, it.y * scale, it.z, mtype)
         else:
             out = mav.MAVLink_mission_item_int_message(
-                src[0], src[1], seq, it.frame, it.command, int(seq == self.current),
-                it.autocontinue, *it.params, it.x, it.y, it.z, 0)
+                src[0], src[1], seq, it.frame, it.command, current,
+                it.autocontinue, *it.params, it.x, it.y, it.z, mtype)
         self.v.send(out, link)
 
     def on_clear_all(self, msg: Any, link: int) -> None:
@@ -300,6 +353,9 @@ class MissionProtocol:
         if mtype in (MISSION_TYPE_MISSION, MISSION_TYPE_ALL):
             self.upload = None
             self._store(())
+        if mtype in (MISSION_TYPE_FENCE, MISSION_TYPE_ALL):
+            self.upload = None
+            self._store_type((), MISSION_TYPE_FENCE)
         self._ack(msg, link, ACCEPTED, mtype)
 
     def on_set_current(self, msg: Any, link: int) -> None:
@@ -320,7 +376,8 @@ class MissionProtocol:
         if up.retries >= RETRIES:
             self.upload = None
             self.v.send(mav.MAVLink_mission_ack_message(up.peer[0], up.peer[1],
-                                                        OPERATION_CANCELLED, 0), up.link)
+                                                        OPERATION_CANCELLED, up.mission_type),
+                        up.link)
             return
         self.upload = up._replace(last_request_t=t, retries=up.retries + 1)
         self._request(self.upload)

@@ -128,6 +128,7 @@ class FlightMode(Enum):
     LAND = (MainMode.AUTO, AutoSub.LAND)
     OFFBOARD = (MainMode.OFFBOARD, 0)
     POSCTL = (MainMode.POSCTL, 0)                   # accepted, flown as HOLD (no sticks)
+    TERMINATION = (MainMode.TERMINATION, 0)         # failsafe only (motors off), not selectable
 
     @property
     def main(self) -> int:
@@ -204,6 +205,8 @@ class Refusal(Enum):
 def check_transition(target: FlightMode, *, armed: bool, in_air: bool, offboard_live: bool,
                      mission_valid: bool) -> Refusal | None:
     """None when switching to ``target`` is allowed now, else why not (PX4 rules)."""
+    if target is FlightMode.TERMINATION:                 # only the failsafe terminates
+        return Refusal.NOT_FLYABLE
     if target is FlightMode.OFFBOARD and not offboard_live:
         return Refusal.NO_OFFBOARD_STREAM
     if target is FlightMode.MISSION and not mission_valid:

@@ -53,7 +53,8 @@ VEHICLE_PARAMS: tuple[ParamDef, ...] = (
     ParamDef("COM_OF_LOSS_T", ParamType.REAL32, 1.0, 0.0, 60.0,
              description="offboard setpoint loss timeout [s]"),
     ParamDef("COM_OBL_RC_ACT", ParamType.INT32, 0, 0, 7,
-             description="offboard loss action: 0/1/2/5 hold, 3 RTL, 4 land"),
+             description="offboard loss: 0 Position, 1 Altitude, 2 Stabilized (no RC here:"
+             " NAV_RCL_ACT), 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm"),
     ParamDef("COM_DISARM_LAND", ParamType.REAL32, 2.0, -1.0, 20.0,
              description="auto-disarm after landing [s] (<0 off)"),
     ParamDef("COM_DISARM_PRFLT", ParamType.REAL32, 10.0, -1.0, 30.0,
@@ -84,6 +85,53 @@ def airframe_params(airframe: VehicleParams) -> tuple[ParamDef, ...]:
     return (ParamDef("MPC_THR_HOVER", ParamType.REAL32, hover, min(0.1, hover),
                      max(0.8, hover), description="hover thrust, normalised (1 = full thrust)"),)
 
+# PX4's failsafe, battery, geofence and failure-detector parameters (names and defaults from
+# commander_params.yaml, lib/battery, navigator geofence_params, failure_detector_params.c).
+FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
+    ParamDef("COM_FAIL_ACT_T", ParamType.REAL32, 5.0, 0.0, 25.0,
+             description="Hold this long before a failsafe's action [s] (0 off)"),
+    ParamDef("COM_SPOOLUP_TIME", ParamType.REAL32, 1.0, 0.0, 30.0,
+             description="arming to takeoff allowed [s]; failures within it + 3 s disarm"),
+    ParamDef("NAV_DLL_ACT", ParamType.INT32, 0, 0, 6,
+             description="GCS link loss: 0 off, 1 Hold, 2 Return, 3 Land, 5 Terminate, 6 Disarm"),
+    ParamDef("COM_DL_LOSS_T", ParamType.INT32, 10, 5, 300,
+             description="no GCS HEARTBEAT this long = link lost [s]"),
+    ParamDef("COM_DLL_EXCEPT", ParamType.INT32, 0, 0, 31,
+             description="GCS loss ignored in: bit 0 Mission, 1 auto modes, 2 Offboard"),
+    ParamDef("NAV_RCL_ACT", ParamType.INT32, 2, 1, 7,
+             description="manual control loss: 1 Hold, 2 Return, 3 Land, 5 Terminate, 6 Disarm"
+             " (the fallback of Position/Altitude/Stabilized without RC)"),
+    ParamDef("GF_ACTION", ParamType.INT32, 2, 0, 5,
+             description="geofence breach: 0 none, 1 warn, 2 Hold, 3 Return, 4 Terminate, 5 Land"),
+    ParamDef("GF_MAX_HOR_DIST", ParamType.REAL32, 0.0, 0.0, 10000.0,
+             description="max horizontal distance from home [m] (0 off)"),
+    ParamDef("GF_MAX_VER_DIST", ParamType.REAL32, 0.0, 0.0, 10000.0,
+             description="max altitude above home [m] (0 off)"),
+    ParamDef("COM_LOW_BAT_ACT", ParamType.INT32, 0, 0, 3,
+             description="battery: 0 warn, 2 Land, 3 Return at critical / Land at emergency"),
+    ParamDef("BAT_LOW_THR", ParamType.REAL32, 0.15, 0.12, 0.5,
+             description="low battery warning below this charge [0-1]"),
+    ParamDef("BAT_CRIT_THR", ParamType.REAL32, 0.07, 0.05, 0.25,
+             description="critical battery below this charge [0-1]"),
+    ParamDef("BAT_EMERGEN_THR", ParamType.REAL32, 0.05, 0.03, 0.1,
+             description="emergency battery below this charge [0-1]"),
+    ParamDef("BAT1_CAPACITY", ParamType.REAL32, 2100.0, 1.0, 100000.0,
+             description="pack capacity [mAh]; here it also resizes the simulated pack at its"
+             " present state of charge"),
+    ParamDef("BAT1_N_CELLS", ParamType.INT32, 3, 1, 16, description="cells in series"),
+    ParamDef("FD_FAIL_R", ParamType.INT32, 60, 0, 180,
+             description="attitude failure: max roll [deg] (0 off)"),
+    ParamDef("FD_FAIL_P", ParamType.INT32, 60, 0, 180,
+             description="attitude failure: max pitch [deg] (0 off)"),
+    ParamDef("FD_FAIL_R_TTRI", ParamType.REAL32, 0.3, 0.02, 5.0,
+             description="roll beyond FD_FAIL_R this long = failure [s]"),
+    ParamDef("FD_FAIL_P_TTRI", ParamType.REAL32, 0.3, 0.02, 5.0,
+             description="pitch beyond FD_FAIL_P this long = failure [s]"),
+    ParamDef("CBRK_FLIGHTTERM", ParamType.INT32, 121212, 0, 121212,
+             description="121212 = flight termination disabled (attitude failure only warns)"),
+    ParamDef("SYS_FAILURE_EN", ParamType.INT32, 0, 0, 1,
+             description="allow MAV_CMD_INJECT_FAILURE"),
+)
 
 _CONTROLLER_SCALARS: tuple[tuple[str, str, float, float], ...] = (
     ("FC_LQR_R_XY", "lqr_r_xy", 1e-6, 1e6),

@@ -15,11 +15,12 @@ from typing import Protocol
 from bridge.topics import SensorTelemetry
 from flightcore.params import VehicleParams
 from flightcore.stages import Estimate
+from sitl import battery as pack
+from sitl.disturbances import RotorFailure, exogenous
 from sitl.dynamics import NO_EXO, rest_state
 from sitl.plant import ExitStatus, Plant
 from sitl.runner import estimate
 
-BATTERY_LIFE_S = 1800.0          # full to empty while armed [s]
 Rotors = tuple[float, float, float, float]
 
 
@@ -27,7 +28,16 @@ class SimulatorPort(Protocol):
     """What the vehicle needs from its world."""
 
     est: Estimate                    # the state the controller acts on (end of the last step)
-    battery: float                   # remaining charge 0..1
+    battery: float                   # remaining charge 0..1 (the estimator's)
+
+    def battery_report(self) -> pack.BatteryReport:   # BATTERY_STATUS fields
+        ...
+
+    def set_battery_capacity(self, capacity_mah: float) -> None:   # BAT1_CAPACITY
+        ...
+
+    def set_rotor_failed(self, rotor: int, failed: bool) -> None:   # MAV_CMD_INJECT_FAILURE
+        ...
 
     @property
     def on_ground(self) -> bool:     # resting on the ground (contact)
@@ -57,17 +67,37 @@ class Simulator:
     """
 
     def __init__(self, params: VehicleParams, stats: Counter[str], *,
-                 engine: str = "reference") -> None:
+                 engine: str = "reference", battery: pack.BatteryParams | None = None) -> None:
         self.params = params
         self.stats = stats
         self._plant_cls = plant_class(engine)
         self.plant = self._plant_cls(params, rest_state(), (0.0, 0.0, 0.0, 0.0))
-        self.battery = 1.0
+        self.pack = battery or pack.load_battery()
+        self.bat = pack.initial_state(self.pack)
+        self.exo = NO_EXO                     # rotor effectiveness (injected motor failures)
+        self.failed: frozenset[int] = frozenset()
         self.est = self._estimate()
+
+    @property
+    def battery(self) -> float:
+        return self.bat.remaining
+
+    def battery_report(self) -> pack.BatteryReport:
+        return pack.report(self.bat, self.pack)
+
+    def set_battery_capacity(self, capacity_mah: float) -> None:
+        if capacity_mah != self.pack.capacity_mah:
+            self.bat, self.pack = pack.with_capacity(self.bat, self.pack, capacity_mah)
+
+    def set_rotor_failed(self, rotor: int, failed: bool) -> None:
+        """Rotor ``rotor`` (1..4) stops producing thrust and torque (or works again)."""
+        self.failed = self.failed | {rotor} if failed else self.failed - {rotor}
+        self.exo = exogenous(0.0, (), (0.0, 0.0, 0.0),
+                             tuple(RotorFailure(r, 0.0) for r in sorted(self.failed)))
 
     def _estimate(self) -> Estimate:
         p = self.plant
-        return estimate(p.x, p.omega, p.specific_force_frd(NO_EXO))
+        return estimate(p.x, p.omega, p.specific_force_frd(self.exo))
 
     @property
     def on_ground(self) -> bool:
@@ -85,20 +115,21 @@ class Simulator:
         it was (the caller disarms). Returns the first failure, else OK."""
         plant = self.plant
         status = ExitStatus.OK
+        exo = self.exo
         advance = getattr(plant, "advance", None)        # the compiled plant: one call
         if advance is not None:
-            if advance(u, NO_EXO, dt, n)[0] is not ExitStatus.OK:
+            if advance(u, exo, dt, n)[0] is not ExitStatus.OK:
                 status = plant.status
                 self._failure(status)
         else:
             for _ in range(n):
-                if plant.step(u, NO_EXO, dt) is not ExitStatus.OK:
+                if plant.step(u, exo, dt) is not ExitStatus.OK:
                     status = plant.status
                     self._failure(status)
                     break
         self.est = self._estimate()
-        if armed and not is_crash(status):
-            self.battery = max(0.0, self.battery - n * dt / BATTERY_LIFE_S)
+        power = pack.electrical_power_w(self.plant.omega, self.params, self.pack)
+        self.bat = pack.step(self.bat, power, n * dt, self.pack, armed)
         return status
 
     def _failure(self, status: ExitStatus) -> None:

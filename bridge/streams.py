@@ -15,7 +15,9 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mav
 
 from bridge import sensor_streams
+from bridge.failsafe import BatteryWarning
 from bridge.geo import to_geo
+from bridge.modes import FlightMode
 from bridge.topics import Snapshot
 
 # MAV_SYS_STATUS_SENSOR bits
@@ -32,8 +34,8 @@ CAPABILITIES = (1 | 2 | 4 | 8 | 16 | 64 | 128 | 256 | 8192)  # MISSION_FLOAT/INT
 # MAVLINK2
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255      # 1.15.0 official
 
-CELLS = 4
-CELL_FULL_V, CELL_EMPTY_V = 4.2, 3.5
+BATTERY = mav.MAV_SYS_STATUS_SENSOR_BATTERY
+UINT16_MAX, INT16_MAX = 65535, 32767
 
 
 TIME_EPS_S = 1e-6          # stream times closer than this to "now" are due
@@ -68,23 +70,39 @@ DEFAULT_RATES: dict[int, tuple[float, float]] = {
 }
 
 
+def _system_status(s: Snapshot) -> int:
+    """MAV_STATE as PX4's HEARTBEAT stream sets it: ACTIVE armed, CRITICAL armed in a failsafe,
+    FLIGHT_TERMINATION after termination, STANDBY disarmed."""
+    if s.mode is FlightMode.TERMINATION:
+        return mav.MAV_STATE_FLIGHT_TERMINATION
+    if not s.armed:
+        return mav.MAV_STATE_STANDBY
+    return mav.MAV_STATE_CRITICAL if s.failsafe else mav.MAV_STATE_ACTIVE
+
+
 def _heartbeat(s: Snapshot) -> Any:
     return mav.MAVLink_heartbeat_message(
         mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, s.mode.base_mode(s.armed),
-        s.mode.custom_mode, mav.MAV_STATE_ACTIVE if s.armed else mav.MAV_STATE_STANDBY, 3)
+        s.mode.custom_mode, _system_status(s), 3)
 
 
 def _sys_status(s: Snapshot) -> Any:
-    frac = s.battery_frac
-    volts = CELLS * (CELL_EMPTY_V + (CELL_FULL_V - CELL_EMPTY_V) * frac)
-    current = round(s.thrust_norm * 2000.0) if s.armed else 50        # cA
+    b = s.battery
+    volts_mv = sum(v for v in b.voltages_mv if v != 65535) if b is not None else UINT16_MAX
+    current = b.current_ca if b is not None else -1
+    remaining = b.battery_remaining_pct if b is not None else -1
     # Until the first controller design is done the vehicle reports itself uncalibrated (no
-    # gyro/accel/mag/GPS health, no home), so clients waiting for health wait for it.
-    health = (SENSORS if s.ready else SENSORS & ~(PREARM | GYRO | ACCEL | MAG | GPS)) \
-        | GEOFENCE                                                    # no fence, no breach
+    # gyro/accel/mag/GPS health, no home), so clients waiting for health wait for it. A
+    # critical battery fails the arming checks (PX4 BatteryChecks), a breach the geofence.
+    present = SENSORS | BATTERY | (GEOFENCE if s.fence_enabled else 0)
+    health = (present if s.ready else present & ~(PREARM | GYRO | ACCEL | MAG | GPS))
+    if s.battery_warning >= BatteryWarning.CRITICAL:
+        health &= ~PREARM
+    if s.fence_breached:
+        health &= ~GEOFENCE
     health &= ~sensor_streams.unhealthy(s)            # no GPS fix / position invalid
-    return mav.MAVLink_sys_status_message(SENSORS, SENSORS, health, 250, round(volts * 1000),
-                                          current, round(frac * 100), 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    return mav.MAVLink_sys_status_message(present, present, health, 250, volts_mv, current,
+                                          remaining, 0, 0, 0, 0, 0, 0)
 
 
 def _ext_sys_state(s: Snapshot) -> Any:
@@ -148,13 +166,19 @@ def _gps_raw(s: Snapshot) -> Any:
 
 
 def _battery(s: Snapshot) -> Any:
-    frac = s.battery_frac
-    cell_mv = round(1000 * (CELL_EMPTY_V + (CELL_FULL_V - CELL_EMPTY_V) * frac))
-    volts = [cell_mv] * CELLS + [65535] * (10 - CELLS)
-    current = round(s.thrust_norm * 2000.0) if s.armed else 50
-    return mav.MAVLink_battery_status_message(0, 1, 3, 2500, volts, current,
-                                              round((1.0 - frac) * 5000), -1, round(frac * 100),
-                                              0, 1, [0, 0, 0, 0], 0, 0)
+    """BATTERY_STATUS of the simulated pack (sitl.battery.report), charge state from PX4's
+    battery warning (MAV_BATTERY_CHARGE_STATE = warning + 1)."""
+    b = s.battery
+    if b is None:
+        return mav.MAVLink_battery_status_message(
+            0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, INT16_MAX,
+            [UINT16_MAX] * 10, -1, -1, -1, -1, 0, mav.MAV_BATTERY_CHARGE_STATE_UNDEFINED,
+            [0, 0, 0, 0], 0, 0)
+    return mav.MAVLink_battery_status_message(
+        0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, INT16_MAX,
+        list(b.voltages_mv), b.current_ca, b.current_consumed_mah, b.energy_consumed_hj,
+        b.battery_remaining_pct, b.time_remaining_s,
+        mav.MAV_BATTERY_CHARGE_STATE_OK + int(s.battery_warning), [0, 0, 0, 0], 0, 0)
 
 
 def _altitude(s: Snapshot) -> Any:

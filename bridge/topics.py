@@ -25,6 +25,7 @@ from flightcore.config import ControllerConfig
 from flightcore.estimator import BaroSample, EstimatorStatus, GpsFix, ImuSample, MagSample
 from flightcore.params import VehicleParams
 from flightcore.stages import AttitudeTarget, PositionTarget
+from sitl.battery import BatteryReport
 from sitl.sensors.params import SensorSuite
 
 ZURICH = Geo(47.397742, 8.545594, 488.0)
@@ -167,3 +168,8 @@ class Snapshot(NamedTuple):
     sysid: int
     compid: int
     sensors: SensorTelemetry | None = None   # None: ideal sensing (true state)
+    battery: BatteryReport | None = None   # BATTERY_STATUS fields of the simulated pack
+    battery_warning: int = 0           # bridge.failsafe.BatteryWarning (0 none .. 3 emergency)
+    failsafe: bool = False             # a failsafe action flies (HEARTBEAT MAV_STATE_CRITICAL)
+    fence_enabled: bool = False
+    fence_breached: bool = False

@@ -27,12 +27,19 @@ from bridge.commander import Commander
 from bridge.control import Control
 from bridge.core import Core
 from bridge.geo import Geo, to_geo
+from bridge.geofence import FenceItem
 from bridge.mission import MissionProtocol
 from bridge.modes import FlightMode, LandedState
 from bridge.navigator import Navigator
 from bridge.offboard import OffboardInput
 from bridge.paramproto import Designer, Parameters
-from bridge.params import VEHICLE_PARAMS, ParamStore, airframe_params, controller_params
+from bridge.params import (
+    FAILSAFE_PARAMS,
+    VEHICLE_PARAMS,
+    ParamStore,
+    airframe_params,
+    controller_params,
+)
 from bridge.sensed import make_simulator
 from bridge.simulator import SimulatorPort, is_crash
 from bridge.topics import ZURICH, Out, Outbox, Snapshot, StreamAction, VehicleSetup
@@ -82,7 +89,7 @@ class Vehicle:
         self.stats: Counter[str] = Counter()
         out, stats, clock = self.outbox, self.stats, self._clock
         self.sim: SimulatorPort = simulator or make_simulator(setup, stats)
-        store = ParamStore(VEHICLE_PARAMS + airframe_params(setup.airframe)
+        store = ParamStore(VEHICLE_PARAMS + FAILSAFE_PARAMS + airframe_params(setup.airframe)
                            + controller_params(cfg))
         store.set(store.index["MAV_SYS_ID"], setup.sysid)
         self.control = Control(setup.airframe, cascade)
@@ -110,6 +117,9 @@ class Vehicle:
         cmdr.on_disarmed.append(self._on_disarmed)
         self.mission.active = lambda: cmdr.mode is FlightMode.MISSION
         self.mission.on_change = nav.mission_restart
+        self.mission.on_fence = lambda items: cmdr.safety.set_fence(
+            tuple(FenceItem(it.command, it.params[0], it.lat_deg, it.lon_deg) for it in items),
+            self.setup.home)
 
     def _on_armed(self) -> None:
         if self.control.cascade is not None:
@@ -254,7 +264,7 @@ class Vehicle:
             self.last_pos_k = self.k
             self.next_pos_k = self.k + self.rates.position_every
             self._position_step(est, t)
-        u = self.control.rotors(est, t, cmdr.armed)
+        u = self.control.rotors(est, t, cmdr.motors_on)
         if self.offboard.used and clock is not None:
             self.actuation_time = clock()
         status = self.sim.step(u, n, self.dt, cmdr.armed)
@@ -270,11 +280,15 @@ class Vehicle:
         cmdr = self.commander
         cmdr.detect_landing(est, self.sim.on_ground, self.navigator.landing, t, self.pos_dt)
         cmdr.auto_disarm(t)
-        cmdr.failsafe(t, self.offboard.status(t, self.param("COM_OF_LOSS_T")))
+        self.sim.set_battery_capacity(self.param("BAT1_CAPACITY"))
+        flags = cmdr.safety.flags(t, est, cmdr.status(),
+                                  self.offboard.status(t, self.param("COM_OF_LOSS_T")),
+                                  self.sim.battery, self.mission.valid)
+        cmdr.failsafe(t, flags)
         target = self._mode_target(est, t)
         self.target_t = t
         self.target = target
-        ran = self.control.position(target, est, t, self.pos_dt, cmdr.armed)
+        ran = self.control.position(target, est, t, self.pos_dt, cmdr.motors_on)
         if ran and self.offboard.fresh and cmdr.mode is FlightMode.OFFBOARD:
             self.offboard.fresh = False
             self.offboard.used = True
@@ -302,7 +316,9 @@ class Vehicle:
                         cmdr.mode, cmdr.landed, cmdr.ready, self.setup.home, cmdr.home_ned,
                         tgt, self.target_t, att, thrust, self.sim.battery, m.current,
                         len(m.items), m.done, self.setup.sysid, self.setup.compid,
-                        self.sim.telemetry())
+                        self.sim.telemetry(), self.sim.battery_report(),
+                        cmdr.safety.warning, cmdr.in_failsafe, cmdr.safety.fence_enabled,
+                        cmdr.safety.breach.breached)
 
 
 def _sync_designer(cascade: Cascade, config: ControllerConfig,

@@ -53,7 +53,9 @@ def test_offboard_refused_without_stream() -> None:
     assert sim.vehicle.mode is FlightMode.HOLD
 
 
-def test_offboard_loss_falls_back_to_hold() -> None:
+def test_offboard_loss_without_rc_returns() -> None:
+    """PX4 Failsafe::checkModeFallback: COM_OBL_RC_ACT 0 (Position mode) without manual control
+    becomes NAV_RCL_ACT's action, Return (the old vehicle held)."""
     sim = Lockstep()
     sim.position_target(pos=(0.0, 0.0, -2.0))
     sim.command(SET_MODE, 1, 6, 0)
@@ -63,10 +65,11 @@ def test_offboard_loss_falls_back_to_hold() -> None:
         sim.run(0.05)
     sim.run(1.2)                                    # > COM_OF_LOSS_T without setpoints
     v = sim.vehicle
-    assert v.mode is FlightMode.HOLD
+    assert v.mode is FlightMode.RTL
     assert v.stats["offboard_loss"] == 1
-    sim.run(2.0)
-    assert abs(v.est.pos_ned_m[2] + 2.0) < 0.2
+    sim.position_target(pos=(0.0, 0.0, -2.0))       # setpoints back: the fallback clears
+    sim.run(0.2)
+    assert v.mode is FlightMode.OFFBOARD
 
 
 def test_land_detect_and_auto_disarm() -> None:
@@ -136,4 +139,4 @@ def test_offboard_loss_action_param(action: int, mode: FlightMode) -> None:
     sim.run(0.3)
     assert v.mode is mode
     texts = [m.text for m in sim.messages("STATUSTEXT")]
-    assert any("offboard lost" in t for t in texts)
+    assert "Failsafe activated" in texts            # PX4 FailsafeBase::notifyUser
