@@ -46,6 +46,7 @@ class Gcs:
                                                source_system=255, source_component=190,
                                                dialect="common")
         self.texts: list[str] = []
+        self.modes: list[tuple[int, int]] = []         # every mode HEARTBEAT showed, in order
         self.last: dict[str, Any] = {}
         self.heartbeats = True
         self.setpoint: tuple[float, float, float] | None = None
@@ -64,7 +65,7 @@ class Gcs:
         if self.setpoint is not None and now >= self._next_sp:
             n, e, d = self.setpoint
             self.conn.mav.set_position_target_local_ned_send(
-                0, SYSID, 1, mavlink.MAV_FRAME_LOCAL_NED, 0x0FF8, n, e, d, 0, 0, 0, 0, 0, 0,
+                0, SYSID, 1, mavlink.MAV_FRAME_LOCAL_NED, 0x0DF8, n, e, d, 0, 0, 0, 0, 0, 0,
                 0, 0)
             self._next_sp = now + 0.05
         select.select([self.conn.port], [], [], timeout_s)
@@ -75,6 +76,10 @@ class Gcs:
             self.last[kind] = m
             if kind == "STATUSTEXT":
                 self.texts.append(m.text)
+            elif kind == "HEARTBEAT" and m.get_srcComponent() == 1:
+                mode = mode_of(m.custom_mode)
+                if not self.modes or self.modes[-1] != mode:
+                    self.modes.append(mode)
             elif kind == "COMMAND_ACK":
                 self.acks.append(m)
             elif kind == "PARAM_VALUE":
@@ -121,6 +126,11 @@ class Gcs:
     def wait_mode(self, mode: tuple[int, int], timeout_s: float) -> None:
         self.wait(lambda: self.mode() == mode, timeout_s, f"mode {mode}")
 
+    def wait_seen(self, mode: tuple[int, int], timeout_s: float) -> None:
+        """Wait until HEARTBEAT has shown ``mode`` (now or since the last ``wait_seen``)."""
+        self.wait(lambda: mode in self.modes, timeout_s, f"mode {mode} seen")
+        del self.modes[:self.modes.index(mode)]
+
     # ------------------------------------------------------------ send
     def command(self, cmd: int, *params: float, timeout_s: float = 10.0) -> int:
         p = [*params, *([0.0] * (7 - len(params)))]
@@ -163,6 +173,7 @@ class Gcs:
     def ready(self) -> None:
         self.accept(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 50_000.0)     # 20 Hz position
         self.accept(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 147, 200_000.0)   # 5 Hz battery
+        self.accept(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 200_000.0)     # 5 Hz HEARTBEAT
         self.wait(lambda: "SYS_STATUS" in self.last and self.last[
             "SYS_STATUS"].onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK,
                   40.0, "pre-arm checks healthy")
@@ -338,28 +349,31 @@ def test_geofence_uploaded_polygon_lands(fly):
 
 # ---------------------------------------------------------------------------- battery
 def test_battery_low_critical_emergency(fly):
-    """Battery::determineWarning (BAT_LOW_THR 15 %, BAT_CRIT_THR 7 %, BAT_EMERGEN_THR 5 %) on a
-    tiny pack (BAT1_CAPACITY) -> fromBatteryWarningActParam with COM_LOW_BAT_ACT 3: warn, RTL
-    at critical, Land at emergency; BATTERY_STATUS charge_state follows."""
+    """Battery::determineWarning (BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR, spread apart
+    here) on a tiny pack (BAT1_CAPACITY) -> fromBatteryWarningActParam with COM_LOW_BAT_ACT 3:
+    warn, RTL at critical, Land at emergency; BATTERY_STATUS charge_state follows."""
     g = fly()
     for name, value in (("COM_LOW_BAT_ACT", 3), ("COM_FAIL_ACT_T", 0.0),
-                        ("RTL_RETURN_ALT", 4.0)):
+                        ("RTL_RETURN_ALT", 4.0), ("BAT_LOW_THR", 0.5), ("BAT_CRIT_THR", 0.25),
+                        ("BAT_EMERGEN_THR", 0.09)):
         g.set_param(name, value)
     g.takeoff(3.0)
     bat = g.last["BATTERY_STATUS"]
     assert bat.battery_remaining > 90 and bat.current_battery > 100     # > 1 A at hover
     assert bat.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_OK
-    g.set_param("BAT1_CAPACITY", 8.0)                 # 8 mAh at ~6 A: ~4 s to empty
-    g.wait_text("Low battery level, return advised", 20.0)
+    g.set_param("BAT1_CAPACITY", 20.0)                # 20 mAh at ~6 A: ~13 s to empty
+    g.wait_text("Low battery level, return advised", 30.0)
     g.wait(lambda: g.last["BATTERY_STATUS"].charge_state
            >= mavlink.MAV_BATTERY_CHARGE_STATE_LOW, 5.0, "charge_state LOW")
-    g.wait_mode(RTL, 20.0)
+    assert g.mode() == HOLD                               # low only warns
+    g.wait_seen(RTL, 20.0)
     g.wait_text("Critical battery level: switching to RTL", 5.0)
-    g.wait_mode(LAND, 20.0)
+    g.wait_seen(LAND, 20.0)
     g.wait_text("Emergency battery level: switching to Land", 5.0)
     g.wait(lambda: g.last["BATTERY_STATUS"].charge_state
            == mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY, 5.0, "charge_state EMERGENCY")
-    assert g.last["BATTERY_STATUS"].battery_remaining < 6
+    assert g.last["BATTERY_STATUS"].battery_remaining <= 10
+    assert g.last["BATTERY_STATUS"].time_remaining > 0
 
 
 # ---------------------------------------------------------------------------- attitude failure
