@@ -15,16 +15,15 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
-from bridge import failsafe
+from bridge import failsafe, land_detector
 from bridge.failsafe import Action, FailsafeFlags, FailsafeMemory, FailsafeParams, NavState
+from bridge.land_detector import LandDetectorParams, LandInput, LandState
 from bridge.modes import FlightMode, LandedState, Refusal, check_transition
 from bridge.params import ParamStore
 from bridge.safety import SafetyMonitor
 from bridge.topics import Outbox, VehicleStatus
 from flightcore.stages import Estimate, PositionTarget
 
-LAND_DETECT_S = 0.3                   # resting on the ground this long = landed
-TAKEOFF_DETECT_M = 0.1                # above the ground this far = airborne
 ModeListener = Callable[[FlightMode, PositionTarget | None], None]
 
 # PX4 nav state <-> the mode this vehicle flies for it (no sticks: ALTCTL/STAB/DESCEND as LAND)
@@ -73,7 +72,8 @@ class Commander:
         self.took_off = False
         self.armed_t = 0.0
         self.landed_t = 0.0
-        self.ground_time_s = 0.0
+        self.land = LandState()               # PX4 land detector memory
+        self.hover_throttle = 0.5             # MPC_THR_HOVER of the airframe (set by the vehicle)
         self.on_mode: list[ModeListener] = []
         self.on_armed: list[Callable[[], None]] = []
         self.on_disarmed: list[Callable[[], None]] = []
@@ -162,23 +162,24 @@ class Commander:
             self.set_mode(FlightMode.HOLD)
 
     # ------------------------------------------------------------------ per position step
-    def detect_landing(self, est: Estimate, contact: bool, landing: bool, t: float,
-                       dt: float) -> None:
-        """Land detector: airborne above TAKEOFF_DETECT_M, landed after LAND_DETECT_S of
-        ground contact. ``landing``: the navigator is in a landing descent."""
-        alt = -est.pos_ned_m[2]
+    def detect_landing(self, inp: LandInput, landing: bool) -> None:
+        """PX4's multicopter land detector (bridge.land_detector) on ``inp``: landed -> in air
+        as soon as it is not landed (takeoff), in air -> landed once it says so.
+        ``landing``: the navigator is in a landing descent (EXTENDED_SYS_STATE LANDING)."""
+        p = self.param
+        params = LandDetectorParams(p("LNDMC_TRIG_TIME"), p("LNDMC_Z_VEL_MAX"),
+                                    p("LNDMC_XY_VEL_MAX"), p("LNDMC_ROT_MAX"), p("MPC_THR_MIN"),
+                                    self.hover_throttle)
+        self.land = land_detector.update(self.land, inp, params)
         if self.landed is LandedState.ON_GROUND:
-            if alt > TAKEOFF_DETECT_M and not contact:
+            if not self.land.landed:
                 self.took_off = True
-                self.ground_time_s = 0.0
                 self.landed = LandedState.IN_AIR
-        else:
-            self.ground_time_s = self.ground_time_s + dt if contact else 0.0
-            if self.ground_time_s >= LAND_DETECT_S:
-                self.landed = LandedState.ON_GROUND
-                self.landed_t = t
-                if self.armed:
-                    self.out.statustext(mav.MAV_SEVERITY_INFO, "Landing detected")
+        elif self.land.landed:
+            self.landed = LandedState.ON_GROUND
+            self.landed_t = inp.t_s
+            if self.armed:
+                self.out.statustext(mav.MAV_SEVERITY_INFO, "Landing detected")
         if self.landed is not LandedState.ON_GROUND:
             if self.mode is FlightMode.TAKEOFF:
                 self.landed = LandedState.TAKEOFF

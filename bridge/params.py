@@ -131,6 +131,16 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
              description="121212 = flight termination disabled (attitude failure only warns)"),
     ParamDef("SYS_FAILURE_EN", ParamType.INT32, 0, 0, 1,
              description="allow MAV_CMD_INJECT_FAILURE"),
+    ParamDef("LNDMC_TRIG_TIME", ParamType.REAL32, 1.0, 0.1, 10.0,
+             description="land detector: each of its three stages holds a third of this [s]"),
+    ParamDef("LNDMC_Z_VEL_MAX", ParamType.REAL32, 0.25, 0.0, 5.0,
+             description="landed: vertical speed below this [m/s]"),
+    ParamDef("LNDMC_XY_VEL_MAX", ParamType.REAL32, 1.5, 0.0, 10.0,
+             description="landed: horizontal speed below this [m/s]"),
+    ParamDef("LNDMC_ROT_MAX", ParamType.REAL32, 20.0, 0.0, 360.0,
+             description="landed: roll/pitch rate below this [deg/s]"),
+    ParamDef("MPC_THR_MIN", ParamType.REAL32, 0.12, 0.05, 0.5,
+             description="minimum collective thrust in flight (1 = full thrust)"),
 )
 
 _CONTROLLER_SCALARS: tuple[tuple[str, str, float, float], ...] = (

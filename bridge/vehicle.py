@@ -16,6 +16,7 @@ boot, so a lockstep test drives it exactly.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -28,6 +29,7 @@ from bridge.control import Control
 from bridge.core import Core
 from bridge.geo import Geo, to_geo
 from bridge.geofence import FenceItem
+from bridge.land_detector import LandInput
 from bridge.mission import MissionProtocol
 from bridge.modes import FlightMode, LandedState
 from bridge.navigator import Navigator
@@ -52,6 +54,7 @@ from sitl.plant import ExitStatus
 __all__ = ["ZURICH", "Out", "Snapshot", "StreamAction", "Vehicle", "VehicleSetup"]
 
 MAX_RX_AGE_S = 0.1            # setpoints are stamped at most this long before the tick
+GROUND_SETPOINT_M = 0.1       # a position setpoint lower than this above ground = "land here"
 
 
 class Vehicle:
@@ -97,6 +100,8 @@ class Vehicle:
                                      designer or _sync_designer, (setup.sysid, setup.compid))
         self.commander = Commander(store, out, stats, clock=clock, estimate=self._estimate)
         self.commander.ready = cascade is not None
+        air = setup.airframe
+        self.commander.hover_throttle = air.mass_kg * air.gravity_m_s2 / air.max_thrust_n
         self.mission = MissionProtocol(out, stats, clock)
         self.navigator = Navigator(setup, store, self.mission, out,
                                    status=self.commander.status, estimate=self._estimate,
@@ -278,7 +283,7 @@ class Vehicle:
 
     def _position_step(self, est: Estimate, t: float) -> None:
         cmdr = self.commander
-        cmdr.detect_landing(est, self.sim.on_ground, self.navigator.landing, t, self.pos_dt)
+        cmdr.detect_landing(self._land_input(est, t), self.navigator.landing)
         cmdr.auto_disarm(t)
         self.sim.set_battery_capacity(self.param("BAT1_CAPACITY"))
         flags = cmdr.safety.flags(t, est, cmdr.status(),
@@ -292,6 +297,22 @@ class Vehicle:
         if ran and self.offboard.fresh and cmdr.mode is FlightMode.OFFBOARD:
             self.offboard.fresh = False
             self.offboard.used = True
+
+    def _land_input(self, est: Estimate, t: float) -> LandInput:
+        """What PX4's land detector reads: motion, the collective thrust of the last rotor
+        command (normalised to full thrust) and the commanded descent of the last setpoint."""
+        P = self.setup.airframe
+        throttle = P.thrust_coeff_n_s2 * sum(w * w for w in self.control.u) / P.max_thrust_n
+        tgt = self.target
+        vz = None
+        climb_rate = not isinstance(tgt, AttitudeTarget)
+        if isinstance(tgt, PositionTarget):
+            if tgt.vel_ned_m_s is not None:
+                vz = tgt.vel_ned_m_s[2]
+            elif tgt.pos_ned_m is not None and tgt.pos_ned_m[2] > -GROUND_SETPOINT_M:
+                vz = math.inf          # a position setpoint on the ground: a commanded descent
+        return LandInput(t, self.commander.armed, est.vel_ned_m_s, est.rate_frd_rad_s,
+                         est.specific_force_frd_m_s2, throttle, climb_rate, vz)
 
     def _mode_target(self, est: Estimate, t: float) -> PositionTarget | AttitudeTarget | None:
         """The setpoint of the current mode: offboard input in OFFBOARD, else the navigator."""
