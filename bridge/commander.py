@@ -73,7 +73,6 @@ class Commander:
         self.armed_t = 0.0
         self.landed_t = 0.0
         self.land = LandState()               # PX4 land detector memory
-        self.hover_throttle = 0.5             # MPC_THR_HOVER of the airframe (set by the vehicle)
         self.on_mode: list[ModeListener] = []
         self.on_armed: list[Callable[[], None]] = []
         self.on_disarmed: list[Callable[[], None]] = []
@@ -169,7 +168,7 @@ class Commander:
         p = self.param
         params = LandDetectorParams(p("LNDMC_TRIG_TIME"), p("LNDMC_Z_VEL_MAX"),
                                     p("LNDMC_XY_VEL_MAX"), p("LNDMC_ROT_MAX"), p("MPC_THR_MIN"),
-                                    self.hover_throttle)
+                                    p("MPC_THR_HOVER"))
         self.land = land_detector.update(self.land, inp, params)
         if self.landed is LandedState.ON_GROUND:
             if not self.land.landed:

@@ -100,8 +100,6 @@ class Vehicle:
                                      designer or _sync_designer, (setup.sysid, setup.compid))
         self.commander = Commander(store, out, stats, clock=clock, estimate=self._estimate)
         self.commander.ready = cascade is not None
-        air = setup.airframe
-        self.commander.hover_throttle = air.mass_kg * air.gravity_m_s2 / air.max_thrust_n
         self.mission = MissionProtocol(out, stats, clock)
         self.navigator = Navigator(setup, store, self.mission, out,
                                    status=self.commander.status, estimate=self._estimate,
