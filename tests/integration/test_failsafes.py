@@ -386,8 +386,9 @@ def test_rotor_failure_attitude_terminates(fly):
     g.set_param("SYS_FAILURE_EN", 1)
     g.takeoff(4.0)
     g.sleep(4.5)                                    # past COM_SPOOLUP_TIME + 3 s of arming
-    g.accept(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
-             mavlink.FAILURE_TYPE_OFF, 1)
+    for motor in (1, 2):                            # two adjacent rotors: it flips
+        g.accept(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
+                 mavlink.FAILURE_TYPE_OFF, motor)
     g.wait_mode(TERMINATION, 10.0)
     g.wait(lambda: g.system_status() == mavlink.MAV_STATE_FLIGHT_TERMINATION, 5.0,
            "MAV_STATE_FLIGHT_TERMINATION")
