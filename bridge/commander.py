@@ -17,10 +17,10 @@ from pymavlink.dialects.v20 import common as mav
 
 from bridge import failsafe, land_detector
 from bridge.failsafe import Action, FailsafeFlags, FailsafeMemory, FailsafeParams, NavState
-from bridge.land_detector import LandDetectorParams, LandInput, LandState
+from bridge.land_detector import LandInput, LandState
 from bridge.modes import FlightMode, LandedState, Refusal, check_transition
 from bridge.params import ParamStore
-from bridge.safety import SafetyMonitor
+from bridge.safety import Cached, SafetyMonitor
 from bridge.topics import Outbox, VehicleStatus
 from flightcore.stages import Estimate, PositionTarget
 
@@ -60,7 +60,11 @@ class Commander:
         self.mode = FlightMode.HOLD           # the nav state flown
         self.user_mode = FlightMode.HOLD      # what the user (or the navigator) asked for
         self._mode_set = False                # a mode was set since the last failsafe step
-        self.safety = SafetyMonitor(self.param, outbox)     # the failsafe conditions
+        self.safety = SafetyMonitor(params, outbox)     # the failsafe conditions
+        self._fs_params = Cached(params, tuple(failsafe.PARAM_NAMES),
+                                 FailsafeParams.from_values)
+        self._land_params = Cached(params, tuple(land_detector.PARAM_NAMES),
+                                   land_detector.LandDetectorParams.from_values)
         self.fs_memory = FailsafeMemory()
         self.fs_action = Action.NONE
         self.in_failsafe = False
@@ -165,11 +169,7 @@ class Commander:
         """PX4's multicopter land detector (bridge.land_detector) on ``inp``: landed -> in air
         as soon as it is not landed (takeoff), in air -> landed once it says so.
         ``landing``: the navigator is in a landing descent (EXTENDED_SYS_STATE LANDING)."""
-        p = self.param
-        params = LandDetectorParams(p("LNDMC_TRIG_TIME"), p("LNDMC_Z_VEL_MAX"),
-                                    p("LNDMC_XY_VEL_MAX"), p("LNDMC_ROT_MAX"), p("MPC_THR_MIN"),
-                                    p("MPC_THR_HOVER"))
-        self.land = land_detector.update(self.land, inp, params)
+        self.land = land_detector.update(self.land, inp, self._land_params.get())
         if self.landed is LandedState.ON_GROUND:
             if not self.land.landed:
                 self.took_off = True
@@ -208,7 +208,7 @@ class Commander:
         ``flags`` (bridge.safety) and the parameters give an action; its nav state flies while
         it lasts, the user's mode again when it clears. Disarm disarms; Terminate stops the
         motors for good (``motors_on``)."""
-        params = FailsafeParams.from_lookup(self.param)
+        params = self._fs_params.get()
         state = failsafe.VehicleState(self.armed, NAV_OF_MODE[self.user_mode])
         self.fs_memory, d = failsafe.update(self.fs_memory, t, state, flags, params,
                                             self._mode_set)

@@ -206,8 +206,14 @@ class FailsafeParams:
     @classmethod
     def from_lookup(cls, get: Callable[[str], float]) -> FailsafeParams:
         """Read each field from a parameter store by its PX4 name (``get("NAV_DLL_ACT")``)."""
+        return cls.from_values(*(get(name) for name in PARAM_NAMES))
+
+    @classmethod
+    def from_values(cls, *values: float) -> FailsafeParams:
+        """From the values of ``PARAM_NAMES`` in order (integers where PX4's are)."""
         kinds = {f.name: type(f.default) for f in fields(cls)}
-        return cls(**{fld: kinds[fld](get(name)) for name, fld in PARAM_NAMES.items()})
+        return cls(**{fld: kinds[fld](v)
+                      for fld, v in zip(PARAM_NAMES.values(), values, strict=True)})
 
 
 PARAM_NAMES: dict[str, str] = {
@@ -277,6 +283,8 @@ class FailsafeMemory:
     was_armed: bool = False
     rc_lost_at_arming: bool = False
     battery_warning_at_arming: BatteryWarning = BatteryWarning.NONE
+    quiet: Decision | None = None                 # the last decision, when all was quiet
+    quiet_inputs: tuple[VehicleState, FailsafeFlags, FailsafeParams] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -530,6 +538,8 @@ def update(mem: FailsafeMemory, t_s: float, state: VehicleState, flags: Failsafe
     -------
     (FailsafeMemory, Decision)
     """
+    if _quiet(mem, state, flags, params, user_mode_updated):
+        return mem, mem.quiet              # (a stale last_t_s only moves timers at rest)
     dt = 0.0 if mem.last_t_s is None else max(0.0, t_s - mem.last_t_s)
     start_delay = params.com_fail_act_t_s if mem.start_delay_s is None else mem.start_delay_s
     w = _Work(list(mem.actions), set(), set(), mem.delay_s, start_delay, mem.user_takeover)
@@ -568,11 +578,24 @@ def update(mem: FailsafeMemory, t_s: float, state: VehicleState, flags: Failsafe
     else:
         notices = ()
     decision = replace(decision, delay_s=w.delay_s, notices=notices)
+    quiet = not w.actions and not w.failing and decision.action is Action.NONE \
+        and not decision.notices and not decision.user_takeover
     new_mem = replace(mem, actions=tuple(w.actions), failing=frozenset(w.failing),
                       last_t_s=t_s, last_armed=state.armed, last_user_mode=decision.user_mode,
                       selected=decision.action, user_takeover=decision.user_takeover,
-                      delay_s=w.delay_s, start_delay_s=w.start_delay_s)
+                      delay_s=w.delay_s, start_delay_s=w.start_delay_s,
+                      quiet=decision if quiet else None,
+                      quiet_inputs=(state, flags, params) if quiet else None)
     return new_mem, decision
+
+
+def _quiet(mem: FailsafeMemory, state: VehicleState, flags: FailsafeFlags,
+           params: FailsafeParams, user_mode_updated: bool) -> bool:
+    """Nothing failed, nothing is active and the inputs are those of the last update: the
+    update would give the same None decision again (its timers are at rest), so skip it."""
+    return mem.quiet is not None and not user_mode_updated and mem.delay_s == 0.0 \
+        and mem.start_delay_s == params.com_fail_act_t_s \
+        and mem.quiet_inputs == (state, flags, params)
 
 
 def _update_arming(mem: FailsafeMemory, t_s: float, armed: bool, flags: FailsafeFlags

@@ -36,6 +36,11 @@ class LandDetectorParams:
     mpc_thr_min: float = 0.12          # MPC_THR_MIN (normalised collective thrust)
     mpc_thr_hover: float = 0.5         # MPC_THR_HOVER (the airframe's: hover / full thrust)
 
+    @classmethod
+    def from_values(cls, *values: float) -> LandDetectorParams:
+        """From the values of ``PARAM_NAMES`` in order."""
+        return cls(**dict(zip(PARAM_NAMES.values(), values, strict=True)))
+
 
 PARAM_NAMES = {"LNDMC_TRIG_TIME": "lndmc_trig_time_s", "LNDMC_Z_VEL_MAX": "lndmc_z_vel_max_m_s",
                "LNDMC_XY_VEL_MAX": "lndmc_xy_vel_max_m_s", "LNDMC_ROT_MAX": "lndmc_rot_max_deg_s",

@@ -12,6 +12,7 @@ and announces their changes as PX4 does.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Generic, TypeVar
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -26,8 +27,31 @@ from bridge.failsafe import (
 from bridge.failure_detector import FailureDetectorParams, FailureStatus
 from bridge.geo import Geo
 from bridge.geofence import FenceRegion, GeofenceParams
+from bridge.params import ParamStore
 from bridge.topics import OffboardStatus, Outbox, VehicleStatus
 from flightcore.stages import Estimate
+
+T = TypeVar("T")
+NO_BREACH = geofence.GeofenceResult(False)
+
+
+class Cached(Generic[T]):
+    """``build(*values)`` of the parameters ``names``, rebuilt only when one of them changed
+    (the position step reads these every 10 ms; building them costs more than reading)."""
+
+    def __init__(self, store: ParamStore, names: tuple[str, ...],
+                 build: Callable[..., T]) -> None:
+        self.values, self.build = store.values, build
+        self.slots = [store.index[n] for n in names]
+        self.key: tuple[float, ...] | None = None
+        self.value: T | None = None
+
+    def get(self) -> T:
+        v = self.values
+        key = tuple([v[i] for i in self.slots])
+        if key != self.key or self.value is None:
+            self.key, self.value = key, self.build(*key)
+        return self.value
 
 
 class SafetyMonitor:
@@ -35,14 +59,15 @@ class SafetyMonitor:
 
     Parameters
     ----------
-    param : callable
-        ``param(name)``: the parameter store's value by PX4 name.
+    params : ParamStore
+        The vehicle's parameters (PX4 names).
     outbox : Outbox
         STATUSTEXTs ("Connection to ground station lost", the geofence reason ...).
     """
 
-    def __init__(self, param: Callable[[str], float], outbox: Outbox) -> None:
-        self.param = param
+    def __init__(self, params: ParamStore, outbox: Outbox) -> None:
+        self.param = params.get
+        param = params
         self.out = outbox
         self.fence: tuple[FenceRegion, ...] = ()      # polygons/circles (mission type FENCE)
         self.gcs_heartbeat_t: float | None = None     # vehicle time of the last GCS HEARTBEAT
@@ -50,6 +75,12 @@ class SafetyMonitor:
         self.fd = FailureStatus()
         self.warning = BatteryWarning.NONE
         self.breach = geofence.GeofenceResult(False)
+        self._fd_params = Cached(param, ("FD_FAIL_R", "FD_FAIL_P", "FD_FAIL_R_TTRI",
+                                         "FD_FAIL_P_TTRI"), FailureDetectorParams)
+        self._bat_thr = Cached(param, ("BAT_LOW_THR", "BAT_CRIT_THR", "BAT_EMERGEN_THR"),
+                               BatteryThresholds)
+        self._gf_params = Cached(param, ("GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST"),
+                                 lambda a, h, v: GeofenceParams(int(a), h, v))
 
     def gcs_heartbeat(self, t: float) -> None:
         """A HEARTBEAT from a ground station (MAV_TYPE_GCS) arrived."""
@@ -83,21 +114,20 @@ class SafetyMonitor:
             self.gcs_lost = True
             self.out.statustext(mav.MAV_SEVERITY_CRITICAL, "Connection to ground station lost")
 
-        fdp = FailureDetectorParams(p("FD_FAIL_R"), p("FD_FAIL_P"), p("FD_FAIL_R_TTRI"),
-                                    p("FD_FAIL_P_TTRI"))
         roll, pitch, _ = est.euler_rad
-        self.fd = failure_detector.update_attitude(self.fd, roll, pitch, t, fdp, status.armed)
+        self.fd = failure_detector.update_attitude(self.fd, roll, pitch, t,
+                                                   self._fd_params.get(), status.armed)
 
-        thr = BatteryThresholds(p("BAT_LOW_THR"), p("BAT_CRIT_THR"), p("BAT_EMERGEN_THR"))
-        warning = latch_battery_warning(self.warning, battery_warning(battery_remaining, thr),
-                                        status.armed)
+        warning = latch_battery_warning(
+            self.warning, battery_warning(battery_remaining, self._bat_thr.get()), status.armed)
         self.warning = warning
 
+        gfp = self._gf_params.get()
         in_air = status.armed and not status.on_ground
-        result = geofence.check(est.pos_ned_m, status.home_ned_m, self.fence,
-                                GeofenceParams(int(p("GF_ACTION")), p("GF_MAX_HOR_DIST"),
-                                               p("GF_MAX_VER_DIST"))) \
-            if in_air and p("GF_ACTION") != 0 else geofence.GeofenceResult(False)
+        result = geofence.check(est.pos_ned_m, status.home_ned_m, self.fence, gfp) \
+            if in_air and gfp.gf_action != 0 and (self.fence or gfp.gf_max_hor_dist_m > 0.0
+                                                  or gfp.gf_max_ver_dist_m > 0.0) \
+            else NO_BREACH
         if result.breached and not self.breach.breached:
             self.out.statustext(mav.MAV_SEVERITY_CRITICAL, result.reason)
         self.breach = result

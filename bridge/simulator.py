@@ -22,6 +22,7 @@ from sitl.plant import ExitStatus, Plant
 from sitl.runner import estimate
 
 Rotors = tuple[float, float, float, float]
+BATTERY_STEP_S = 0.01            # the pack is advanced this often [s]
 
 
 class SimulatorPort(Protocol):
@@ -74,6 +75,8 @@ class Simulator:
         self.plant = self._plant_cls(params, rest_state(), (0.0, 0.0, 0.0, 0.0))
         self.pack = battery or pack.load_battery()
         self.bat = pack.initial_state(self.pack)
+        self.report = pack.report(self.bat, self.pack)
+        self._drawn_s = 0.0                   # time since the last pack update [s]
         self.exo = NO_EXO                     # rotor effectiveness (injected motor failures)
         self.failed: frozenset[int] = frozenset()
         self.est = self._estimate()
@@ -83,11 +86,12 @@ class Simulator:
         return self.bat.remaining
 
     def battery_report(self) -> pack.BatteryReport:
-        return pack.report(self.bat, self.pack)
+        return self.report
 
     def set_battery_capacity(self, capacity_mah: float) -> None:
         if capacity_mah != self.pack.capacity_mah:
             self.bat, self.pack = pack.with_capacity(self.bat, self.pack, capacity_mah)
+            self.report = pack.report(self.bat, self.pack)
 
     def set_rotor_failed(self, rotor: int, failed: bool) -> None:
         """Rotor ``rotor`` (1..4) stops producing thrust and torque (or works again)."""
@@ -128,8 +132,12 @@ class Simulator:
                     self._failure(status)
                     break
         self.est = self._estimate()
-        power = pack.electrical_power_w(self.plant.omega, self.params, self.pack)
-        self.bat = pack.step(self.bat, power, n * dt, self.pack, armed)
+        self._drawn_s += n * dt
+        if self._drawn_s >= BATTERY_STEP_S:        # the pack at 100 Hz, at the rotors' power now
+            power = pack.electrical_power_w(self.plant.omega, self.params, self.pack)
+            self.bat = pack.step(self.bat, power, self._drawn_s, self.pack, armed)
+            self.report = pack.report(self.bat, self.pack)
+            self._drawn_s = 0.0
         return status
 
     def _failure(self, status: ExitStatus) -> None:
