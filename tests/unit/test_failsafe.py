@@ -299,3 +299,27 @@ def test_params_from_lookup():
     p = FailsafeParams.from_lookup(values.__getitem__)
     assert (p.nav_dll_act, p.gf_action, p.com_obl_rc_act, p.com_fail_act_t_s) == (2, 3, 4, 2.5)
     assert isinstance(p.nav_dll_act, int)
+
+
+def test_quiet_shortcut_decides_as_the_full_update():
+    """The skipped quiet update (nothing failing, same inputs) gives what the full
+    FailsafeBase::update gives, over a script of conditions coming and going."""
+    script = ([OK] * 20 + [replace(OK, gcs_lost=True)] * 70 + [OK] * 30
+              + [replace(OK, geofence_breached=True)] * 5 + [OK] * 20
+              + [replace(OK, battery_warning=BatteryWarning.LOW)] * 10)
+    params = replace(P, nav_dll_act=2, gf_action=3)
+
+    def run(shortcut: bool) -> list[tuple[Action, NavState, tuple[str, ...]]]:
+        mem, out = FailsafeMemory(), []
+        for i, flags in enumerate(script):
+            if not shortcut:
+                mem = replace(mem, quiet=None)
+            mode_change = i == 125                       # the user re-selects the mode
+            mem, d = update(mem, 10.0 + 0.1 * i, VehicleState(True, NavState.AUTO_LOITER),
+                            flags, params, mode_change)
+            out.append((d.action, d.nav_state, tuple(n.text for n in d.notices)))
+        return out
+
+    fast, full = run(True), run(False)
+    assert fast == full
+    assert {a for a, _, _ in fast} >= {Action.NONE, Action.HOLD, Action.RTL, Action.WARN}
