@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 from enum import Enum, IntEnum
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -211,9 +212,10 @@ class FailsafeParams:
     @classmethod
     def from_values(cls, *values: float) -> FailsafeParams:
         """From the values of ``PARAM_NAMES`` in order (integers where PX4's are)."""
-        kinds = {f.name: type(f.default) for f in fields(cls)}
-        return cls(**{fld: kinds[fld](v)
-                      for fld, v in zip(PARAM_NAMES.values(), values, strict=True)})
+        kinds = {f.name: int if isinstance(f.default, int) else float for f in fields(cls)}
+        typed: dict[str, Any] = {fld: kinds[fld](v)
+                                 for fld, v in zip(PARAM_NAMES.values(), values, strict=True)}
+        return cls(**typed)
 
 
 PARAM_NAMES: dict[str, str] = {
@@ -538,7 +540,7 @@ def update(mem: FailsafeMemory, t_s: float, state: VehicleState, flags: Failsafe
     -------
     (FailsafeMemory, Decision)
     """
-    if _quiet(mem, state, flags, params, user_mode_updated):
+    if mem.quiet is not None and _quiet(mem, state, flags, params, user_mode_updated):
         return mem, mem.quiet              # (a stale last_t_s only moves timers at rest)
     dt = 0.0 if mem.last_t_s is None else max(0.0, t_s - mem.last_t_s)
     start_delay = params.com_fail_act_t_s if mem.start_delay_s is None else mem.start_delay_s
@@ -557,10 +559,9 @@ def update(mem: FailsafeMemory, t_s: float, state: VehicleState, flags: Failsafe
         _check_failsafe(w, check, check in mem.failing, failure, options, params)
     kept: list[ActiveAction] = []                                  # removeNonActivatedActions
     for a in w.actions:
-        if a.check not in w.activated:
-            a = _remove_action(a)
-        if a is not None:
-            kept.append(a)
+        still = a if a.check in w.activated else _remove_action(a)
+        if still is not None:
+            kept.append(still)
     w.actions = kept
     if mem.selected > Action.HOLD or not mode_can_run(flags, NavState.AUTO_LOITER) \
             or w.user_takeover:                                    # clearDelayIfNeeded

@@ -29,7 +29,10 @@ class SimulatorPort(Protocol):
     """What the vehicle needs from its world."""
 
     est: Estimate                    # the state the controller acts on (end of the last step)
-    battery: float                   # remaining charge 0..1 (the estimator's)
+
+    @property
+    def battery(self) -> float:      # remaining charge 0..1 (the estimator's)
+        ...
 
     def battery_report(self) -> pack.BatteryReport:   # BATTERY_STATUS fields
         ...
