@@ -18,7 +18,6 @@ from bridge.simulator import Rotors, Simulator, SimulatorPort, is_crash
 from bridge.topics import SensorTelemetry, VehicleSetup
 from flightcore.params import VehicleParams
 from flightcore.stages import Estimate
-from sitl.dynamics import NO_EXO
 from sitl.plant import ExitStatus
 from sitl.sensing import Sensing
 from sitl.sensors.params import HomeParams, SensorSuite
@@ -68,7 +67,7 @@ class SensedSimulator(Simulator):
         status = ExitStatus.OK
         for _ in range(n):
             p = self.plant
-            self.sensing.tick(self.t_s, p.x, p.omega, p.specific_force_frd(NO_EXO))
+            self.sensing.tick(self.t_s, p.x, p.omega, p.specific_force_frd(self.exo))
             self.t_s += dt
             status = super().step(u, 1, dt, armed)
             if status is not ExitStatus.OK:
