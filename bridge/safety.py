@@ -106,8 +106,11 @@ class SafetyMonitor:
             or self.param("GF_MAX_VER_DIST") > 0.0
 
     def flags(self, t: float, est: Estimate, status: VehicleStatus, offboard: OffboardStatus,
-              battery_remaining: float, mission_valid: bool) -> FailsafeFlags:
-        """The conditions now (call once per position step)."""
+              battery_remaining: float, mission_valid: bool,
+              position_valid: bool = True) -> FailsafeFlags:
+        """The conditions now (call once per position step). ``position_valid`` is the
+        estimator's horizontal position validity (EKF2 without aiding for EKF2_NOAID_TOUT:
+        local and global position invalid, the modes that need them fall back)."""
         p = self.param
         hb = self.gcs_heartbeat_t
         if hb is not None and not self.gcs_lost and t - hb > p("COM_DL_LOSS_T"):
@@ -135,4 +138,6 @@ class SafetyMonitor:
         return FailsafeFlags(offboard_lost=not offboard.live, gcs_lost=self.gcs_lost,
                              geofence_breached=result.breached, battery_warning=warning,
                              attitude_failure=self.fd.attitude_failure,
-                             mission_missing=not mission_valid)
+                             mission_missing=not mission_valid,
+                             local_position_invalid=not position_valid,
+                             global_position_invalid=not position_valid)

@@ -286,7 +286,8 @@ class Vehicle:
         self.sim.set_battery_capacity(self.param("BAT1_CAPACITY"))
         flags = cmdr.safety.flags(t, est, cmdr.status(),
                                   self.offboard.status(t, self.param("COM_OF_LOSS_T")),
-                                  self.sim.battery, self.mission.valid)
+                                  self.sim.battery, self.mission.valid,
+                                  self._position_valid())
         cmdr.failsafe(t, flags)
         target = self._mode_target(est, t)
         self.target_t = t
@@ -295,6 +296,11 @@ class Vehicle:
         if ran and self.offboard.fresh and cmdr.mode is FlightMode.OFFBOARD:
             self.offboard.fresh = False
             self.offboard.used = True
+
+    def _position_valid(self) -> bool:
+        """The estimator's position validity (always valid on the true state)."""
+        tel = self.sim.telemetry()
+        return tel is None or tel.estimator.pos_valid
 
     def _land_input(self, est: Estimate, t: float) -> LandInput:
         """What PX4's land detector reads: motion, the collective thrust of the last rotor

@@ -105,6 +105,16 @@ def test_gps_loss_reported_as_position_invalid(gps_loss) -> None:
     assert seen["lost_sys"].onboard_control_sensors_present & GPS
 
 
+def test_gps_loss_failsafe_descends(gps_loss) -> None:
+    # Failsafe::checkModeFallback + modeCanRun: HOLD (AUTO_LOITER) needs the local and global
+    # position, so does RTL and LAND; the fallback is Descend (attitude only), flown as LAND.
+    sim, _ = gps_loss
+    sim.run_until(lambda v: v.mode is FlightMode.LAND, 3.0)
+    assert sim.vehicle.mode is FlightMode.LAND
+    texts = [m.text for m in sim.messages("STATUSTEXT")]
+    assert any("Failsafe" in t for t in texts), texts[-5:]
+
+
 def test_ideal_vehicle_streams_the_sensor_messages_too() -> None:
     sim = Lockstep()
     sim.run(0.5)
