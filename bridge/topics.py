@@ -69,15 +69,33 @@ class StreamAction(NamedTuple):
     interval_us: float | None = None
 
 
+STATUSTEXT_CHUNK_BYTES = 50     # the text field of one STATUSTEXT
+STATUSTEXT_MAX_BYTES = 200      # longer texts are cut (PX4: mavlink_log_s text[127])
+
+
 class Outbox(list[Out | StreamAction]):
     """What the owners want sent, in order (drained by the runner or the lockstep driver)."""
 
     def send(self, msg: Any, link: int | None = None) -> None:
         self.append(Out(msg, link))
 
+    _text_id = 0
+
     def statustext(self, severity: int, text: str) -> None:
-        """STATUSTEXT to every link (``severity``: MAV_SEVERITY, 50 characters at most)."""
-        self.append(Out(mav.MAVLink_statustext_message(severity, text[:50].encode())))
+        """STATUSTEXT to every link (``severity``: MAV_SEVERITY). A text longer than one
+        message (50 bytes) goes out in chunks with a common ``id`` and ``chunk_seq`` 0, 1, ...
+        as PX4's STATUSTEXT stream sends it; the last chunk is shorter than 50 bytes (an
+        empty one when the text fills the chunks exactly), which ends it for the receiver."""
+        data = text.encode()[:STATUSTEXT_MAX_BYTES]
+        if len(data) <= STATUSTEXT_CHUNK_BYTES:
+            self.append(Out(mav.MAVLink_statustext_message(severity, data)))
+            return
+        Outbox._text_id = Outbox._text_id % 0xFFFF + 1
+        n = len(data) // STATUSTEXT_CHUNK_BYTES + 1
+        for seq in range(n):
+            chunk = data[seq * STATUSTEXT_CHUNK_BYTES:(seq + 1) * STATUSTEXT_CHUNK_BYTES]
+            self.append(Out(mav.MAVLink_statustext_message(severity, chunk, Outbox._text_id,
+                                                           seq)))
 
     def request_stream(self, link: int, msgid: int, interval_us: float | None) -> None:
         """A REQUEST_MESSAGE (interval None) or SET_MESSAGE_INTERVAL for ``link``."""
