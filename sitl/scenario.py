@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -12,7 +13,7 @@ from typing import Any
 from flightcore.errors import ConfigError
 from flightcore.params import VehicleParams, read_toml
 from flightcore.trajectory import Trajectory, builtin
-from sitl.disturbances import Profile, RotorFailure, Turbulence
+from sitl.disturbances import AXES, Profile, RotorFailure, Turbulence
 from sitl.sensors.params import SensorSuite, load_suite
 
 _TABLES = {"scenario", "plant", "uncertainty", "disturbance", "wind", "rotor_failure", "sensors"}
@@ -161,6 +162,73 @@ def parse_scenario(name: str, data: dict[str, Any]) -> Scenario:
         linear_drag_n_s_m=drag, disturbances=profiles, wind_mean_ned_m_s=mean,
         turbulence=turb, seed=seed, rotor_failures=tuple(fails), sensors=suite,
     )
+
+
+def scenario_to_toml(sc: Scenario) -> str:
+    """TOML text that ``load_scenario`` reads back into ``sc`` exactly (its name is the file's).
+
+    Floats are written with ``repr`` (the shortest text that round-trips), so a flight sampled
+    by a sweep and saved this way is reproduced bit for bit by ``flightcore sim FILE.toml``.
+    """
+    lines = ["[scenario]", f"description = {json.dumps(sc.description)}",
+             f"duration_s = {sc.duration_s!r}", f"trajectory = {json.dumps(sc.trajectory_name)}",
+             f"metrics_from_s = {sc.metrics_from_s!r}", f"plant_hz = {sc.plant_hz}",
+             f"initial_pos_ned_m = {_toml_list(sc.initial_pos_ned_m)}"]
+    if sc.linear_drag_n_s_m is not None:
+        lines += ["", "[plant]", f"linear_drag_n_s_m = {sc.linear_drag_n_s_m!r}"]
+    if sc.uncertainty:
+        lines += ["", "[uncertainty]", *(f"{k} = {v!r}" for k, v in sc.uncertainty)]
+    lines += ["", "[wind]", f"mean_ned_m_s = {_toml_list(sc.wind_mean_ned_m_s)}",
+              f"turbulence = {json.dumps(sc.turbulence.value)}", f"seed = {sc.seed}"]
+    axis_name = {v: k for k, v in AXES.items()}
+    for p in sc.disturbances:
+        lines += ["", "[[disturbance]]", f"kind = {json.dumps(p.kind.value)}",
+                  f"axis = {json.dumps(axis_name[p.axis])}", f"shape = {json.dumps(p.shape.value)}",
+                  f"start_s = {p.start_s!r}", f"duration_s = {p.duration_s!r}",
+                  f"magnitude = {p.magnitude!r}"]
+    for f in sc.rotor_failures:
+        lines += ["", "[[rotor_failure]]", f"rotor = {f.rotor}", f"t_s = {f.t_s!r}"]
+    lines += _sensors_toml(sc.sensors)
+    return "\n".join(lines) + "\n"
+
+
+def _sensors_toml(suite: SensorSuite) -> list[str]:
+    """``[sensors]``: the suite by name, every sensor it has written out in full as overrides
+    (checked: a suite that does not read back the same is an error, not a silent change)."""
+    if suite == SensorSuite():
+        return []
+    lines = ["", "[sensors]", f"suite = {json.dumps(suite.name)}"]
+    for key in ("home", "imu", "baro", "mag", "gps", "mocap"):
+        part = getattr(suite, key)
+        if part is not None:
+            lines += ["", f"[sensors.{key}]",
+                      *(f"{f.name} = {_toml_value(getattr(part, f.name))}" for f in fields(part))]
+    if suite.estimator:
+        lines += ["", "[sensors.estimator]",
+                  *(f"{k} = {_toml_value(v)}" for k, v in suite.estimator)]
+    tables = tomllib.loads("\n".join(lines))["sensors"]
+    try:
+        back = load_suite(suite.name, {k: v for k, v in tables.items() if k != "suite"})
+    except ConfigError:
+        back = None
+    if back != suite:
+        raise ConfigError(f"sensor suite {suite.name!r} cannot be written as a scenario's "
+                          f"[sensors] table (it does not read back the same)")
+    return lines
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+
+
+def _toml_list(v: tuple[float, ...]) -> str:
+    return "[" + ", ".join(repr(float(c)) for c in v) + "]"
 
 
 def _no_unknown(where: str, table: Any, allowed: set[str]) -> None:

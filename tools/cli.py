@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "tools.log_cli",     # log summary|report|export|params
     "tools.mqtt_cli",    # mqtt (MAVLink telemetry -> MQTT)
     "tools.fleet_cli",   # fleet monitor (MQTT)
+    "tools.sweep_cli",   # sweep (Monte-Carlo campaigns, locally or on Dask)
 )
 
 

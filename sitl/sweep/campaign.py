@@ -1,0 +1,41 @@
+"""One sweep end to end, without files: spec -> flights -> chunks -> results (sorted)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from flightcore.config import load_controller
+from flightcore.params import VehicleParams, load_vehicle
+from sitl.sweep.aggregate import sort_results
+from sitl.sweep.chunks import FlightResult, make_chunks
+from sitl.sweep.execute import OnDone, execute
+from sitl.sweep.sample import sample_flights
+from sitl.sweep.spec import SweepSpec
+
+
+@dataclass(frozen=True, slots=True)
+class SweepRun:
+    """The flown sweep: results in (controller, flight) order and the wall time [s]."""
+
+    spec: SweepSpec
+    results: tuple[FlightResult, ...]
+    wall_s: float
+    chunks: int
+
+
+def run_sweep(spec: SweepSpec, *, workers: int, scheduler: str | None = None,
+              engine: str = "reference", vehicle: VehicleParams | None = None,
+              on_done: OnDone | None = None) -> SweepRun:
+    """Sample and fly every flight of ``spec`` with each of its controllers.
+
+    ``vehicle`` defaults to the shipped airframe, the one ``flightcore sim`` flies, so that a
+    flight's scenario file replays it exactly.
+    """
+    configs = {c: load_controller(c) for c in spec.controllers}
+    chunks = make_chunks(sample_flights(spec), spec.controllers, configs,
+                         vehicle or load_vehicle(), chunk_size=spec.chunk_size, engine=engine)
+    t0 = time.perf_counter()
+    results = execute(chunks, workers=workers, scheduler=scheduler, on_done=on_done)
+    wall = time.perf_counter() - t0
+    return SweepRun(spec, tuple(sort_results(results, spec.controllers)), wall, len(chunks))
