@@ -67,7 +67,7 @@ def _run_on(client: Any, distributed: Any, chunks: Sequence[Chunk], done: OnDone
 def _client(distributed: Any, scheduler: str | None, workers: int) -> Iterator[Any]:
     if scheduler is not None:
         try:
-            client = distributed.Client(scheduler, timeout="30s")
+            client = distributed.Client(scheduler, timeout="15s")
         except (OSError, TimeoutError) as exc:
             raise FlightcoreError(f"cannot reach the Dask scheduler at {scheduler}: "
                                   f"{exc}") from None

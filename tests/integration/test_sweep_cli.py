@@ -1,0 +1,167 @@
+"""`flightcore sweep` as a user runs it: in-process, on a LocalCluster, on a real scheduler;
+bit-identical results everywhere, worst cases replayed exactly by `flightcore sim`, and a worker
+killed mid-sweep losing no flight."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.integration.dask_harness import loopback_cluster
+from tests.unit.test_sweep_run import deterministic
+
+SHORT = """[scenario]
+description = "short hover"
+duration_s = 3.0
+trajectory = "hover"
+metrics_from_s = 1.0
+initial_pos_ned_m = [0.0, 0.0, -2.0]
+"""
+SPEC = """[sweep]
+scenarios = ["short.toml"]
+controllers = ["default", "paper"]
+vehicles = 6
+seed = 21
+worst = 2
+chunk_size = 2
+
+[vary.uncertainty]
+mass = { uniform = [0.9, 1.1] }
+inertia = { same_as = "mass" }
+
+[vary.wind]
+speed_m_s = { uniform = [0.0, 4.0] }
+heading_deg = { uniform = [0.0, 360.0] }
+turbulence = { choice = ["none", "light", "moderate"] }
+
+[[vary.disturbance]]
+axis = { choice = ["x", "y", "z"] }
+shape = "pulse"
+start_s = { uniform = [1.2, 2.0] }
+duration_s = { uniform = [0.02, 0.08] }
+magnitude = { uniform = [-10.0, 10.0] }
+
+[vary.rotor_failure]
+probability = 0.3
+rotor = { choice = [1, 2, 3, 4] }
+t_s = { uniform = [2.0, 2.8] }
+"""
+
+
+def _flightcore(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "tools.cli", *args], capture_output=True,
+                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+
+
+def _write_spec(tmp_path: Path, spec: str = SPEC) -> Path:
+    (tmp_path / "short.toml").write_text(SHORT)
+    path = tmp_path / "tiny.toml"
+    path.write_text(spec)
+    return path
+
+
+def _sweep(spec: Path, out: Path, *extra: str) -> dict:
+    res = _flightcore("sweep", str(spec), "--out", str(out), "--json", *extra)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return json.loads(res.stdout)
+
+
+def test_sweep_local_files_and_exact_replay(tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    spec = _write_spec(tmp_path)
+    out = tmp_path / "local"
+    res = _flightcore("sweep", str(spec), "--out", str(out), "--workers", "0")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "p95[mm]" in res.stdout and "flightcore sim" in res.stdout
+    assert "12/12 flights" in res.stderr                    # the progress bar
+    summary = json.loads((out / "summary.json").read_text())
+    assert [c["controller"] for c in summary["controllers"]] == ["default", "paper"]
+    for c in summary["controllers"]:
+        assert c["flights"] == 6 and sum(c["exit_status"].values()) == 6
+        assert len(c["worst"]) == 2
+    table = pq.read_table(out / "results.parquet").to_pylist()
+    assert len(table) == 12
+    assert {p.name for p in out.iterdir()} >= {"errors.png", "exit_status.png",
+                                                "error_vs_parameters.png", "worst"}
+    # every worst case: its printed command replays the flight bit for bit
+    for c in summary["controllers"]:
+        for w in c["worst"]:
+            argv = shlex.split(w["command"])
+            assert argv[0] == "flightcore" and argv[1] == "sim"
+            replay = _flightcore(*argv[1:], "--json")
+            assert replay.returncode in (0, 1), replay.stderr
+            got = json.loads(replay.stdout)
+            row = next(r for r in table
+                       if r["flight"] == w["flight"] and r["controller"] == c["controller"])
+            for key in ("rmse_m", "max_error_m", "rmse_all_m", "max_tilt_deg", "saturation_s",
+                        "sim_time_s", "exit_status"):
+                assert got[key] == row[key] or (got[key] is None and row[key] != row[key]), key
+
+
+def test_bad_input_is_one_line(tmp_path: Path) -> None:
+    spec = _write_spec(tmp_path, SPEC.replace("vehicles = 6", "vehicles = 'six'"))
+    res = _flightcore("sweep", str(spec), "--workers", "0")
+    assert res.returncode == 2 and "tiny.toml" in res.stderr and "vehicles" in res.stderr
+    res = _flightcore("sweep", "no-such-spec", "--workers", "0")
+    assert res.returncode == 2 and "paper-pm10" in res.stderr
+    res = _flightcore("sweep", str(_write_spec(tmp_path)), "--workers", "-1")
+    assert res.returncode == 2 and "--workers" in res.stderr
+    res = _flightcore("sweep", str(spec.with_name("tiny.toml")), "--scheduler",
+                      "tcp://127.0.0.1:9", "--workers", "0", timeout=180)
+    assert res.returncode == 2 and "cannot reach the Dask scheduler" in res.stderr
+
+
+def test_same_seed_same_bits_locally_on_localcluster_and_on_a_scheduler(tmp_path: Path) -> None:
+    spec = _write_spec(tmp_path)
+    local = _sweep(spec, tmp_path / "a", "--workers", "0")
+    _sweep(spec, tmp_path / "b", "--workers", "2")
+    with loopback_cluster(2, tmp_path / "dask") as cluster:
+        remote = _sweep(spec, tmp_path / "c", "--scheduler", cluster.address)
+    assert remote["scheduler"] == cluster.address and local["workers"] == 0
+    a, b, c = ((tmp_path / d / "results.parquet").read_bytes() for d in "abc")
+    assert a == b == c
+    assert _without_paths(local) == _without_paths(remote)
+    other = _sweep(spec, tmp_path / "d", "--workers", "0", "--seed", "22")
+    assert (tmp_path / "d" / "results.parquet").read_bytes() != a
+    assert other["seed"] == 22
+
+
+def _without_paths(summary: dict) -> list[dict]:
+    return [{**c, "worst": [{k: v for k, v in w.items() if k not in ("file", "command")}
+                            for w in c["worst"]]} for c in summary["controllers"]]
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_sweep_loses_no_flight(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from sitl.sweep.campaign import run_sweep
+    from sitl.sweep.spec import load_spec
+
+    spec = load_spec(str(_write_spec(tmp_path)))
+    spec = replace(spec, controllers=("default",), vehicles=16, chunk_size=1)
+    expected = run_sweep(spec, workers=0)
+    from distributed import Client
+
+    done: list[int] = []
+    held: list[str] = []          # chunks on w0 (running, or finished there) when it died
+    with loopback_cluster(2, tmp_path / "dask") as cluster, Client(cluster.address) as probe:
+        w0 = next(a for a, w in probe.scheduler_info()["workers"].items() if w["name"] == "w0")
+
+        def on_done(n: int) -> None:
+            done.append(n)
+            if len(done) == 2:            # both workers are busy: kill one mid-chunk
+                held.extend(probe.processing([w0])[w0])
+                held.extend(probe.has_what([w0])[w0])
+                cluster.kill_worker(0)
+        got = run_sweep(spec, workers=0, scheduler=cluster.address, on_done=on_done)
+        assert cluster.workers[0].poll() is not None and cluster.workers[1].poll() is None
+    assert held, "the killed worker held no chunk: nothing was lost to recompute"
+    assert len(done) == 16 and sum(done) == 16                # every chunk finished once
+    assert deterministic(got.results) == deterministic(expected.results)
