@@ -31,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a running Dask scheduler, tcp://HOST:PORT (default: an embedded "
                         "LocalCluster)")
     p.add_argument("--workers", type=int, default=None,
-                   help="LocalCluster worker processes (default: the CPU count); 0 flies "
+                   help="LocalCluster worker processes (default: the CPU count; unused with "
+                        "--scheduler); 0 flies "
                         "everything in this process without Dask")
     p.add_argument("--chunk-size", type=int, default=None,
                    help="flights per task (default: the spec's; results never depend on it)")
@@ -82,7 +83,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             spec = replace(spec, **{name: value})
     if args.workers is not None and args.workers < 0:
         raise ConfigError(f"--workers must be >= 0, got {args.workers}")
-    workers = os.cpu_count() or 1 if args.workers is None else args.workers
+    workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     total = spec.vehicles * len(spec.controllers)
     progress = None if args.no_progress else Progress(total)
     run = run_sweep(spec, workers=workers, scheduler=args.scheduler, engine=args.engine,
