@@ -101,17 +101,22 @@ def plot(columns: dict[str, list], varied: Sequence[str], out: Path) -> list[Pat
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    out.mkdir(parents=True, exist_ok=True)
     ctrl = np.array(columns["controller"])
     status = np.array(columns["exit_status"])
     names = list(dict.fromkeys(columns["controller"]))
     paths = []
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for ax, key, label in ((axes[0], "rmse_m", "RMSE"), (axes[1], "max_error_m", "max error")):
+        mm = np.array(columns[key], dtype=float) * 1e3
+        usable = (status == "ok") & np.isfinite(mm) & (mm > 0)
+        if not usable.any():
+            continue
+        # one set of log bins for all controllers, so their histograms compare
+        bins = np.geomspace(mm[usable].min() / 1.1, mm[usable].max() * 1.1, 50)
         for c in names:
-            v = np.array(columns[key], dtype=float)[(ctrl == c) & (status == "ok")] * 1e3
-            v = v[np.isfinite(v) & (v > 0)]
+            v = mm[usable & (ctrl == c)]
             if v.size:
-                bins = np.geomspace(v.min(), v.max(), 30) if v.max() > v.min() else 10
                 ax.hist(v, bins=bins, alpha=0.6, label=c)
         ax.set_xscale("log")
         ax.set_xlabel(f"{label} [mm] (flights that ran to their end)")
