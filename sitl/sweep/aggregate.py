@@ -102,7 +102,7 @@ def summarize(results: Sequence[FlightResult], controllers: Sequence[str], worst
     """Per controller: exit-status counts, error distributions and the ``worst`` flights.
 
     The distributions are over flights that ran to their end ("ok"); the worst flights are
-    the failures first, then the largest max error.
+    the failures first, then the largest max error, then the shortest flight.
     """
     out = []
     for c in controllers:
@@ -121,7 +121,9 @@ def summarize(results: Sequence[FlightResult], controllers: Sequence[str], worst
     return out
 
 
-def _badness(r: FlightResult) -> tuple[int, float, int]:
-    err = r.metrics.max_error_m
-    return (int(r.metrics.exit_status != "ok"), err if math.isfinite(err) else math.inf,
-            -r.index)
+def _badness(r: FlightResult) -> tuple[int, float, float, int]:
+    """Failures first; then the larger max error (NaN: failed before the metrics window),
+    then the shorter flight; the lower index breaks ties."""
+    m = r.metrics
+    err = m.max_error_m if math.isfinite(m.max_error_m) else math.inf
+    return (int(m.exit_status != "ok"), err, -m.sim_time_s, -r.index)
