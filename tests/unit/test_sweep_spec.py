@@ -175,3 +175,20 @@ def test_missing_sweep_table_and_unknown_spec(tmp_path: Path) -> None:
         _spec(tmp_path, "[vary]\n")
     with pytest.raises(ConfigError, match=r"unknown sweep spec 'nope'.*paper-pm10"):
         load_spec("nope")
+
+
+def test_scenario_file_round_trip_of_every_field() -> None:
+    from dataclasses import replace
+
+    from sitl.disturbances import Kind, Profile, RotorFailure, Shape
+
+    base = load_scenario("wind-hover")
+    sc = replace(base, description='quotes " and \\ and\nnewline, ünïcode',
+                 linear_drag_n_s_m=0.1 + 0.2, uncertainty=(("drag_coeff", 1e-3),
+                                                           ("mass", 1.0000000000000002)),
+                 disturbances=(Profile(Kind.TORQUE, 2, Shape.STEP, 3.0, -0.05),
+                               Profile(Kind.FORCE, 0, Shape.RAMP, 1.5, 2.5, 0.7),
+                               Profile(Kind.FORCE, 1, Shape.PULSE, 2.0, 1e-17, 0.05)),
+                 rotor_failures=(RotorFailure(4, 7.25),), seed=2**63 - 1,
+                 wind_mean_ned_m_s=(-0.0, 1e300, 3.3333333333333335))
+    assert parse_scenario(sc.name, tomllib.loads(scenario_to_toml(sc))) == sc
