@@ -45,7 +45,8 @@ def sweep_on(n_workers: int, spec, engine: str) -> dict[str, float]:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m bench sweep", description=__doc__.splitlines()[0])
     ap.add_argument("--flights", type=int, default=1000, help="paper-helix flights (50 s each)")
-    ap.add_argument("--engine", default="reference", help="simulation engine")
+    ap.add_argument("--engine", choices=("fast", "reference"), default="fast",
+                    help="simulation engine")
     ap.add_argument("--chunk-size", type=int, default=10, help="flights per task")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv or [])

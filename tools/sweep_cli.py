@@ -12,6 +12,8 @@ from typing import TextIO
 
 from flightcore.errors import ConfigError
 
+ENGINES = ("fast", "reference")          # sitl.runner.Engine values (not imported: --help fast)
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -36,7 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "everything in this process without Dask")
     p.add_argument("--chunk-size", type=int, default=None,
                    help="flights per task (default: the spec's; results never depend on it)")
-    p.add_argument("--engine", default="reference", help="simulation engine (reference)")
+    p.add_argument("--engine", choices=ENGINES, default="fast",
+                   help="fast (compiled, the default) or reference (plain Python); the same "
+                        "trajectories")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.set_defaults(func=cmd_sweep)
@@ -93,7 +97,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     columns = result_columns(run.results)
     report.write_parquet(columns, out / "results.parquet")
-    worst = report.write_worst(spec, summaries, out / "worst")
+    worst = report.write_worst(spec, summaries, out / "worst", args.engine)
     numeric = [k for k, v in scenario_columns(run.results[0].scenario).items()
                if not isinstance(v, str)]
     varied = [k for k in numeric if len(set(columns[k])) > 1]

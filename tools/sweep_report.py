@@ -29,8 +29,8 @@ def write_parquet(columns: dict[str, list], path: Path) -> Path:
     return path
 
 
-def write_worst(spec: SweepSpec, summaries: Sequence[ControllerSummary], folder: Path
-                ) -> list[tuple[FlightResult, Path, str]]:
+def write_worst(spec: SweepSpec, summaries: Sequence[ControllerSummary], folder: Path,
+                engine: str = "fast") -> list[tuple[FlightResult, Path, str]]:
     """Each worst flight as a scenario TOML and the ``flightcore sim`` command replaying it."""
     folder.mkdir(parents=True, exist_ok=True)
     out = []
@@ -42,13 +42,14 @@ def write_worst(spec: SweepSpec, summaries: Sequence[ControllerSummary], folder:
                     f"{r.metrics.exit_status}, rmse {r.metrics.rmse_m:.6g} m, max error "
                     f"{r.metrics.max_error_m:.6g} m.\n")
             path.write_text(head + scenario_to_toml(r.scenario))
-            out.append((r, path, replay_command(path, s.controller)))
+            out.append((r, path, replay_command(path, s.controller, engine)))
     return out
 
 
-def replay_command(path: Path, controller: str) -> str:
-    """The one command that flies a written worst case again, exactly."""
-    return f"flightcore sim {shlex.quote(str(path))} --controller {shlex.quote(controller)}"
+def replay_command(path: Path, controller: str, engine: str = "fast") -> str:
+    """The one command that flies a written worst case again, exactly (on the same engine)."""
+    cmd = f"flightcore sim {shlex.quote(str(path))} --controller {shlex.quote(controller)}"
+    return cmd if engine == "fast" else f"{cmd} --engine {engine}"
 
 
 def summary_json(spec: SweepSpec, summaries: Sequence[ControllerSummary],

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 from flightcore.config import load_controller
 from flightcore.params import VehicleParams, load_vehicle
+from sitl.runner import resolve_engine
 from sitl.sweep.aggregate import sort_results
 from sitl.sweep.chunks import FlightResult, make_chunks
 from sitl.sweep.execute import OnDone, execute
@@ -25,16 +26,21 @@ class SweepRun:
 
 
 def run_sweep(spec: SweepSpec, *, workers: int, scheduler: str | None = None,
-              engine: str = "reference", vehicle: VehicleParams | None = None,
+              engine: str = "fast", vehicle: VehicleParams | None = None,
               on_done: OnDone | None = None) -> SweepRun:
     """Sample and fly every flight of ``spec`` with each of its controllers.
 
     ``vehicle`` defaults to the shipped airframe, the one ``flightcore sim`` flies, so that a
-    flight's scenario file replays it exactly.
+    flight's scenario file replays it exactly. In this process (``workers == 0``, no
+    scheduler) the compiled engine flies each chunk on every core; on Dask each task gets one
+    thread, the workers being the parallelism.
     """
+    resolve_engine(engine)                       # a bad name fails here, not on a worker
     configs = {c: load_controller(c) for c in spec.controllers}
+    in_process = scheduler is None and workers == 0
     chunks = make_chunks(sample_flights(spec), spec.controllers, configs,
-                         vehicle or load_vehicle(), chunk_size=spec.chunk_size, engine=engine)
+                         vehicle or load_vehicle(), chunk_size=spec.chunk_size, engine=engine,
+                         threads=None if in_process else 1)
     t0 = time.perf_counter()
     results = execute(chunks, workers=workers, scheduler=scheduler, on_done=on_done)
     wall = time.perf_counter() - t0

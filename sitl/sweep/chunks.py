@@ -8,7 +8,8 @@ spec and seed fly exactly the same batches everywhere.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 from flightcore.config import ControllerConfig
@@ -16,9 +17,6 @@ from flightcore.params import VehicleParams
 from sitl.runner import Metrics
 from sitl.scenario import Scenario
 from sitl.sweep.sample import Flight
-
-BatchRunner = Callable[..., list[Metrics]]
-ENGINES = ("reference",)
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,8 +27,9 @@ class Chunk:
     controller: str
     config: ControllerConfig
     vehicle: VehicleParams
-    engine: str
+    engine: str                    # sitl.runner.Engine value
     flights: tuple[Flight, ...]
+    threads: int | None = None     # compiled-engine threads for this task (None: all cores)
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,39 +44,48 @@ class FlightResult:
     metrics: Metrics
 
 
-def run_batch_reference(scenarios: Sequence[Scenario], config: ControllerConfig,
-                        vehicle: VehicleParams, *, engine: str = "reference") -> list[Metrics]:
-    """The plain-Python path: ``sitl.runner.run`` on each scenario in turn."""
-    from sitl.runner import run
-
-    return [run(sc, config, vehicle).metrics for sc in scenarios]
-
-
-def batch_runner(engine: str) -> BatchRunner:
-    """The batch function flying ``engine`` (only the reference path in this version)."""
-    runners = {"reference": run_batch_reference}
-    if engine not in runners:
-        from flightcore.errors import ConfigError
-
-        raise ConfigError(f"unknown engine {engine!r} (have: {', '.join(runners)})")
-    return runners[engine]
-
-
 def make_chunks(flights: Sequence[Flight], controllers: Sequence[str],
                 configs: dict[str, ControllerConfig], vehicle: VehicleParams, *,
-                chunk_size: int, engine: str) -> list[Chunk]:
+                chunk_size: int, engine: str, threads: int | None = None) -> list[Chunk]:
     """Cut ``flights`` x ``controllers`` into chunks of at most ``chunk_size`` flights."""
     chunks: list[Chunk] = []
     for c in controllers:
         for lo in range(0, len(flights), chunk_size):
             chunks.append(Chunk(len(chunks), c, configs[c], vehicle, engine,
-                                tuple(flights[lo:lo + chunk_size])))
+                                tuple(flights[lo:lo + chunk_size]), threads))
     return chunks
 
 
 def run_chunk(chunk: Chunk) -> tuple[FlightResult, ...]:
-    """Fly every flight of ``chunk`` (pure: the same chunk always gives the same results)."""
-    metrics = batch_runner(chunk.engine)([f.scenario for f in chunk.flights], chunk.config,
-                                         chunk.vehicle, engine=chunk.engine)
-    return tuple(FlightResult(f.index, f.seed, f.base, chunk.controller, f.scenario, m)
-                 for f, m in zip(chunk.flights, metrics, strict=True))
+    """Fly every flight of ``chunk`` (pure: the same chunk always gives the same results).
+
+    The batch keeps each flight's position-rate log (208 B per position tick, ~1 MB for a
+    50 s flight, freed with the chunk) so that the metrics are computed from it exactly as
+    ``flightcore sim`` computes them: a flight's scenario file replays it bit for bit.
+    """
+    from sitl.batch import run_batch_logs
+
+    with _threads(chunk.threads):
+        runs = run_batch_logs([f.scenario for f in chunk.flights], chunk.config, chunk.vehicle,
+                              engine=chunk.engine)
+    return tuple(FlightResult(f.index, f.seed, f.base, chunk.controller, f.scenario, r.metrics)
+                 for f, r in zip(chunk.flights, runs, strict=True))
+
+
+@contextlib.contextmanager
+def _threads(n: int | None) -> Iterator[None]:
+    """Run the compiled engine on ``n`` threads in this thread (numba's setting is per thread):
+    a Dask worker flies one chunk per thread, not one chunk on every core."""
+    from flightcore.fast import available
+
+    if n is None or not available():
+        yield
+        return
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)

@@ -132,6 +132,21 @@ def test_same_seed_same_bits_locally_on_localcluster_and_on_a_scheduler(tmp_path
     assert other["seed"] == 22
 
 
+def test_fast_and_reference_engines_agree(tmp_path: Path) -> None:
+    from sitl.sweep.campaign import run_sweep
+    from sitl.sweep.spec import load_spec
+
+    spec = load_spec(str(_write_spec(tmp_path)))
+    fast = run_sweep(spec, workers=0, engine="fast").results
+    ref = run_sweep(spec, workers=0, engine="reference").results
+    for f, r in zip(fast, ref, strict=True):
+        assert (f.index, f.controller, f.metrics.exit_status) == (
+            r.index, r.controller, r.metrics.exit_status)
+        for key in ("rmse_m", "max_error_m", "max_tilt_deg", "sim_time_s"):
+            a, b = getattr(f.metrics, key), getattr(r.metrics, key)
+            assert a == pytest.approx(b, rel=1e-9, abs=1e-9, nan_ok=True), key
+
+
 def _without_paths(summary: dict) -> list[dict]:
     return [{**c, "worst": [{k: v for k, v in w.items() if k not in ("file", "command")}
                             for w in c["worst"]]} for c in summary["controllers"]]

@@ -77,8 +77,8 @@ def test_base_scenario_path_is_relative_to_the_spec(tmp_path: Path) -> None:
 
 def test_every_flight_once_in_order_whatever_the_chunk_size(tmp_path: Path) -> None:
     spec = _spec(tmp_path)
-    a = run_sweep(spec, workers=0)
-    b = run_sweep(replace(spec, chunk_size=5), workers=0)
+    a = run_sweep(spec, workers=0, engine="reference")
+    b = run_sweep(replace(spec, chunk_size=5), workers=0, engine="reference")
     assert a.chunks == 6 and b.chunks == 2
     assert [(r.controller, r.index) for r in a.results] == [
         (c, i) for c in ("default", "paper") for i in range(5)]

@@ -192,3 +192,13 @@ def test_scenario_file_round_trip_of_every_field() -> None:
                  rotor_failures=(RotorFailure(4, 7.25),), seed=2**63 - 1,
                  wind_mean_ned_m_s=(-0.0, 1e300, 3.3333333333333335))
     assert parse_scenario(sc.name, tomllib.loads(scenario_to_toml(sc))) == sc
+
+
+def test_scenario_file_keeps_the_sensor_suite() -> None:
+    from dataclasses import replace
+
+    from sitl.sensors.params import load_suite
+
+    for name in ("mocap", "gps"):
+        sc = replace(load_scenario("wind-hover"), sensors=load_suite(name))
+        assert parse_scenario(sc.name, tomllib.loads(scenario_to_toml(sc))) == sc
