@@ -33,6 +33,8 @@ def write_worst(spec: SweepSpec, summaries: Sequence[ControllerSummary], folder:
                 engine: str = "fast") -> list[tuple[FlightResult, Path, str]]:
     """Each worst flight as a scenario TOML and the ``flightcore sim`` command replaying it."""
     folder.mkdir(parents=True, exist_ok=True)
+    for stale in folder.glob("*.toml"):          # a previous sweep's worst cases
+        stale.unlink()
     out = []
     for s in summaries:
         for rank, r in enumerate(s.worst, 1):
