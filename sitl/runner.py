@@ -122,12 +122,17 @@ def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
     which give the same trajectory as this plain-Python loop (the reference), bit for bit;
     ``wall_time_s`` then includes evaluating the reference trajectory at every position tick.
     """
-    if (sensors if sensors is not None else scenario.sensors).is_ideal \
-            and resolve_engine(engine) is Engine.FAST:
-        from sitl.fast.engine import run_one
+    suite = sensors if sensors is not None else scenario.sensors
+    if resolve_engine(engine) is Engine.FAST:
+        if suite.is_ideal:
+            from sitl.fast.engine import run_one
 
-        return run_one(scenario, config, vehicle, controller_name=controller_name,
-                       limits=limits, trajectory=trajectory)
+            return run_one(scenario, config, vehicle, controller_name=controller_name,
+                           limits=limits, trajectory=trajectory)
+        from sitl.fast.sensed_engine import run_one_sensed
+
+        return run_one_sensed(scenario, config, vehicle, suite, controller_name=controller_name,
+                              limits=limits, trajectory=trajectory)
     rates = Rates(scenario.plant_hz, config.position_hz, config.attitude_hz)
     traj = trajectory or scenario.trajectory()
     cascade = Cascade(config, scenario.vehicle(vehicle))
@@ -151,7 +156,6 @@ def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
     disturbed = bool(profiles or failures or wind.turbulence is not Turbulence.NONE
                      or any(wind.mean_ned_m_s))
     # ---- sense -> estimate seam: None = ideal (true state); else sensor models + estimator ----
-    suite = sensors if sensors is not None else scenario.sensors
     sensing = None if suite.is_ideal else Sensing(suite, plant_params, rates.plant_hz, x0,
                                                   scenario.seed)
     # ---- end of seam setup ----

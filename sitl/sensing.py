@@ -181,27 +181,31 @@ class Sensing:
         return np.array(self._rows, dtype=float).reshape(-1, len(EST_COLUMNS))
 
     def metrics(self, metrics_from_s: float) -> EstimationMetrics:
-        from scipy.special import gammaincinv
+        return estimation_metrics(self.suite.name, self.log(), metrics_from_s)
 
-        def chi2_ppf(q: float, dof: int) -> float:
-            return 2.0 * float(gammaincinv(0.5 * dof, q))
 
-        log = self.log()
-        nan = math.nan
-        sel = log[:, 0] >= metrics_from_s
-        if not sel.any():
-            return EstimationMetrics(self.suite.name, nan, nan, nan, nan, nan, (nan, nan),
-                                     nan, nan)
-        L = log[sel]
-        nees = L[:, 13][np.isfinite(L[:, 13])]
-        per_s = max(1, round(1.0 / LOG_EVERY_S))
-        sub = nees[::per_s]
-        n = max(1, sub.size)
-        lo, hi = chi2_ppf(0.025, NEES_DOF * n) / n, chi2_ppf(0.975, NEES_DOF * n) / n
-        plo, phi = chi2_ppf(0.025, NEES_DOF), chi2_ppf(0.975, NEES_DOF)
-        inside = float(np.mean((nees >= plo) & (nees <= phi))) if nees.size else nan
-        return EstimationMetrics(
-            self.suite.name, float(np.sqrt(np.mean(L[:, 10] ** 2))), float(L[:, 10].max()),
-            float(np.sqrt(np.mean(L[:, 11] ** 2))), float(np.sqrt(np.mean(L[:, 12] ** 2))),
-            float(sub.mean()) if sub.size else nan, (float(lo), float(hi)), inside,
-            float(L[:, 14].mean()))
+def estimation_metrics(suite: str, log: np.ndarray, metrics_from_s: float,
+                       ) -> EstimationMetrics:
+    """EstimationMetrics of an estimation log (``EST_COLUMNS``) over t >= metrics_from_s."""
+    from scipy.special import gammaincinv
+
+    def chi2_ppf(q: float, dof: int) -> float:
+        return 2.0 * float(gammaincinv(0.5 * dof, q))
+
+    nan = math.nan
+    sel = log[:, 0] >= metrics_from_s
+    if not sel.any():
+        return EstimationMetrics(suite, nan, nan, nan, nan, nan, (nan, nan), nan, nan)
+    L = log[sel]
+    nees = L[:, 13][np.isfinite(L[:, 13])]
+    per_s = max(1, round(1.0 / LOG_EVERY_S))
+    sub = nees[::per_s]
+    n = max(1, sub.size)
+    lo, hi = chi2_ppf(0.025, NEES_DOF * n) / n, chi2_ppf(0.975, NEES_DOF * n) / n
+    plo, phi = chi2_ppf(0.025, NEES_DOF), chi2_ppf(0.975, NEES_DOF)
+    inside = float(np.mean((nees >= plo) & (nees <= phi))) if nees.size else nan
+    return EstimationMetrics(
+        suite, float(np.sqrt(np.mean(L[:, 10] ** 2))), float(L[:, 10].max()),
+        float(np.sqrt(np.mean(L[:, 11] ** 2))), float(np.sqrt(np.mean(L[:, 12] ** 2))),
+        float(sub.mean()) if sub.size else nan, (float(lo), float(hi)), inside,
+        float(L[:, 14].mean()))

@@ -14,3 +14,7 @@ _DIR = _Path(__file__).parent
 _drop("sitl", _here("__init__", "layout", "kernels") + [str(_DIR / f"{n}.py") for n in
                                                          ("layout", "plant")],
       [str(_DIR / f"{n}.py") for n in ("plant", "loop", "realtime")])
+# The sensed loop also inlines the estimator, the sensor rig and the plain loop's helpers.
+_drop("sitl-sensed", _here("__init__", "layout", "kernels", "estlayout", "estimator")
+      + [str(_DIR / f"{n}.py") for n in ("layout", "plant", "loop", "senslayout", "sensors")],
+      [str(_DIR / f"{n}.py") for n in ("sensors", "sensed")])
