@@ -152,6 +152,12 @@ def rotate_inverse(R, v):
 
 
 @njit
+def _mat3(R):
+    """A row-major 9-tuple as a 3x3 array."""
+    return np.array(((R[0], R[1], R[2]), (R[3], R[4], R[5]), (R[6], R[7], R[8])))
+
+
+@njit
 def _quat(nav):
     return (nav[6], nav[7], nav[8], nav[9])
 
@@ -198,7 +204,7 @@ def inject(nav, dx):
 def predict_covariance(ep, P, nav, f0, f1, f2, dt):
     """P = Phi P Phi^T + Q, symmetrised, in place."""
     R = quat_to_dcm(_quat(nav))
-    fn = rotate(R, (f0, f1, f2))
+    fn = np.dot(_mat3(R), np.array((f0, f1, f2)))
     Phi = np.eye(15)
     for i in range(3):
         Phi[i, 3 + i] = dt
@@ -242,25 +248,16 @@ def fuse(es, P, y, H, r, gate):
         es[ES_REJ] += 1.0
         return False
     dx = np.zeros(15)
-    Ph = np.empty(15)
     for i in range(n):
+        h = H[i].copy()
+        Ph = np.dot(P, h)                     # the reference's BLAS products, same rounding
+        s = np.dot(h, Ph) + r[i]
+        k = Ph / s
+        innov = y[i] - np.dot(h, dx)
         for a in range(15):
-            acc = 0.0
+            dx[a] += k[a] * innov
             for b in range(15):
-                acc += P[a, b] * H[i, b]
-            Ph[a] = acc
-        s = 0.0
-        hdx = 0.0
-        for a in range(15):
-            s += H[i, a] * Ph[a]
-            hdx += H[i, a] * dx[a]
-        s += r[i]
-        innov = y[i] - hdx
-        for a in range(15):
-            ka = Ph[a] / s
-            dx[a] += ka * innov
-            for b in range(15):
-                P[a, b] -= ka * Ph[b]
+                P[a, b] -= k[a] * Ph[b]
     for a in range(15):
         for b in range(a + 1, 15):
             m = 0.5 * (P[a, b] + P[b, a])
@@ -370,11 +367,12 @@ def _fuse_mag(ep, es, P, m):
         me = (ep[EP_FIELD], ep[EP_FIELD + 1], ep[EP_FIELD + 2])
         R = quat_to_dcm(_quat(get16(es, ES_CORE)))
         pred = rotate_inverse(R, me)
-        S = ((0.0, -me[2], me[1]), (me[2], 0.0, -me[0]), (-me[1], me[0], 0.0))
+        S = np.array(((0.0, -me[2], me[1]), (me[2], 0.0, -me[0]), (-me[1], me[0], 0.0)))
+        RS = np.dot(_mat3(R).T.copy(), S)
         H = np.zeros((3, 15))
         for i in range(3):
             for j in range(3):
-                H[i, 6 + j] = R[i] * S[0][j] + R[3 + i] * S[1][j] + R[6 + i] * S[2][j]
+                H[i, 6 + j] = RS[i, j]
         r = ep[EP_RMAG]
         fused = fuse(es, P, np.array((m[MQ_PAY] - pred[0], m[MQ_PAY + 1] - pred[1],
                                       m[MQ_PAY + 2] - pred[2])), H, np.array((r, r, r)),
