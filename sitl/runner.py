@@ -117,10 +117,12 @@ def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
     """Fly ``scenario`` with ``config`` in lockstep and return the log and metrics.
 
     ``sensors`` (default: the scenario's, else ideal) other than ideal runs the sensor models
-    and the estimator every tick (this reference loop; no fast path for them yet).
-    ``engine`` ``"fast"`` runs the compiled kernels (``sitl.fast``) on the ideal-sensor path,
-    which give the same trajectory as this plain-Python loop (the reference), bit for bit;
-    ``wall_time_s`` then includes evaluating the reference trajectory at every position tick.
+    and the estimator every tick.
+    ``engine`` ``"fast"`` runs the compiled kernels (``sitl.fast``; with sensor models
+    ``sitl.fast.sensed``), which give the same trajectory as this plain-Python loop (the
+    reference): bit for bit on ideal sensors, to 1e-9 (bit for bit in practice) on sensor
+    models; ``wall_time_s`` then includes evaluating the reference trajectory at every position
+    tick.
     """
     suite = sensors if sensors is not None else scenario.sensors
     if resolve_engine(engine) is Engine.FAST:

@@ -57,8 +57,8 @@ def _sensors_arg(p: argparse.ArgumentParser) -> None:
 
 def _engine_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--engine", choices=ENGINES, default="fast",
-                   help="fast: compiled kernels (numba; the first run compiles them once; "
-                        "sensor models run on the reference loop); reference: the plain-Python "
+                   help="fast: compiled kernels (numba; the first run compiles them once), "
+                        "sensor models and estimator included; reference: the plain-Python "
                         "loop (same trajectory)")
 
 
@@ -84,18 +84,24 @@ def _run_pair(args: tuple[str, str, str | None, str]) -> RunResult:
 
 
 def _paper_runs(engine: str, sensors: str | None) -> list[RunResult]:
-    """The paper's cases x both controllers: one batch per controller on the fast engine (ideal
-    sensors), else two processes over ``_run``."""
+    """The paper's cases x both controllers: one batch per controller on the fast engine, else
+    two processes over ``_run``."""
     from sitl.runner import Engine, resolve_engine
 
-    if sensors is None and resolve_engine(engine) is Engine.FAST:
+    if resolve_engine(engine) is Engine.FAST:
+        from dataclasses import replace
+
         from flightcore.config import load_controller
         from flightcore.params import load_vehicle
         from sitl.batch import run_batch_logs
         from sitl.scenario import load_scenario
+        from sitl.sensors import load_suite
 
         vehicle = load_vehicle()
         cases = [load_scenario(sc) for sc in PAPER_CASES]
+        if sensors is not None:
+            suite = load_suite(sensors)
+            cases = [replace(sc, sensors=suite) for sc in cases]
         return [r for c in CONTROLLERS
                 for r in run_batch_logs(cases, load_controller(c), vehicle)]
     from multiprocessing import get_context

@@ -37,3 +37,25 @@ def test_batch_of_all_scenarios(controller: str):
     for sc, m in zip(scs, run_batch(scs, cfg, VEHICLE), strict=True):
         one = run(sc, cfg, VEHICLE, engine="fast")
         assert_same_run(type(one)(one.scenario, one.controller, one.log, m), one)
+
+
+def _sensed_cases() -> list[tuple[str, str]]:
+    """Every shipped scenario that flies on sensor models, plus the paper helix on each preset."""
+    from sitl.sensors import PRESETS
+
+    own = [(n, "") for n in shipped_names() if not load_scenario(n).sensors.is_ideal]
+    return own + [("paper-nominal", s) for s in PRESETS if s != "ideal"]
+
+
+@pytest.mark.parametrize(("name", "suite"), _sensed_cases())
+def test_fast_equals_reference_on_sensor_models(name: str, suite: str):
+    """Full length: the compiled sensor rig + estimator fly the reference's trajectory."""
+    from sitl.sensors import load_suite
+    from tests.unit.test_fast_sensors import assert_same_estimation
+
+    sc, cfg = load_scenario(name), load_controller("default")
+    sensors = load_suite(suite) if suite else None
+    ref = run(sc, cfg, VEHICLE, sensors=sensors)
+    fast = run(sc, cfg, VEHICLE, sensors=sensors, engine="fast")
+    assert_same_run(fast, ref)
+    assert_same_estimation(fast, ref)

@@ -162,8 +162,9 @@ def test_without_numba_the_reference_runs_with_one_warning(monkeypatch):
     assert np.array_equal(run(sc, cfg, VEHICLE, engine="fast").log, run(sc, cfg, VEHICLE).log)
 
 
-def test_sensor_models_fly_the_reference_loop():
-    """Sensor models + estimator have no compiled path: those flights run the reference."""
+def test_sensor_models_fly_the_compiled_loop():
+    """Sensor models + estimator run compiled too (tests/unit/test_fast_sensors.py); a batch
+    mixing ideal and sensed flights gives each its single-vehicle result."""
     from sitl.sensors import load_suite
 
     cfg = load_controller("default")
@@ -171,7 +172,7 @@ def test_sensor_models_fly_the_reference_loop():
     sensed = replace(ideal, sensors=load_suite("mocap"))
     metrics = batch.run_batch([ideal, sensed], cfg, VEHICLE)
     ref = run(sensed, cfg, VEHICLE)
-    assert metrics[1].rmse_all_m == ref.metrics.rmse_all_m
+    assert metrics[1].rmse_all_m == pytest.approx(ref.metrics.rmse_all_m, rel=1e-12)
     assert run(sensed, cfg, VEHICLE, engine="fast").sensors == ref.sensors == "mocap"
     assert metrics[0].rmse_all_m == pytest.approx(run(ideal, cfg, VEHICLE).metrics.rmse_all_m,
                                                   rel=1e-12)
