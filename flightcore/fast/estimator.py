@@ -441,7 +441,9 @@ def _pop_due(es, mq, t_lim):
 
 
 @njit
-def _core_step(ep, es, P, mq, t, g, a, dt, out_e, corr_e):
+def _core_step(ep, es, P, mq, iq, t, g, a, dt, slot):
+    """``Estimator._core_step``; ``slot``: the sample's IQ row (its stored output and
+    corrections), -1 without a fusion horizon."""
     gravity = ep[EP_G]
     core = strapdown(get16(es, ES_CORE), g[0], g[1], g[2], a[0], a[1], a[2], dt, gravity)
     put16(es, ES_CORE, core)
@@ -457,11 +459,11 @@ def _core_step(ep, es, P, mq, t, g, a, dt, out_e, corr_e):
                            es[ES_FSUM + 2] / T, T)
         es[ES_FSUM] = es[ES_FSUM + 1] = es[ES_FSUM + 2] = 0.0
         es[ES_DTSUM] = 0.0
-    row = np.empty(N_MQ)
     while True:
         i = _pop_due(es, mq, es[ES_CORE_T] + 1e-9)
         if i < 0:
             break
+        row = np.empty(N_MQ)
         n = int(es[ES_MQ_N])
         for j in range(N_MQ):
             row[j] = mq[i, j]
@@ -471,7 +473,7 @@ def _core_step(ep, es, P, mq, t, g, a, dt, out_e, corr_e):
     if ep[EP_DELAY] <= 0.0:
         put16(es, ES_OUT, get16(es, ES_CORE))
     elif update:
-        _correct_output(ep, es, out_e, corr_e, T)
+        _correct_output(ep, es, get16(iq[slot], IQ_OUT), iq[slot, IQ_CORR:IQ_CORR + 9], T)
 
 
 @njit
@@ -508,9 +510,8 @@ def est_imu(ep, es, P, iq, mq, t, g, a):
         return
     es[ES_LAST_IMU_T] = t
     es[ES_GYRO], es[ES_GYRO + 1], es[ES_GYRO + 2] = g
-    corr = es[ES_CORR:ES_CORR + 9].copy()
     if ep[EP_DELAY] <= 0.0:
-        _core_step(ep, es, P, mq, t, g, a, dt, get16(es, ES_OUT), corr)
+        _core_step(ep, es, P, mq, iq, t, g, a, dt, -1)
         return
     o = get16(es, ES_OUT)
     o = (o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7], o[8], o[9], es[ES_CORE + 10],
@@ -528,17 +529,17 @@ def est_imu(ep, es, P, iq, mq, t, g, a):
     iq[slot, IQ_DT] = dt
     put16(iq[slot], IQ_OUT, o)
     for i in range(9):
-        iq[slot, IQ_CORR + i] = corr[i]
+        iq[slot, IQ_CORR + i] = es[ES_CORR + i]
     n += 1
     horizon = t - ep[EP_DELAY] + 1e-9
     while n > 0 and iq[head, IQ_T] <= horizon:
-        e = iq[head].copy()
+        e = head                              # not overwritten before the next sample
         head = (head + 1) % cap
         n -= 1
         es[ES_IQ_HEAD], es[ES_IQ_N] = head, n
-        _core_step(ep, es, P, mq, e[IQ_T], (e[IQ_GYRO], e[IQ_GYRO + 1], e[IQ_GYRO + 2]),
-                   (e[IQ_ACC], e[IQ_ACC + 1], e[IQ_ACC + 2]), e[IQ_DT], get16(e, IQ_OUT),
-                   e[IQ_CORR:IQ_CORR + 9])
+        _core_step(ep, es, P, mq, iq, iq[e, IQ_T],
+                   (iq[e, IQ_GYRO], iq[e, IQ_GYRO + 1], iq[e, IQ_GYRO + 2]),
+                   (iq[e, IQ_ACC], iq[e, IQ_ACC + 1], iq[e, IQ_ACC + 2]), iq[e, IQ_DT], e)
     es[ES_IQ_HEAD], es[ES_IQ_N] = head, n
 
 

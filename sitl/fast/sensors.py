@@ -111,8 +111,12 @@ def _imu(rp, rs, z, w, f, omega):
     """``models.imu_sample``: (gyro, accel) and the new IMU state in ``rs``."""
     r = _z(rs, z, Z_IMU)
     sg, sa = rp[RP_SG], rp[RP_SA]
-    gyro = [rs[RS_KG + i] * w[i] + rs[RS_BG + i] + sg * z[Z_IMU, r, i] for i in range(3)]
-    acc = [rs[RS_KA + i] * f[i] + rs[RS_BA + i] + sa * z[Z_IMU, r, 3 + i] for i in range(3)]
+    g0 = rs[RS_KG] * w[0] + rs[RS_BG] + sg * z[Z_IMU, r, 0]
+    g1 = rs[RS_KG + 1] * w[1] + rs[RS_BG + 1] + sg * z[Z_IMU, r, 1]
+    g2 = rs[RS_KG + 2] * w[2] + rs[RS_BG + 2] + sg * z[Z_IMU, r, 2]
+    a0 = rs[RS_KA] * f[0] + rs[RS_BA] + sa * z[Z_IMU, r, 3]
+    a1 = rs[RS_KA + 1] * f[1] + rs[RS_BA + 1] + sa * z[Z_IMU, r, 4]
+    a2 = rs[RS_KA + 2] * f[2] + rs[RS_BA + 2] + sa * z[Z_IMU, r, 5]
     va, vg = rp[RP_VIB_A], rp[RP_VIB_G]
     if va > 0.0 or vg > 0.0:
         dt = rp[RP_IMU_DT]
@@ -121,15 +125,15 @@ def _imu(rp, rs, z, w, f, omega):
         for j in range(4):
             ratio = omega[j] / rp[RP_HOVER]
             amp = ratio ** 2 * 0.25
-            for i in range(3):
-                s = math.sin(rs[RS_PHASE + j] + i * 2.0944)
-                acc[i] += va * amp * s
-                gyro[i] += vg * amp * s
+            ph = rs[RS_PHASE + j]
+            s0, s1, s2 = math.sin(ph), math.sin(ph + 2.0944), math.sin(ph + 2 * 2.0944)
+            a0, a1, a2 = a0 + va * amp * s0, a1 + va * amp * s1, a2 + va * amp * s2
+            g0, g1, g2 = g0 + vg * amp * s0, g1 + vg * amp * s1, g2 + vg * amp * s2
     kbg, kba = rp[RP_KBG], rp[RP_KBA]
     for i in range(3):
         rs[RS_BG + i] = rs[RS_BG + i] + kbg * z[Z_IMU, r, 6 + i]
         rs[RS_BA + i] = rs[RS_BA + i] + kba * z[Z_IMU, r, 9 + i]
-    return (gyro[0], gyro[1], gyro[2]), (acc[0], acc[1], acc[2])
+    return (g0, g1, g2), (a0, a1, a2)
 
 
 @njit
