@@ -49,6 +49,9 @@ class VehicleParams:
         First-order motor lag time constants when speeding up / slowing down [s].
     linear_drag_n_s_m : float
         Airframe drag F = -c (v - v_wind) [N/(m/s)]; 0 reproduces the paper's drag-free model.
+    yaw_damping_nm_s_rad : float
+        Aerodynamic yaw damping gamma: yaw torque -gamma r [N m/(rad/s)] (Mueller & D'Andrea
+        2014's model); 0 (the default) is the paper's undamped yaw.
     """
 
     name: str
@@ -66,6 +69,7 @@ class VehicleParams:
     motor_tau_up_s: float
     motor_tau_down_s: float
     linear_drag_n_s_m: float
+    yaw_damping_nm_s_rad: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):

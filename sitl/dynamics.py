@@ -19,6 +19,10 @@ Differences from the paper, on purpose (see DESIGN.md):
   The paper prints both with a minus sign; that would make the gyroscopic torque do work.
 * U2, U3 are multiplied by the arm length l, and the motor reaction to rotor acceleration
   (I_r dOmega_i/dt) is part of the yaw torque.
+* Aerodynamic yaw damping -gamma r (``yaw_damping_nm_s_rad``, Mueller & D'Andrea 2014): what
+  bounds the yaw rate of a vehicle that has lost a rotor and spins. Zero at r = 0.
+* A rotor's effectiveness (exogenous input) scales its angular momentum and reaction torque as
+  well as its thrust and drag: effectiveness 0 is a rotor that has lost its propeller.
 
 The exogenous input ``w`` (held over one step) is (force_ned_n[3], torque_frd_nm[3],
 wind_ned_m_s[3], rotor_eff[4]): external force/torque, air velocity and per-rotor thrust/torque
@@ -85,6 +89,7 @@ def make_derivative(params: VehicleParams) -> Callable[..., State]:
     P = params
     b, d, ir, arm = P.thrust_coeff_n_s2, P.drag_coeff_nm_s2, P.rotor_inertia_kg_m2, P.arm_length_m
     m, c, g = P.mass_kg, P.linear_drag_n_s_m, P.gravity_m_s2
+    gam = P.yaw_damping_nm_s_rad
     ixx, iyy, izz = P.ixx_kg_m2, P.iyy_kg_m2, P.izz_kg_m2
     cos, sin = math.cos, math.sin
 
@@ -92,13 +97,15 @@ def make_derivative(params: VehicleParams) -> Callable[..., State]:
         _, vx, _, vy, _, vz, roll, p, pitch, q, yaw, r = x
         w1, w2, w3, w4 = u
         dw1, dw2, dw3, dw4 = du
-        s1, s2 = w[9] * w1 * w1, w[10] * w2 * w2
-        s3, s4 = w[11] * w3 * w3, w[12] * w4 * w4
+        e1, e2, e3, e4 = w[9], w[10], w[11], w[12]
+        s1, s2 = e1 * w1 * w1, e2 * w2 * w2
+        s3, s4 = e3 * w3 * w3, e4 * w4 * w4
         thrust = b * (s1 + s2 + s3 + s4)
         tau_x = arm * b * (s4 - s2) + w[3]
         tau_y = arm * b * (s3 - s1) + w[4]
-        tau_z = d * (-s1 + s2 - s3 + s4) + ir * (dw2 + dw4 - dw1 - dw3) + w[5]
-        big_omega = w2 + w4 - w1 - w3
+        tau_z = (d * (-s1 + s2 - s3 + s4) + ir * (e2 * dw2 + e4 * dw4 - e1 * dw1 - e3 * dw3)
+                 + w[5] - gam * r)
+        big_omega = e2 * w2 + e4 * w4 - e1 * w1 - e3 * w3
 
         cf, sf = cos(roll), sin(roll)
         ct, st = cos(pitch), sin(pitch)

@@ -79,7 +79,8 @@ def test_gyroscopic_term_is_minus_omega_cross_h() -> None:
 
 def test_torque_free_spin_conserves_angular_momentum() -> None:
     """No torque (d = 0, balanced rotors): R (I w + h) is constant in NED over 2 s of RK4."""
-    params = replace(P, drag_coeff_nm_s2=0.0)            # gravity does not rotate it
+    # gravity does not rotate it; the yaw damping is a torque (tested on its own below)
+    params = replace(P, drag_coeff_nm_s2=0.0, yaw_damping_nm_s_rad=0.0)
     w = 300.0
     u = (0.0, w, 0.0, w)
     x = list(rest_state(pos_ned_m=(0.0, 0.0, -10.0)))

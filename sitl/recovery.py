@@ -1,0 +1,204 @@
+"""Lockstep flights with a rotor failure: detection from the IMU, three-rotor recovery, landing.
+
+Loop order on plant tick k (t = k / plant_hz), as ``sitl.runner`` plus the detector:
+  1. IMU sample (seeded noise and bias) -> rotor-failure detector (with the last rotor commands)
+  2. before detection: the nominal cascade; after: ``flightcore.rotorloss`` (position at the
+     position rate, reduced attitude + three-rotor mixer at the attitude rate), with the phases
+     HOLD (settle over the landing point) -> DESCEND (PX4's land speeds) -> motors off on touchdown
+  3. plant step with the exogenous input (the failure is only there)
+
+``recover=False`` flies the same case with the nominal cascade only (what happens without it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from flightcore.cascade import Cascade, Rates
+from flightcore.config import ControllerConfig
+from flightcore.faultdetect import DetectorConfig, DetectorMemory, ImuSample, detect_step
+from flightcore.params import VehicleParams
+from flightcore.rotorloss import (
+    FtConfig,
+    FtMemory,
+    ThreeRotorMixer,
+    ft_attitude,
+    ft_position,
+    relaxed_hover,
+)
+from flightcore.stages import PositionTarget
+from flightcore.trajectory import Trajectory
+from sitl.disturbances import Wind, exogenous
+from sitl.dynamics import hover_rotors, hover_state
+from sitl.plant import ExitStatus, Plant
+from sitl.runner import estimate
+from sitl.scenario import Scenario
+
+
+class LandAt(Enum):
+    """Where the vehicle lands after a rotor failure."""
+
+    HERE = "here"          # the position at detection
+    HOME = "home"          # the scenario's initial position
+    POINT = "point"        # an offboard setpoint (``land_point_ne_m``)
+
+
+@dataclass(frozen=True, slots=True)
+class ImuNoise:
+    """Gyro white noise, turn-on bias and bias random walk (PX4 SITL's Gazebo IMU defaults,
+    gazebo_imu_plugin.h: ADIS16448). Stand-in until the sensor models are on this branch."""
+
+    gyro_noise_rad_s_rthz: float = 3.3937e-4
+    gyro_turn_on_bias_rad_s: float = 8.7e-3
+    gyro_bias_rw_rad_s2_rthz: float = 3.8785e-5
+    accel_noise_m_s2_rthz: float = 4.0e-3
+
+
+@dataclass(frozen=True, slots=True)
+class RecoveryResult:
+    """One flight's outcome.
+
+    ``detect_delay_s`` is None when nothing was detected; ``false_detection`` is a detection
+    before the fault (or with none). ``landing_error_m`` is the horizontal distance from the
+    landing point at touchdown; ``touchdown_speed_m_s`` the descent rate at contact.
+    """
+
+    status: str
+    failed_rotor: int
+    detected_rotor: int
+    detect_delay_s: float | None
+    false_detection: bool
+    landed: bool
+    landing_error_m: float
+    touchdown_speed_m_s: float
+    max_tilt_deg: float
+    sim_time_s: float
+
+    @property
+    def success(self) -> bool:
+        """Landed upright (no crash), within 1 m of the point, at <= 2 m/s, detected in 0.2 s."""
+        return (self.landed and self.status == ExitStatus.OK.value
+                and self.landing_error_m <= 1.0 and self.touchdown_speed_m_s <= 2.0
+                and self.detect_delay_s is not None and self.detect_delay_s <= 0.2
+                and not self.false_detection)
+
+
+LAND_SPEED_M_S = 0.7        # PX4 MPC_LAND_SPEED default
+LAND_SPEED_LOW_M_S = 0.4    # below LAND_ALT2_M (PX4 MPC_LAND_ALT2 ramps to MPC_LAND_CRWL-ish)
+LAND_ALT2_M = 1.0
+HOLD_S = 1.5
+
+
+def fly(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
+        trajectory: Trajectory | None = None, recover: bool = True,
+        land_at: LandAt = LandAt.HERE, land_point_ne_m: tuple[float, float] = (0.0, 0.0),
+        ft: FtConfig | None = None, detector: DetectorConfig | None = None,
+        noise: ImuNoise | None = None, seed: int = 0, max_s: float = 30.0) -> RecoveryResult:
+    """Fly ``scenario`` (its ``rotor_failure`` entries are the fault) to touchdown or ``max_s``."""
+    ft = ft or FtConfig()
+    det_cfg = detector or DetectorConfig()
+    noise = noise or ImuNoise()
+    model = scenario.vehicle(vehicle)
+    rates = Rates(scenario.plant_hz, config.position_hz, config.attitude_hz)
+    traj = trajectory or scenario.trajectory()
+    cascade = Cascade(config, model)
+    pp = scenario.plant_params(vehicle)
+    plant = Plant(pp, hover_state(pp, pos_ned_m=scenario.initial_pos_ned_m), hover_rotors(pp))
+    rng = np.random.default_rng(seed)
+    wind = Wind(scenario.wind_mean_ned_m_s, scenario.turbulence,
+                np.random.default_rng(scenario.seed + seed))
+    dt = 1.0 / rates.plant_hz
+    pos_every, att_every = rates.position_every, rates.attitude_every
+    sg = noise.gyro_noise_rad_s_rthz * math.sqrt(rates.plant_hz)
+    sa = noise.accel_noise_m_s2_rthz * math.sqrt(rates.plant_hz)
+    kb = noise.gyro_bias_rw_rad_s2_rthz * math.sqrt(dt)
+    bias = rng.normal(0.0, noise.gyro_turn_on_bias_rad_s, 3)
+    fault = scenario.rotor_failures[0] if scenario.rotor_failures else None
+    det = DetectorMemory()
+    u = hover_rotors(model)
+    w_exo = exogenous(0.0, scenario.disturbances, wind.sample(dt), scenario.rotor_failures)
+    mixer = eq = None
+    ft_mem = FtMemory()
+    f_des = (0.0, 0.0, -model.gravity_m_s2)
+    land = (0.0, 0.0)
+    hold_alt = 0.0
+    t_switch = 0.0
+    status = ExitStatus.OK
+    max_tilt = 0.0
+    touchdown_speed, landed, land_err = math.nan, False, math.nan
+    n_steps = round(max_s * rates.plant_hz)
+    k = 0
+    for k in range(n_steps):
+        t = k * dt
+        x = plant.x
+        # 1. IMU + detector (measured signals and own commands only).
+        z = rng.standard_normal(9)
+        bias = bias + kb * z[6:9]
+        gyro = (x[7] + bias[0] + sg * z[0], x[9] + bias[1] + sg * z[1],
+                x[11] + bias[2] + sg * z[2])
+        sf = plant.specific_force_frd(w_exo)
+        imu = ImuSample(t, gyro, (sf[0] + sa * z[3], sf[1] + sa * z[4], sf[2] + sa * z[5]))
+        if not det.failed:
+            det = detect_step(imu, u, det, det_cfg, model)
+            if det.failed and recover:
+                eq = relaxed_hover(model, det.failed, ft.rho)
+                mixer = ThreeRotorMixer(model, det.failed)
+                p0 = (x[0], x[2])
+                land = {LandAt.HERE: p0, LandAt.HOME: scenario.initial_pos_ned_m[:2],
+                        LandAt.POINT: land_point_ne_m}[land_at]
+                hold_alt, t_switch = x[4], t
+                ft_mem = FtMemory()
+        # 2. control.
+        if mixer is None or eq is None:
+            if k % att_every == 0:
+                est = estimate(x, plant.omega, sf if k % pos_every == 0 else (0.0, 0.0, 0.0))
+                if k % pos_every == 0:
+                    cascade.position_step(PositionTarget.from_ref(traj(t)), est, t)
+                u = cascade.attitude_step(est, t)
+        elif k % att_every == 0:
+            if k % pos_every == 0:
+                sp_d, vel_d = _landing_setpoint(t - t_switch, hold_alt, x[4])
+                f_des, ft_mem = ft_position((land[0], land[1], sp_d), (0.0, 0.0, vel_d),
+                                            (x[0], x[2], x[4]), (x[1], x[3], x[5]), ft_mem, ft,
+                                            model, pos_every * dt)
+            thrust, tx, ty = ft_attitude(f_des, (x[6], x[8], x[10]), (x[7], x[9], x[11]),
+                                         plant.omega, eq, ft, model)
+            u, _ = mixer.mix(thrust, tx, ty)
+        # 3. plant.
+        w_exo = exogenous(t, scenario.disturbances, wind.sample(dt), scenario.rotor_failures)
+        vz_before = x[5]
+        status = plant.step(u, w_exo, dt)
+        max_tilt = max(max_tilt, math.degrees(math.acos(min(1.0, math.cos(plant.x[6])
+                                                            * math.cos(plant.x[8])))))
+        if status is not ExitStatus.OK:
+            break
+        if plant.x[4] >= 0.0 and math.isnan(touchdown_speed) and t > 0.5:
+            touchdown_speed = vz_before                  # first contact
+        if plant.landed and t > 0.5 and (mixer is not None or fault is not None):
+            landed = True
+            land_err = math.hypot(plant.x[0] - land[0], plant.x[2] - land[1])
+            break
+    t_fault = fault.t_s if fault else math.inf
+    t_det = det.detected_at_s
+    delay = t_det - t_fault if t_det is not None and t_det >= t_fault else None
+    return RecoveryResult(
+        status=status.value, failed_rotor=fault.rotor if fault else 0,
+        detected_rotor=det.failed, detect_delay_s=delay,
+        false_detection=t_det is not None and (t_det < t_fault or det.failed != (
+            fault.rotor if fault else 0)),
+        landed=landed, landing_error_m=land_err, touchdown_speed_m_s=touchdown_speed,
+        max_tilt_deg=max_tilt, sim_time_s=(k + 1) * dt)
+
+
+def _landing_setpoint(t_since_s: float, hold_down_m: float, down_m: float,
+                      ) -> tuple[float, float]:
+    """(down setpoint [m], down velocity feed-forward [m/s]) of the hold-then-descend phases."""
+    if t_since_s < HOLD_S:
+        return hold_down_m, 0.0
+    speed = LAND_SPEED_M_S if down_m < -LAND_ALT2_M else LAND_SPEED_LOW_M_S
+    # The setpoint rides with the vehicle: the descent rate is the feed-forward speed.
+    return down_m, speed
