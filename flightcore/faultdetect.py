@@ -48,6 +48,11 @@ class DetectorConfig:
         Time the condition must hold [s].
     min_thrust_ratio : float
         Detection runs only while the commanded thrust exceeds this fraction of the weight [-].
+    model_error_ratio : float
+        Share of the predicted tilt torque's size the model may be wrong by (inertia and rotor
+        constant errors of +-10 % each): added to the threshold [-].
+    min_torque_nm : float
+        Smallest threshold [N m]: a rotor near idle is declared once the controller asks more.
     """
 
     filter_tau_s: float = 0.01
@@ -55,6 +60,8 @@ class DetectorConfig:
     cross_ratio: float = 0.5
     persist_s: float = 0.02
     min_thrust_ratio: float = 0.5
+    model_error_ratio: float = 0.3
+    min_torque_nm: float = 0.06
 
 
 class DetectorMemory(NamedTuple):
@@ -107,13 +114,14 @@ def detect_step(s: ImuSample, rotor_cmd_rad_s: tuple[float, float, float, float]
     ry = mem.residual_nm[1] + a * ((tau_y_meas - tau_y_model) - mem.residual_nm[1])
     since = list(mem.since_s)
     active = sum(f) > cfg.min_thrust_ratio * P.mass_kg * P.gravity_m_s2
+    slack = cfg.model_error_ratio * math.hypot(tau_x_model, tau_y_model)
     failed, at = 0, None
     for i, (x_i, y_i) in enumerate(rotor_positions_frd(P)):
         size = f[i] * arm
         along = (rx * y_i - ry * x_i) / arm            # residual along (y_i, -x_i)/l
         across = (rx * x_i + ry * y_i) / arm
-        hit = active and size > 0.0 and along > cfg.ratio * size and \
-            abs(across) < cfg.cross_ratio * size
+        hit = active and along > max(cfg.ratio * size, cfg.min_torque_nm) + slack and \
+            abs(across) < cfg.cross_ratio * size + slack
         if not hit:
             since[i] = None
             continue

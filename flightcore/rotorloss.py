@@ -219,7 +219,8 @@ def ft_position(pos_sp_ned_m: Vec3, vel_sp_ned_m_s: Vec3, pos_ned_m: Vec3, vel_n
 
 def ft_attitude(f_des_ned: Vec3, euler_rad: Vec3, rate_frd_rad_s: Vec3,
                 rotor_speed_rad_s: tuple[float, float, float, float], eq: Equilibrium,
-                cfg: FtConfig, params: VehicleParams) -> tuple[float, float, float]:
+                cfg: FtConfig, params: VehicleParams, thrust_per_mass: float | None = None,
+                ) -> tuple[float, float, float]:
     """Reduced-attitude step: (thrust [N], tau_x [N m], tau_y [N m]) to align n with -f_des.
 
     The primary axis n (body) should point along -f_des in the world. The desired body rate is
@@ -250,7 +251,8 @@ def ft_attitude(f_des_ned: Vec3, euler_rad: Vec3, rate_frd_rad_s: Vec3,
     kk = r * (iz - ix) - ir * big_omega
     vx = kr * (p_d - p) + k * de[0]
     vy = kr * (q_d - q) + k * de[1]
-    thrust = params.mass_kg * fn / max(n[2], 0.5)
+    tpm = thrust_per_mass or 1.0 / params.mass_kg
+    thrust = fn / tpm / max(n[2], 0.5)
     return thrust, ix * vx + kk * q, iy * vy - kk * p
 
 

@@ -31,7 +31,7 @@ from flightcore.rotorloss import (
     relaxed_hover,
 )
 from flightcore.stages import PositionTarget
-from flightcore.trajectory import Trajectory
+from flightcore.trajectory import Line, Trajectory
 from sitl.disturbances import Wind, exogenous
 from sitl.dynamics import hover_rotors, hover_state
 from sitl.plant import ExitStatus, Plant
@@ -87,10 +87,14 @@ class RecoveryResult:
                 and not self.false_detection)
 
 
+FAST_LINE = Line((0.0, 0.0, -2.0), (40.0, 0.0, -2.0), 15.0)
+"""Minimum-jerk line with a 5 m/s peak (1.875 x 40 m / 15 s) at 7.5 s."""
+
 LAND_SPEED_M_S = 0.7        # PX4 MPC_LAND_SPEED default
 LAND_SPEED_LOW_M_S = 0.4    # below LAND_ALT2_M (PX4 MPC_LAND_ALT2 ramps to MPC_LAND_CRWL-ish)
 LAND_ALT2_M = 1.0
 HOLD_S = 1.5
+AIRBORNE_S = 0.5            # the detector waits this long after liftoff (ground contact)
 
 
 def fly(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
@@ -126,6 +130,9 @@ def fly(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
     f_des = (0.0, 0.0, -model.gravity_m_s2)
     land = (0.0, 0.0)
     hold_alt = 0.0
+    descending = False
+    air_since: float | None = None
+    tpm: float | None = None
     t_switch = 0.0
     status = ExitStatus.OK
     max_tilt = 0.0
@@ -142,7 +149,11 @@ def fly(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
                 x[11] + bias[2] + sg * z[2])
         sf = plant.specific_force_frd(w_exo)
         imu = ImuSample(t, gyro, (sf[0] + sa * z[3], sf[1] + sa * z[4], sf[2] + sa * z[5]))
-        if not det.failed:
+        # The land detector's view: the detector runs from AIRBORNE_S after liftoff on.
+        air_since = None if plant.landed else (t if air_since is None else air_since)
+        if air_since is None or t - air_since < AIRBORNE_S:
+            det = DetectorMemory()
+        elif not det.failed:
             det = detect_step(imu, u, det, det_cfg, model)
             if det.failed and recover:
                 eq = relaxed_hover(model, det.failed, ft.rho)
@@ -150,8 +161,9 @@ def fly(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
                 p0 = (x[0], x[2])
                 land = {LandAt.HERE: p0, LandAt.HOME: scenario.initial_pos_ned_m[:2],
                         LandAt.POINT: land_point_ne_m}[land_at]
-                hold_alt, t_switch = x[4], t
+                hold_alt, t_switch, descending = x[4], t, False
                 ft_mem = FtMemory()
+                tpm = cascade.memory.thrust_per_mass      # adapted in nominal flight
         # 2. control.
         if mixer is None or eq is None:
             if k % att_every == 0:
@@ -161,12 +173,13 @@ def fly(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
                 u = cascade.attitude_step(est, t)
         elif k % att_every == 0:
             if k % pos_every == 0:
-                sp_d, vel_d = _landing_setpoint(t - t_switch, hold_alt, x[4])
+                descending = descending or _over_point(t - t_switch, x, land)
+                sp_d, vel_d = (x[4], _land_speed(x[4])) if descending else (hold_alt, 0.0)
                 f_des, ft_mem = ft_position((land[0], land[1], sp_d), (0.0, 0.0, vel_d),
                                             (x[0], x[2], x[4]), (x[1], x[3], x[5]), ft_mem, ft,
                                             model, pos_every * dt)
             thrust, tx, ty = ft_attitude(f_des, (x[6], x[8], x[10]), (x[7], x[9], x[11]),
-                                         plant.omega, eq, ft, model)
+                                         plant.omega, eq, ft, model, tpm)
             u, _ = mixer.mix(thrust, tx, ty)
         # 3. plant.
         w_exo = exogenous(t, scenario.disturbances, wind.sample(dt), scenario.rotor_failures)
@@ -194,11 +207,12 @@ def fly(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
         max_tilt_deg=max_tilt, sim_time_s=(k + 1) * dt)
 
 
-def _landing_setpoint(t_since_s: float, hold_down_m: float, down_m: float,
-                      ) -> tuple[float, float]:
-    """(down setpoint [m], down velocity feed-forward [m/s]) of the hold-then-descend phases."""
-    if t_since_s < HOLD_S:
-        return hold_down_m, 0.0
-    speed = LAND_SPEED_M_S if down_m < -LAND_ALT2_M else LAND_SPEED_LOW_M_S
-    # The setpoint rides with the vehicle: the descent rate is the feed-forward speed.
-    return down_m, speed
+def _over_point(t_since_s: float, x: tuple[float, ...], land: tuple[float, float]) -> bool:
+    """HOLD ends after ``HOLD_S`` once over the landing point (0.3 m) and slow (0.3 m/s)."""
+    return (t_since_s >= HOLD_S and math.hypot(x[0] - land[0], x[2] - land[1]) < 0.3
+            and math.hypot(x[1], x[3]) < 0.3)
+
+
+def _land_speed(down_m: float) -> float:
+    """Descent rate [m/s]: PX4's MPC_LAND_SPEED, slower below ``LAND_ALT2_M``."""
+    return LAND_SPEED_M_S if down_m < -LAND_ALT2_M else LAND_SPEED_LOW_M_S
