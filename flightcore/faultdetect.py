@@ -19,17 +19,10 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from flightcore.estimator.measurements import ImuSample
 from flightcore.frames import Vec3
 from flightcore.params import VehicleParams
 from flightcore.rotorloss import rotor_positions_frd
-
-
-class ImuSample(NamedTuple):
-    """One IMU sample: body rates and specific force, FRD (the layout the sensor models use)."""
-
-    t_s: float
-    gyro_frd_rad_s: Vec3
-    accel_frd_m_s2: Vec3
 
 
 @dataclass(frozen=True, slots=True)

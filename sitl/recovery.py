@@ -20,7 +20,7 @@ import numpy as np
 
 from flightcore.cascade import Cascade, Rates
 from flightcore.config import ControllerConfig
-from flightcore.faultdetect import DetectorConfig, DetectorMemory, ImuSample, detect_step
+from flightcore.faultdetect import DetectorConfig, DetectorMemory, detect_step
 from flightcore.params import VehicleParams
 from flightcore.rotorloss import (
     FtConfig,
@@ -37,6 +37,10 @@ from sitl.dynamics import hover_rotors, hover_state
 from sitl.plant import ExitStatus, Plant
 from sitl.runner import estimate
 from sitl.scenario import Scenario
+from sitl.sensors import load_suite
+from sitl.sensors.models import IMU_NORMALS, imu_init, imu_sample
+from sitl.sensors.noise import GaussianBlocks
+from sitl.sensors.params import ImuParams
 
 
 class LandAt(Enum):
@@ -45,17 +49,6 @@ class LandAt(Enum):
     HERE = "here"          # the position at detection
     HOME = "home"          # the scenario's initial position
     POINT = "point"        # an offboard setpoint (``land_point_ne_m``)
-
-
-@dataclass(frozen=True, slots=True)
-class ImuNoise:
-    """Gyro white noise, turn-on bias and bias random walk (PX4 SITL's Gazebo IMU defaults,
-    gazebo_imu_plugin.h: ADIS16448). Stand-in until the sensor models are on this branch."""
-
-    gyro_noise_rad_s_rthz: float = 3.3937e-4
-    gyro_turn_on_bias_rad_s: float = 8.7e-3
-    gyro_bias_rw_rad_s2_rthz: float = 3.8785e-5
-    accel_noise_m_s2_rthz: float = 4.0e-3
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,11 +94,15 @@ def fly(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
         trajectory: Trajectory | None = None, recover: bool = True,
         land_at: LandAt = LandAt.HERE, land_point_ne_m: tuple[float, float] = (0.0, 0.0),
         ft: FtConfig | None = None, detector: DetectorConfig | None = None,
-        noise: ImuNoise | None = None, seed: int = 0, max_s: float = 30.0) -> RecoveryResult:
-    """Fly ``scenario`` (its ``rotor_failure`` entries are the fault) to touchdown or ``max_s``."""
+        imu_params: ImuParams | None = None, seed: int = 0, max_s: float = 30.0) -> RecoveryResult:
+    """Fly ``scenario`` (its ``rotor_failure`` entries are the fault) to touchdown or ``max_s``.
+
+    The detector sees the IMU model of ``sitl.sensors`` (default: the ``gps`` preset's
+    consumer-grade IMU, PX4 SITL noise levels, turn-on bias and bias random walk), seeded.
+    """
     ft = ft or FtConfig()
     det_cfg = detector or DetectorConfig()
-    noise = noise or ImuNoise()
+    imu_p = imu_params or _default_imu()
     model = scenario.vehicle(vehicle)
     rates = Rates(scenario.plant_hz, config.position_hz, config.attitude_hz)
     traj = trajectory or scenario.trajectory()
@@ -113,14 +110,14 @@ def fly(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
     pp = scenario.plant_params(vehicle)
     plant = Plant(pp, hover_state(pp, pos_ned_m=scenario.initial_pos_ned_m), hover_rotors(pp))
     rng = np.random.default_rng(seed)
+    imu_state, normals = imu_init(imu_p, rng), GaussianBlocks(rng, IMU_NORMALS)
+    hover_speed = model.hover_omega_rad_s
     wind = Wind(scenario.wind_mean_ned_m_s, scenario.turbulence,
                 np.random.default_rng(scenario.seed + seed))
     dt = 1.0 / rates.plant_hz
     pos_every, att_every = rates.position_every, rates.attitude_every
-    sg = noise.gyro_noise_rad_s_rthz * math.sqrt(rates.plant_hz)
-    sa = noise.accel_noise_m_s2_rthz * math.sqrt(rates.plant_hz)
-    kb = noise.gyro_bias_rw_rad_s2_rthz * math.sqrt(dt)
-    bias = rng.normal(0.0, noise.gyro_turn_on_bias_rad_s, 3)
+    if imu_p.rate_hz != rates.plant_hz:
+        raise ValueError(f"IMU rate {imu_p.rate_hz} Hz must equal plant_hz {rates.plant_hz}")
     fault = scenario.rotor_failures[0] if scenario.rotor_failures else None
     det = DetectorMemory()
     u = hover_rotors(model)
@@ -143,12 +140,9 @@ def fly(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
         t = k * dt
         x = plant.x
         # 1. IMU + detector (measured signals and own commands only).
-        z = rng.standard_normal(9)
-        bias = bias + kb * z[6:9]
-        gyro = (x[7] + bias[0] + sg * z[0], x[9] + bias[1] + sg * z[1],
-                x[11] + bias[2] + sg * z[2])
         sf = plant.specific_force_frd(w_exo)
-        imu = ImuSample(t, gyro, (sf[0] + sa * z[3], sf[1] + sa * z[4], sf[2] + sa * z[5]))
+        imu, imu_state = imu_sample(imu_p, imu_state, t, (x[7], x[9], x[11]), sf, plant.omega,
+                                    hover_speed, normals.next())
         # The land detector's view: the detector runs from AIRBORNE_S after liftoff on.
         air_since = None if plant.landed else (t if air_since is None else air_since)
         if air_since is None or t - air_since < AIRBORNE_S:
@@ -216,3 +210,9 @@ def _over_point(t_since_s: float, x: tuple[float, ...], land: tuple[float, float
 def _land_speed(down_m: float) -> float:
     """Descent rate [m/s]: PX4's MPC_LAND_SPEED, slower below ``LAND_ALT2_M``."""
     return LAND_SPEED_M_S if down_m < -LAND_ALT2_M else LAND_SPEED_LOW_M_S
+
+
+def _default_imu() -> ImuParams:
+    imu = load_suite("gps").imu
+    assert imu is not None
+    return imu

@@ -9,7 +9,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from flightcore.faultdetect import DetectorConfig, DetectorMemory, ImuSample, detect_step
+from flightcore.estimator.measurements import ImuSample
+from flightcore.faultdetect import DetectorConfig, DetectorMemory, detect_step
 from flightcore.frames import dcm_to_euler
 from flightcore.params import load_vehicle
 from flightcore.rotorloss import ThreeRotorMixer, relaxed_hover, rotor_positions_frd
