@@ -54,6 +54,10 @@ class ControllerConfig:
         large approach does not wind it up (``default``).
     mass_adapt_tau_s : float
         Time constant of the thrust/mass estimate [s]; 0 disables it (``default``).
+    accel_feedback_tau_s : float
+        Measured-acceleration (INDI-style) outer loop: the accelerometer's acceleration minus
+        what the rotors' thrust and the drag model explain is an external acceleration, low-passed
+        with this time constant [s] and subtracted from the command (``default``); 0 = off.
     """
 
     kind: ControllerKind
@@ -77,6 +81,7 @@ class ControllerConfig:
     error_max_m: float
     integral_band_m: float
     mass_adapt_tau_s: float
+    accel_feedback_tau_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.kind, ControllerKind):

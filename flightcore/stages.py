@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 from flightcore.config import ControllerKind
 from flightcore.design import Gains
-from flightcore.frames import Quat, Vec3, euler_to_quat, quat_to_euler, wrap_pi
+from flightcore.frames import Quat, Vec3, euler_to_dcm, euler_to_quat, quat_to_euler, wrap_pi
 from flightcore.params import VehicleParams
 from flightcore.trajectory import ZERO, FlatRef
 
@@ -65,6 +65,7 @@ class PositionMemory(NamedTuple):
     integral_ned_m_s: Vec3 = (0.0, 0.0, 0.0)       # integral of position error [m s]
     thrust_per_mass: float | None = None           # estimate of (b_true/b_model)/m [1/kg]
     saturated: bool = False
+    disturbance_ned_m_s2: Vec3 = (0.0, 0.0, 0.0)   # measured external acceleration (filtered)
 
 
 class StageOutput(NamedTuple):
@@ -148,6 +149,8 @@ def _default_position(target: PositionTarget, est: Estimate, mem: PositionMemory
             if 0.75 * tpm < sample < 1.25 * tpm:        # ignore impulsive outliers (pulses)
                 tpm += (sample - tpm) * min(1.0, dt / cfg.mass_adapt_tau_s)
 
+    dist = _external_acceleration(est, mem, tpm, cfg.accel_feedback_tau_s, params, dt)
+
     # Clamp the error vector (bounded approach speed); integrate only near the setpoint.
     integ = mem.integral_ned_m_s
     emax = cfg.error_max_m
@@ -173,7 +176,7 @@ def _default_position(target: PositionTarget, est: Estimate, mem: PositionMemory
             new_int.append(ki_term / k[0])
         else:
             new_int.append(integ[axis])
-        acc.append(aff[axis] - ki_term - k[1] * e[axis] - k[2] * ev[axis])
+        acc.append(aff[axis] - ki_term - k[1] * e[axis] - k[2] * ev[axis] - dist[axis])
 
     # Desired specific force f = a - g z; thrust axis z_b = -f/|f|; tilt limit on f.
     fx, fy, fz = acc[0], acc[1], acc[2] - g
@@ -206,7 +209,32 @@ def _default_position(target: PositionTarget, est: Estimate, mem: PositionMemory
     r_ff = (yaw_rate * math.cos(pitch_d) - q_ff * math.sin(roll_d)) / cr if abs(cr) > 1e-3 else 0.0
 
     att = AttitudeTarget(q_d, (p_ff, q_ff, r_ff), thrust, t)
-    return StageOutput(att, PositionMemory(tuple(new_int), tpm, saturated), tuple(acc))
+    return StageOutput(att, PositionMemory(tuple(new_int), tpm, saturated, dist), tuple(acc))
+
+
+def _external_acceleration(est: Estimate, mem: PositionMemory, tpm: float, tau_s: float,
+                           params: VehicleParams, dt: float) -> Vec3:
+    """Low-passed external acceleration [m/s^2] (NED): R f_meas - R (0, 0, -tpm T) + c v / m.
+
+    The accelerometer's specific force minus the rotors' thrust (from the measured rotor speeds
+    and the adapted thrust/mass) and the drag model leaves what pushes the vehicle from outside
+    (force disturbances, wind). Zero when ``tau_s`` is 0 or the rotors are near idle.
+    """
+    w = est.rotor_speed_rad_s
+    thrust_model = params.thrust_coeff_n_s2 * (w[0]**2 + w[1]**2 + w[2]**2 + w[3]**2)
+    if tau_s <= 0.0 or thrust_model < 0.3 * params.mass_kg * params.gravity_m_s2:
+        return (0.0, 0.0, 0.0)
+    sf = est.specific_force_frd_m_s2
+    R = euler_to_dcm(*est.euler_rad)
+    bx, by, bz = sf[0], sf[1], sf[2] + tpm * thrust_model
+    c = params.linear_drag_n_s_m / params.mass_kg
+    v = est.vel_ned_m_s
+    d = (R[0] * bx + R[1] * by + R[2] * bz + c * v[0],
+         R[3] * bx + R[4] * by + R[5] * bz + c * v[1],
+         R[6] * bx + R[7] * by + R[8] * bz + c * v[2])
+    a = min(1.0, dt / tau_s)
+    m = mem.disturbance_ned_m_s2
+    return (m[0] + a * (d[0] - m[0]), m[1] + a * (d[1] - m[1]), m[2] + a * (d[2] - m[2]))
 
 
 def attitude_stage(att: AttitudeTarget, est: Estimate, gains: Gains, params: VehicleParams,
