@@ -6,7 +6,7 @@ The paper's eq. (7) reads x'' = theta g, y'' = -phi g, z'' = -g + U1/m. Its own 
     x'' = -g theta,   y'' = +g phi,   z'' = g - U1/m   (so dz'' = -dU1/m),
 
 which is what we use: a NED frame with z down, FRD body, ZYX Euler angles. Linear airframe drag
-(when the parameter set has it) adds -c/m on the velocity diagonal.
+(when the parameter set has it) adds -c/m on the velocity diagonal, yaw damping -gamma/I_z on r.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ def hover_model(params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
         A[pos, vel] = 1.0
     for vel in (VX, VY, VZ):
         A[vel, vel] = -c / m
+    A[R, R] = -params.yaw_damping_nm_s_rad / params.izz_kg_m2
     A[VX, PITCH] = -g
     A[VY, ROLL] = g
     B[VZ, 0] = -1.0 / m

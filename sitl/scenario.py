@@ -33,6 +33,8 @@ class Scenario:
     linear_drag_n_s_m : float or None
         Airframe drag override for this scenario's vehicle, plant and controller model alike
         (None keeps the vehicle file's value).
+    yaw_damping_nm_s_rad : float or None
+        Aerodynamic yaw damping override, the same way (``[plant]``; None keeps the file's).
     """
 
     name: str
@@ -50,15 +52,19 @@ class Scenario:
     seed: int
     rotor_failures: tuple[RotorFailure, ...]
     sensors: SensorSuite = field(default_factory=SensorSuite)   # [sensors]: suite + overrides
+    yaw_damping_nm_s_rad: float | None = None
 
     def trajectory(self) -> Trajectory:
         return builtin(self.trajectory_name, duration_s=self.duration_s)
 
     def vehicle(self, nominal: VehicleParams) -> VehicleParams:
         """The airframe this scenario flies (``[plant]`` overrides): the controller's model."""
-        if self.linear_drag_n_s_m is None:
-            return nominal
-        return replace(nominal, linear_drag_n_s_m=self.linear_drag_n_s_m)
+        out = nominal
+        if self.linear_drag_n_s_m is not None:
+            out = replace(out, linear_drag_n_s_m=self.linear_drag_n_s_m)
+        if self.yaw_damping_nm_s_rad is not None:
+            out = replace(out, yaw_damping_nm_s_rad=self.yaw_damping_nm_s_rad)
+        return out
 
     def plant_params(self, nominal: VehicleParams) -> VehicleParams:
         """The plant's parameters: the scenario's airframe with the plant-only uncertainty."""
@@ -116,8 +122,10 @@ def parse_scenario(name: str, data: dict[str, Any]) -> Scenario:
         factors.append((key, v))
 
     plant = data.get("plant", {})
-    _no_unknown("[plant]", plant, {"linear_drag_n_s_m"})
+    _no_unknown("[plant]", plant, {"linear_drag_n_s_m", "yaw_damping_nm_s_rad"})
     drag = _num(plant, "linear_drag_n_s_m", "[plant]") if "linear_drag_n_s_m" in plant else None
+    yaw_damping = _num(plant, "yaw_damping_nm_s_rad", "[plant]") \
+        if "yaw_damping_nm_s_rad" in plant else None
 
     dists = data.get("disturbance", [])
     if not isinstance(dists, list):
@@ -161,6 +169,7 @@ def parse_scenario(name: str, data: dict[str, Any]) -> Scenario:
         plant_hz=plant_hz, initial_pos_ned_m=pos0, uncertainty=tuple(factors),
         linear_drag_n_s_m=drag, disturbances=profiles, wind_mean_ned_m_s=mean,
         turbulence=turb, seed=seed, rotor_failures=tuple(fails), sensors=suite,
+        yaw_damping_nm_s_rad=yaw_damping,
     )
 
 

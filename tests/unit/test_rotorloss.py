@@ -16,8 +16,10 @@ from flightcore.params import load_vehicle
 from flightcore.rotorloss import ThreeRotorMixer, relaxed_hover, rotor_positions_frd
 from sitl.dynamics import NO_EXO, f, make_derivative, rest_state, rotor_wrench
 from sitl.integrators import rk4_step
+from sitl.scenario import load_scenario
 
-P = load_vehicle()
+# The Hummingbird with the rotor-loss scenarios' yaw damping (their [plant] table).
+P = load_scenario("rotor-loss-hover").vehicle(load_vehicle())
 ZERO4 = (0.0, 0.0, 0.0, 0.0)
 
 
@@ -31,6 +33,7 @@ def test_yaw_damping_torque_is_minus_gamma_r() -> None:
     x[11] = 17.0
     dx = f(tuple(x), ZERO4, params=P)
     assert P.yaw_damping_nm_s_rad == pytest.approx(2.75e-3)
+    assert load_vehicle().yaw_damping_nm_s_rad == 0.0      # normal flights: the paper's model
     assert dx[11] * P.izz_kg_m2 == pytest.approx(-P.yaw_damping_nm_s_rad * 17.0)
     assert f(tuple(x), ZERO4, params=replace(P, yaw_damping_nm_s_rad=0.0))[11] == 0.0
 
