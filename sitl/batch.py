@@ -33,6 +33,7 @@ from sitl.runner import (
     Metrics,
     RunResult,
     _metrics,
+    fast_supports,
     resolve_engine,
     run,
 )
@@ -79,7 +80,7 @@ def run_batch(scenarios: Sequence[Scenario], config: ControllerConfig, vehicle: 
     """
     if not scenarios:
         return []
-    if resolve_engine(engine) is Engine.REFERENCE:
+    if resolve_engine(engine) is Engine.REFERENCE or not fast_supports(config):
         return [run(sc, config, vehicle, limits=limits).metrics for sc in scenarios]
     from sitl.fast import engine as fe
 
@@ -100,7 +101,7 @@ def run_batch_logs(scenarios: Sequence[Scenario], config: ControllerConfig,
     flights on sensor models with their estimation log and metrics)."""
     if not scenarios:
         return []
-    if resolve_engine(engine) is Engine.REFERENCE:
+    if resolve_engine(engine) is Engine.REFERENCE or not fast_supports(config):
         return [run(sc, config, vehicle, limits=limits, engine=engine) for sc in scenarios]
     from sitl.fast import engine as fe
     from sitl.fast import layout as lay

@@ -110,6 +110,11 @@ def resolve_engine(engine: Engine | str) -> Engine:
     return chosen
 
 
+def fast_supports(config: ControllerConfig) -> bool:
+    """Whether the compiled cascade implements ``config`` (not the measured-acceleration loop)."""
+    return config.accel_feedback_tau_s == 0.0
+
+
 def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
         controller_name: str | None = None, limits: SafetyLimits = DEFAULT_LIMITS,
         trajectory: Trajectory | None = None, sensors: SensorSuite | None = None,
@@ -122,10 +127,11 @@ def run(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams, *,
     ``sitl.fast.sensed``), which give the same trajectory as this plain-Python loop (the
     reference): bit for bit on ideal sensors, to 1e-9 (bit for bit in practice) on sensor
     models; ``wall_time_s`` then includes evaluating the reference trajectory at every position
-    tick.
+    tick. The measured-acceleration option (``accel_feedback_tau_s`` > 0) has no compiled path
+    yet: it flies this loop.
     """
     suite = sensors if sensors is not None else scenario.sensors
-    if resolve_engine(engine) is Engine.FAST:
+    if fast_supports(config) and resolve_engine(engine) is Engine.FAST:
         if suite.is_ideal:
             from sitl.fast.engine import run_one
 

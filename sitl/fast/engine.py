@@ -110,14 +110,15 @@ def pack(scenarios: Sequence[Scenario], config: ControllerConfig, vehicle: Vehic
     tables: dict[tuple, int] = {}
     chunks: list[np.ndarray] = []
     n_rows = 0
-    cp_cache: dict[float | None, np.ndarray] = {}            # by the scenario's airframe
-    pp_cache: dict[tuple[float | None, float], np.ndarray] = {}
+    # By the scenario's airframe ([plant] overrides: drag, yaw damping).
+    cp_cache: dict[tuple[float | None, float | None], np.ndarray] = {}
+    pp_cache: dict[tuple[tuple[float | None, float | None], float], np.ndarray] = {}
     for i, sc in enumerate(scenarios):
         rates = Rates(sc.plant_hz, config.position_hz, config.attitude_hz)
         dt = 1.0 / rates.plant_hz
         n_steps = round(sc.duration_s * rates.plant_hz)
         p.n_steps_max = max(p.n_steps_max, n_steps)
-        drag = sc.linear_drag_n_s_m
+        drag = (sc.linear_drag_n_s_m, sc.yaw_damping_nm_s_rad)
         if drag not in cp_cache:
             model = sc.vehicle(vehicle)
             cp_cache[drag] = pack_controller(designed(config, model), model)

@@ -24,7 +24,8 @@ PP_H_UP, PP_H_DOWN = 12, 13            # motor decay over half a step [-]
 PP_DT = 14                             # plant step [s]
 PP_COS_MAX_TILT, PP_COS_CRASH_TILT, PP_CRASH_SPEED = 15, 16, 17
 PP_TWO = 18                            # 2.0, read at run time (flightcore.fast.kernels.pysquare)
-N_PP = 19
+PP_GAMMA = 19                          # yaw damping [N m s/rad]
+N_PP = 20
 
 # --- VS: vehicle state ---------------------------------------------------------------------
 VS_X = 0                               # 12: rigid-body state (sitl.dynamics)
@@ -92,4 +93,5 @@ def pack_plant(params: VehicleParams, dt: float, limits: SafetyLimits) -> np.nda
     pp[PP_COS_CRASH_TILT] = math.cos(math.radians(limits.crash_tilt_deg))
     pp[PP_CRASH_SPEED] = limits.crash_speed_m_s
     pp[PP_TWO] = 2.0
+    pp[PP_GAMMA] = P.yaw_damping_nm_s_rad
     return pp

@@ -22,6 +22,7 @@ from sitl.fast.layout import (
     PP_CRASH_SPEED,
     PP_D,
     PP_G,
+    PP_GAMMA,
     PP_H_DOWN,
     PP_H_UP,
     PP_HI,
@@ -56,13 +57,15 @@ def deriv(pp, x, u, w, du):
     roll, p, pitch, q, yaw, r = x[6], x[7], x[8], x[9], x[10], x[11]
     w1, w2, w3, w4 = u
     dw1, dw2, dw3, dw4 = du
-    s1, s2 = w[9] * w1 * w1, w[10] * w2 * w2
-    s3, s4 = w[11] * w3 * w3, w[12] * w4 * w4
+    e1, e2, e3, e4 = w[9], w[10], w[11], w[12]
+    s1, s2 = e1 * w1 * w1, e2 * w2 * w2
+    s3, s4 = e3 * w3 * w3, e4 * w4 * w4
     thrust = b * (s1 + s2 + s3 + s4)
     tau_x = arm * b * (s4 - s2) + w[3]
     tau_y = arm * b * (s3 - s1) + w[4]
-    tau_z = d * (-s1 + s2 - s3 + s4) + ir * (dw2 + dw4 - dw1 - dw3) + w[5]
-    big_omega = w2 + w4 - w1 - w3
+    tau_z = (d * (-s1 + s2 - s3 + s4) + ir * (e2 * dw2 + e4 * dw4 - e1 * dw1 - e3 * dw3)
+             + w[5] - pp[PP_GAMMA] * r)
+    big_omega = e2 * w2 + e4 * w4 - e1 * w1 - e3 * w3
 
     cf, sf = math.cos(roll), math.sin(roll)
     ct, st = math.cos(pitch), math.sin(pitch)
