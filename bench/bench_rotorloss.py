@@ -9,7 +9,8 @@
   flown by the nominal cascade alone beside it (its success rate and exit statuses).
 * M flights without a fault (half of them with 10 N x 50 ms pulses on each axis): false
   detections.
-* The paper's disturbance case with ``default`` and ``default-indi`` (pulse peaks).
+* The paper's disturbance case with ``default`` and ``default-indi`` (pulse peaks), beside the
+  smallest horizontal peak any controller can reach on this airframe (``pulse_bound_mm``).
 
 Goals (issue): success >= 95 %, detection p95 <= 0.2 s, false detections 0.
 """
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 from collections import Counter
@@ -26,7 +28,7 @@ from dataclasses import replace
 import numpy as np
 
 from flightcore.config import load_controller
-from flightcore.params import load_vehicle
+from flightcore.params import VehicleParams, load_vehicle
 from sitl.disturbances import Kind, Profile, RotorFailure, Shape
 from sitl.recovery import FAST_LINE, RecoveryResult, fly
 from sitl.runner import run
@@ -106,6 +108,9 @@ def main(argv: list[str] | None = None) -> None:
             m = run(sc, load_controller(ctl), V).metrics
             out[f"pulse_peaks_mm_{ctl}"] = [round(p[1] * 1e3, 1) for p in m.pulses]
             out[f"helix_rmse_mm_{ctl}"] = round(m.rmse_m * 1e3, 2)
+        peak, tilt = pulse_bound_mm(V)
+        out["pulse_bound_mm_xy"] = round(peak, 1)
+        out["pulse_bound_tilt_deg"] = tilt
     out["wall_s"] = time.perf_counter() - wall0
     out["load_1min"] = os.getloadavg()[0]
     if a.json:
@@ -113,6 +118,37 @@ def main(argv: list[str] | None = None) -> None:
         return
     for k, v in out.items():
         print(f"{k:32s} {v}")
+
+
+def pulse_bound_mm(params: VehicleParams, force_n: float = 10.0, duration_s: float = 0.05,
+                   ) -> tuple[float, float]:
+    """Smallest peak displacement [mm] any controller can reach against a horizontal force
+    pulse, and the tilt [deg] it uses: it sees the pulse at once, tilts against it at the
+    airframe's largest roll acceleration (one rotor at full speed, its opposite stopped) to a
+    held tilt, with thrust m g / cos(tilt) capped at four rotors at full speed; no motor lag."""
+    P = params
+    m, g = P.mass_kg, P.gravity_m_s2
+    f_rotor = P.thrust_coeff_n_s2 * P.omega_max_rad_s ** 2
+    alpha = P.arm_length_m * f_rotor / P.ixx_kg_m2
+    best = (math.inf, 0.0)
+    dt = 1e-4
+    for tilt_deg in range(10, 86, 2):
+        th_max = math.radians(tilt_deg)
+        x = v = th = om = t = peak = 0.0
+        tilting = True
+        while t < 1.5 and v >= 0.0:
+            if tilting:
+                om = om + alpha * dt if th < th_max - om * om / (2 * alpha) else \
+                    max(0.0, om - alpha * dt)
+                tilting = om > 0.0
+            th += om * dt
+            thrust = min(m * g / math.cos(th), 4 * f_rotor)
+            v += ((force_n if t < duration_s else 0.0) - thrust * math.sin(th)) / m * dt
+            x += v * dt
+            t += dt
+            peak = max(peak, x)
+        best = min(best, (peak * 1e3, float(tilt_deg)))
+    return best
 
 
 def _ms(v: float | None) -> str:
