@@ -2,11 +2,12 @@
 
 The detector predicts the roll/pitch torque the commanded rotor speeds should produce (through
 the motor lag model) and compares it with the torque the gyro shows, ``I omega' + omega x I
-omega`` (omega' from differenced gyro samples). Both go through the same low-pass filter so
-their delays match. Losing rotor i removes its torque ``(-y_i, x_i) f_i``; the residual then
-points along ``(y_i, -x_i)`` with a size near the rotor's predicted thrust times the arm. Rotor
-i is declared failed when the residual's share along its signature exceeds ``ratio`` of that
-size, with little residual across it, for ``persist_s``.
+omega`` (omega' from differenced gyro samples); their difference is low-passed. Losing rotor i
+removes its torque ``(-y_i, x_i) f_i``; the residual then points along ``(y_i, -x_i)`` with a
+size near the rotor's predicted thrust times the arm. Rotor i is declared failed when the
+residual's share along its signature exceeds ``ratio`` of that size (at least
+``min_torque_nm``), with little residual across it, for ``persist_s``; both thresholds grow by
+``model_error_ratio`` of the predicted torque (inertia and rotor-constant errors).
 
     detect_step(sample, rotor_cmd, mem, cfg, params) -> DetectorMemory
 
