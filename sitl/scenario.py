@@ -183,8 +183,11 @@ def scenario_to_toml(sc: Scenario) -> str:
              f"duration_s = {sc.duration_s!r}", f"trajectory = {json.dumps(sc.trajectory_name)}",
              f"metrics_from_s = {sc.metrics_from_s!r}", f"plant_hz = {sc.plant_hz}",
              f"initial_pos_ned_m = {_toml_list(sc.initial_pos_ned_m)}"]
-    if sc.linear_drag_n_s_m is not None:
-        lines += ["", "[plant]", f"linear_drag_n_s_m = {sc.linear_drag_n_s_m!r}"]
+    plant = [f"{k} = {v!r}" for k, v in (("linear_drag_n_s_m", sc.linear_drag_n_s_m),
+                                         ("yaw_damping_nm_s_rad", sc.yaw_damping_nm_s_rad))
+             if v is not None]
+    if plant:
+        lines += ["", "[plant]", *plant]
     if sc.uncertainty:
         lines += ["", "[uncertainty]", *(f"{k} = {v!r}" for k, v in sc.uncertainty)]
     lines += ["", "[wind]", f"mean_ned_m_s = {_toml_list(sc.wind_mean_ned_m_s)}",

@@ -177,3 +177,12 @@ def test_detector_quiet_on_noise_and_bias() -> None:
     for s in _samples(1, math.inf, 3000, seed=11):
         mem = detect_step(s, (h, h, h, h), mem, cfg, P)
     assert mem.failed == 0
+
+
+def test_rotor_loss_scenario_files_round_trip_the_yaw_damping() -> None:
+    import tomllib
+
+    from sitl.scenario import parse_scenario, scenario_to_toml
+    sc = load_scenario("rotor-loss-helix")
+    assert sc.yaw_damping_nm_s_rad == pytest.approx(2.75e-3)
+    assert parse_scenario(sc.name, tomllib.loads(scenario_to_toml(sc))) == sc
