@@ -19,6 +19,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "tools.sim_cli",     # sim, paper
     "tools.sitl_cli",    # sitl
     "tools.fly_cli",     # fly, demo
+    "tools.companion_cli",   # companion (position loop in front of an autopilot)
     "tools.log_cli",     # log summary|report|export|params
     "tools.mqtt_cli",    # mqtt (MAVLink telemetry -> MQTT)
     "tools.fleet_cli",   # fleet monitor (MQTT)

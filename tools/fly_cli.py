@@ -16,12 +16,9 @@ TRAJ_HELP = ("paper-helix, circle, figure-eight, square, hover, line, or a .csv/
              "takeoff point on the ground; minimum-jerk between them)")
 
 
-def _fly(args: argparse.Namespace) -> int:
-    from tools.fly.commander import Commander, FlyOptions
-    from tools.fly.plan import TrajectorySpec, YawMode, resolve
-    from tools.fly.report import render_text, to_json
-    from tools.fly.urls import parse_url
-
+def check_flight_args(args: argparse.Namespace) -> None:
+    """Validate the flight options ``add_flight_arguments`` adds (ConfigError with the reason),
+    and ``--source-sysid``/``--sysid``/``--compid``."""
     if not 1.0 <= args.rate <= 500.0:
         raise ConfigError(f"--rate must be 1..500 Hz, got {args.rate:g}")
     if not 0.2 <= args.descent_speed <= 3.0:
@@ -34,35 +31,63 @@ def _fly(args: argparse.Namespace) -> int:
         raise ConfigError(f"--sysid must be 1..255, got {args.sysid}")
     if not 0.5 <= args.takeoff_alt <= 100.0:
         raise ConfigError(f"--takeoff-alt must be 0.5..100 m, got {args.takeoff_alt:g}")
+
+
+def flight_inputs(args: argparse.Namespace, prefix: str) -> tuple[Any, Path | None]:
+    """The resolved trajectory shape and the tlog path (``out/flights/<prefix>_<time>.tlog``)."""
+    from tools.fly.plan import TrajectorySpec, YawMode, resolve
+
     shape = resolve(TrajectorySpec(args.trajectory, args.duration, args.speed_scale,
                                    YawMode(args.yaw), args.ramp))
-    endpoint = parse_url(args.connect)
     tlog = None
     if not args.no_log:
         tlog = Path(args.log) if args.log else (
-            Path("out") / "flights" / time.strftime("fly_%Y%m%d_%H%M%S.tlog"))
-    out = sys.stderr if args.json else sys.stdout
-    _sigterm_as_interrupt()
-    if args.fleet is not None:
-        from tools.fleet.fly import fly_fleet
-        return fly_fleet(args, endpoint)
-    opts = FlyOptions(endpoint, args.rate, tlog, args.mission, args.takeoff_alt,
-                      args.timeout, args.health_timeout, sysid=args.source_sysid,
-                      compid=args.compid, target_sysid=args.sysid,
+            Path("out") / "flights" / time.strftime(f"{prefix}_%Y%m%d_%H%M%S.tlog"))
+    return shape, tlog
+
+
+def fly_options(args: argparse.Namespace, endpoint: Any, tlog: Path | None) -> Any:
+    """FlyOptions from the parsed flight arguments."""
+    from tools.fly.commander import FlyOptions
+
+    return FlyOptions(endpoint, args.rate, tlog, getattr(args, "mission", False),
+                      args.takeoff_alt, args.timeout, args.health_timeout,
+                      sysid=args.source_sysid, compid=args.compid, target_sysid=args.sysid,
                       link_loss_s=args.link_loss, link_wait_s=args.link_wait,
                       descent_speed_m_s=args.descent_speed,
                       progress=False if args.no_progress else None)
+
+
+def exit_code(ok: bool, reason: str) -> int:
+    if ok:
+        return 0
+    return 130 if reason.startswith("interrupted") else 1
+
+
+def _fly(args: argparse.Namespace) -> int:
+    from tools.fly.commander import Commander
+    from tools.fly.plan import YawMode
+    from tools.fly.report import render_text, to_json
+    from tools.fly.urls import parse_url
+
+    check_flight_args(args)
+    shape, tlog = flight_inputs(args, "fly")
+    endpoint = parse_url(args.connect)
+    out = sys.stderr if args.json else sys.stdout
+    sigterm_as_interrupt()
+    if args.fleet is not None:
+        from tools.fleet.fly import fly_fleet
+        return fly_fleet(args, endpoint)
+    opts = fly_options(args, endpoint, tlog)
     result = Commander(shape, YawMode(args.yaw), opts, out=out).run()
     if args.json:
         print(json.dumps(to_json(result), indent=2))
     else:
         print(render_text(result))
-    if result.ok:
-        return 0
-    return 130 if result.reason.startswith("interrupted") else 1
+    return exit_code(result.ok, result.reason)
 
 
-def _sigterm_as_interrupt() -> None:
+def sigterm_as_interrupt() -> None:
     """SIGINT and SIGTERM land the vehicle (never leave it in OFFBOARD unobserved).
 
     SIGINT is installed explicitly: a process started in the background by a non-interactive
@@ -80,35 +105,22 @@ def _sigterm_as_interrupt() -> None:
 def _demo(args: argparse.Namespace) -> int:
     from tools.fly.demo import run_demo
 
-    _sigterm_as_interrupt()
+    sigterm_as_interrupt()
     if not 5.0 <= args.duration <= 50.0:
         raise ConfigError(f"--duration must be 5..50 s, got {args.duration:g}")
     return run_demo(args.duration, Path(args.out), progress=False if args.no_progress else None)
 
 
-def register(subparsers: Any) -> None:
-    """Add ``fly`` and ``demo`` to the ``flightcore`` parser."""
-    p = subparsers.add_parser(
-        "fly", help="fly a trajectory on a PX4-like vehicle over MAVLink (OFFBOARD or mission)",
-        description="Connect to a PX4-like vehicle (flightcore sitl, PX4 SITL, a real one), arm, "
-                    "take off, stream position+velocity+acceleration setpoints in OFFBOARD (or "
-                    "upload a mission), land and disarm; records a .tlog and prints the "
-                    "tracking error measured from the vehicle's LOCAL_POSITION_NED. Ctrl-C or "
-                    "a lost link holds and lands the vehicle.")
-    p.add_argument("trajectory", metavar="TRAJECTORY", help=TRAJ_HELP)
-    p.add_argument("--connect", default="udpin:0.0.0.0:14540", metavar="URL",
-                   help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, "
-                        "serial:DEVICE[:BAUD] or /dev/ttyUSB0[:BAUD] (default %(default)s, "
-                        "PX4 SITL's offboard API link)")
+def add_flight_arguments(p: argparse.ArgumentParser, *, rate_help: str, prefix: str) -> None:
+    """The flight options ``fly`` and ``companion`` share (timing, altitudes, log, waits)."""
     p.add_argument("--rate", type=float, default=50.0, metavar="HZ",
-                   help="setpoint rate (default %(default)g)")
+                   help=f"{rate_help} (default %(default)g)")
     p.add_argument("--log", metavar="FILE.tlog",
-                   help="telemetry log, both directions (default out/flights/fly_<time>.tlog)")
+                   help="telemetry log, both directions "
+                        f"(default out/flights/{prefix}_<time>.tlog)")
     p.add_argument("--no-log", action="store_true", help="do not record a tlog")
     p.add_argument("--json", action="store_true",
                    help="print the summary as JSON on stdout (progress goes to stderr)")
-    p.add_argument("--mission", action="store_true",
-                   help="upload the waypoints as a mission and fly AUTO.MISSION")
     p.add_argument("--duration", type=float, metavar="S",
                    help="duration of a built-in trajectory (default: its own)")
     p.add_argument("--speed-scale", type=float, default=1.0, metavar="K",
@@ -135,6 +147,26 @@ def register(subparsers: Any) -> None:
     p.add_argument("--link-wait", type=float, default=15.0, metavar="S",
                    help="after a link loss keep asking for HOLD/LAND and wait this long for "
                         "the link (default %(default)g s)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(subparsers: Any) -> None:
+    """Add ``fly`` and ``demo`` to the ``flightcore`` parser."""
+    p = subparsers.add_parser(
+        "fly", help="fly a trajectory on a PX4-like vehicle over MAVLink (OFFBOARD or mission)",
+        description="Connect to a PX4-like vehicle (flightcore sitl, PX4 SITL, a real one), arm, "
+                    "take off, stream position+velocity+acceleration setpoints in OFFBOARD (or "
+                    "upload a mission), land and disarm; records a .tlog and prints the "
+                    "tracking error measured from the vehicle's LOCAL_POSITION_NED. Ctrl-C or "
+                    "a lost link holds and lands the vehicle.")
+    p.add_argument("trajectory", metavar="TRAJECTORY", help=TRAJ_HELP)
+    p.add_argument("--connect", default="udpin:0.0.0.0:14540", metavar="URL",
+                   help="udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, "
+                        "serial:DEVICE[:BAUD] or /dev/ttyUSB0[:BAUD] (default %(default)s, "
+                        "PX4 SITL's offboard API link)")
+    p.add_argument("--mission", action="store_true",
+                   help="upload the waypoints as a mission and fly AUTO.MISSION")
+    add_flight_arguments(p, rate_help="setpoint rate", prefix="fly")
     p.add_argument("--sysid", type=int, default=None, metavar="K",
                    help="fly the vehicle with system id K (a link shared by several vehicles; "
                         "default: the first autopilot heard)")
@@ -149,7 +181,6 @@ def register(subparsers: Any) -> None:
                         "as given to flightcore sitl --count (reported; default %(default)g)")
     p.add_argument("--compid", type=int, default=190,
                    help="our MAVLink component id (default 190, MAV_COMP_ID_MISSIONPLANNER)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_fly)
 
     d = subparsers.add_parser(

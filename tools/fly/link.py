@@ -1,10 +1,11 @@
 """The MAVLink link to one vehicle: pymavlink connection, receiver thread, telemetry, commands.
 
-One receiver thread reads every message, writes it to the tlog, updates ``Telemetry`` and sends
-our GCS heartbeat at 1 Hz. All sends go through ``send`` (one lock: pymavlink's sequence
-counter and the tlog are shared), so the setpoint streamer thread and the main thread can both
-send. The tlog holds both directions (8-byte big-endian microseconds since the epoch + frame),
-like MAVProxy's.
+One receiver thread reads every message, writes it to the tlog, updates ``Telemetry``, hands
+it to the ``taps`` (callables ``tap(msg, t_rx_s)``, e.g. a router) and sends our heartbeat at
+1 Hz (a GCS's by default; ``heartbeat`` sets MAV_TYPE and MAV_AUTOPILOT). All sends go
+through ``send`` (one lock: pymavlink's sequence counter and the tlog are shared), so the
+setpoint streamer thread and the main thread can both send. The tlog holds both directions
+(8-byte big-endian microseconds since the epoch + frame), like MAVProxy's.
 """
 
 from __future__ import annotations
@@ -85,10 +86,14 @@ class Link:
     the first autopilot heard, or the one with system id ``target_sysid`` (a shared link)."""
 
     def __init__(self, endpoint: Endpoint, *, sysid: int = 255, compid: int = 190,
-                 tlog: Path | None = None, target_sysid: int | None = None) -> None:
+                 tlog: Path | None = None, target_sysid: int | None = None,
+                 heartbeat: tuple[int, int] = (px4.MAV_TYPE_GCS, px4.MAV_AUTOPILOT_INVALID)
+                 ) -> None:
         self.endpoint = endpoint
         self.sysid, self.compid = sysid, compid
         self.target_sysid = target_sysid
+        self.heartbeat_type = heartbeat
+        self.taps: list[Callable[[Any, float], None]] = []
         self.tel = Telemetry()
         self.acks: queue.Queue[Any] = queue.Queue()
         self.mission_rx: queue.Queue[Any] = queue.Queue()
@@ -104,20 +109,7 @@ class Link:
     # -- lifecycle -------------------------------------------------------------------------
     def open(self) -> None:
         """Open the connection and start the receiver thread; raises LinkError on failure."""
-        os.environ.setdefault("MAVLINK20", "1")
-        from pymavlink import mavutil
-
-        ep = self.endpoint
-        try:
-            kwargs: dict[str, Any] = {"source_system": self.sysid,
-                                      "source_component": self.compid, "dialect": "common"}
-            if ep.transport is Transport.SERIAL:
-                kwargs["baud"] = ep.baud
-            if ep.transport is Transport.TCP:
-                kwargs["retries"] = 0
-            self.conn = mavutil.mavlink_connection(ep.pymavlink_device, **kwargs)
-        except OSError as exc:
-            raise LinkError(f"cannot open {ep}: {exc.strerror or exc}") from None
+        self.conn = open_connection(self.endpoint, self.sysid, self.compid)
         if self._tlog_path is not None:
             self._tlog_path.parent.mkdir(parents=True, exist_ok=True)
             self._tlog = self._tlog_path.open("wb")
@@ -163,11 +155,14 @@ class Link:
             if msg is None or msg.get_type() == "BAD_DATA":
                 continue
             self._log(msg.get_msgbuf())
-            self._on_message(msg, time.monotonic())
+            now = time.monotonic()
+            self._on_message(msg, now)
+            for tap in self.taps:
+                tap(msg, now)
 
     def _heartbeat(self) -> None:
         try:
-            self.send("heartbeat_send", 6, 8, 0, 0, 4)   # GCS, autopilot INVALID, active
+            self.send("heartbeat_send", *self.heartbeat_type, 0, 0, 4)   # MAV_STATE_ACTIVE
         except OSError:
             self.rx_errors += 1
 
@@ -193,7 +188,8 @@ class Link:
         with tel.lock:
             if tel.sysid == 0:
                 if (name != "HEARTBEAT" or msg.autopilot == px4.MAV_AUTOPILOT_INVALID
-                        or msg.type == px4.MAV_TYPE_GCS or src == self.sysid
+                        or msg.type == px4.MAV_TYPE_GCS
+                        or (src, comp) == (self.sysid, self.compid)
                         or self.target_sysid not in (None, src)):
                     return
                 tel.sysid, tel.compid = src, comp
@@ -214,7 +210,8 @@ class Link:
                 self._on_timesync(msg, now)
             elif name == "MISSION_ITEM_REACHED":
                 tel.reached.add(msg.seq)
-        if name == "COMMAND_ACK" and msg.target_system in (0, self.sysid):
+        if name == "COMMAND_ACK" and msg.target_system in (0, self.sysid) \
+                and msg.target_component in (0, self.compid):
             self.acks.put(msg)
         elif name in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
             self.mission_rx.put(msg)
@@ -224,6 +221,12 @@ class Link:
         """Call ``conn.mav.<method>(*args)`` under the send lock."""
         with self._send_lock:
             getattr(self.conn.mav, method)(*args)
+
+    def send_raw(self, buf: bytes) -> None:
+        """Write an already encoded MAVLink frame (forwarded traffic) and log it."""
+        with self._send_lock:
+            self.conn.write(buf)
+        self._log(buf)
 
     @property
     def target(self) -> tuple[int, int]:
@@ -317,6 +320,23 @@ class Link:
         self.send("set_position_target_local_ned_send", t_boot_ms & 0xFFFFFFFF, *self.target,
                   px4.FRAME_LOCAL_NED, px4.TYPE_MASK_PVA_YAW_RATE, *pos, *vel, *acc, yaw,
                   yaw_rate)
+
+
+def open_connection(ep: Endpoint, sysid: int, compid: int) -> Any:
+    """A pymavlink connection to ``ep`` sending as ``sysid``/``compid``; LinkError on failure."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    try:
+        kwargs: dict[str, Any] = {"source_system": sysid, "source_component": compid,
+                                  "dialect": "common"}
+        if ep.transport is Transport.SERIAL:
+            kwargs["baud"] = ep.baud
+        if ep.transport is Transport.TCP:
+            kwargs["retries"] = 0
+        return mavutil.mavlink_connection(ep.pymavlink_device, **kwargs)
+    except OSError as exc:
+        raise LinkError(f"cannot open {ep}: {exc.strerror or exc}") from None
 
 
 def _result(value: int) -> Result:

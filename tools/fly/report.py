@@ -8,8 +8,11 @@ from typing import Any
 from tools.fly.commander import FlightResult
 
 
-def _num(v: float, nd: int = 3) -> float | None:
-    return None if not math.isfinite(v) else round(v, nd)
+def _num(v: float, nd: int | None = None) -> float | None:
+    """JSON number: None for NaN/inf; rounded to ``nd`` digits when given (metres never are)."""
+    if not math.isfinite(v):
+        return None
+    return v if nd is None else round(v, nd)
 
 
 def to_json(r: FlightResult) -> dict[str, Any]:

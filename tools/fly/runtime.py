@@ -56,6 +56,7 @@ class Streamer:
     """Sends SET_POSITION_TARGET_LOCAL_NED at ``rate_hz`` from a background thread.
 
     ``source`` maps the monotonic clock [s] to a setpoint and can be swapped while running.
+    Subclasses send something else for the same setpoints by overriding ``emit``.
     """
 
     def __init__(self, link: Link, rate_hz: float) -> None:
@@ -91,6 +92,16 @@ class Streamer:
             self._thread.join(timeout=2.0)
             self._thread = None
 
+    def boot_ms(self, now: float) -> int:
+        """Our time since the streamer was made [ms] (the setpoints' time_boot_ms)."""
+        return int((now - self._boot) * 1000)
+
+    def emit(self, now: float, sp: Setpoint) -> bool:
+        """Send setpoint ``sp`` for monotonic time ``now`` [s]; True when something was sent."""
+        self.link.send_setpoint(self.boot_ms(now), sp.pos_ned_m, sp.vel_ned_m_s,
+                                sp.acc_ned_m_s2, sp.yaw_rad, sp.yaw_rate_rad_s)
+        return True
+
     def _run(self) -> None:
         nxt = time.monotonic()
         try:
@@ -99,11 +110,9 @@ class Streamer:
                 src = self._source
                 if src is not None:
                     sp = src(now)
-                    self.link.send_setpoint(int((now - self._boot) * 1000), sp.pos_ned_m,
-                                            sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad,
-                                            sp.yaw_rate_rad_s)
+                    if self.emit(now, sp):
+                        self.sent += 1
                     self.last = sp
-                    self.sent += 1
                 nxt += self.period_s
                 delay = nxt - time.monotonic()
                 if delay < -5 * self.period_s:      # fell far behind: do not burst

@@ -1,0 +1,344 @@
+"""``flightcore companion`` in front of ``flightcore sitl`` (the autopilot) over real links.
+
+The autopilot link is flown over UDP directly, and over TCP and a serial pseudo-terminal through
+socat (started here; TCP/PTY on our side, UDP to the vehicle), so all three link kinds carry the
+real traffic. MAVProxy on the GCS link sees the autopilot and our component through the router
+and takes over (HOLD, then LAND); a GCS switching off the estimate streams and a cut autopilot
+link end with the autopilot holding on its own (PX4 offboard-loss failsafe), checked on the
+vehicle's own GCS link by an independent listener.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import REPO, require_tool
+from tests.integration.sitl_harness import (
+    LOCALHOST,
+    SitlVehicle,
+    distinct_free_ports,
+    mavproxy_path,
+)
+from tests.integration.test_fly_sitl import Monitor
+
+pytestmark = pytest.mark.slow
+DATA = REPO / "tests" / "data"
+HOLD = (4 << 16) | (3 << 24)
+OFFBOARD = 6 << 16
+LAND = (4 << 16) | (6 << 24)
+FLIGHT = ["--takeoff-alt", "1.5", "--descent-speed", "3", "--timeout", "20", "--no-progress"]
+
+
+@contextlib.contextmanager
+def vehicle() -> Iterator[tuple[SitlVehicle, Monitor]]:
+    v = SitlVehicle(stats_json=False)
+    v.start(30.0)
+    mon = Monitor(v.ports.gcs_remote)
+    try:
+        yield v, mon
+    finally:
+        mon.close()
+        v.stop()
+
+
+@contextlib.contextmanager
+def socat(*addresses: str) -> Iterator[subprocess.Popen[bytes]]:
+    """A socat relay between two addresses (killed on exit)."""
+    exe = shutil.which("socat")
+    require_tool(exe is not None, "socat")
+    assert exe is not None
+    proc = subprocess.Popen([exe, *addresses], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(5.0)
+
+
+def _wait_for(cond: object, timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():   # type: ignore[operator]
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "tools.cli", "companion", *args, *FLIGHT]
+
+
+class Companion:
+    """A ``flightcore companion --json`` subprocess with its stderr collected."""
+
+    def __init__(self, args: list[str]) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONFAULTHANDLER="1")
+        self.proc = subprocess.Popen(_cli(*args, "--json"), cwd=REPO, text=True, env=env,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.err: list[str] = []
+        self._t = threading.Thread(target=self._drain, daemon=True)
+        self._t.start()
+
+    def _drain(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.err.append(line)
+
+    def saw(self, text: str) -> bool:
+        return any(text in line for line in list(self.err))
+
+    def result(self, timeout_s: float) -> tuple[int, dict[str, object]]:
+        try:
+            out, _ = self.proc.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.send_signal(signal.SIGABRT)
+            out, _ = self.proc.communicate(timeout=10)
+            raise AssertionError("companion hung:\n" + "".join(self.err[-60:])) from None
+        self._t.join(2.0)
+        try:
+            return self.proc.returncode, json.loads(out)
+        except ValueError:
+            raise AssertionError(f"no JSON (exit {self.proc.returncode}):\n{out}\n"
+                                 + "".join(self.err[-60:])) from None
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5.0)
+
+
+def _check_flight(code: int, doc: dict[str, object], err: str) -> None:
+    assert code == 0 and doc["ok"] is True and doc["landed"] is True, f"{doc}\n{err}"
+    assert doc["stop"] is None and doc["setpoints_sent"] > 100
+    assert doc["rmse_m"] < 0.05, doc["rmse_m"]          # metres, unrounded
+    assert isinstance(doc["latency_p50_ms"], float) and doc["latency_p50_ms"] < 500.0
+
+
+def _fly_udp_helix(tmp: Path) -> None:
+    with vehicle() as (v, mon):
+        tlog = tmp / "udp.tlog"
+        c = Companion(["paper-helix", "--duration", "6", "--autopilot",
+                       f"udpin:{LOCALHOST}:{v.ports.api_remote}", "--log", str(tlog)])
+        code, doc = c.result(180)
+        _check_flight(code, doc, "".join(c.err))
+        assert OFFBOARD in mon.modes and mon.wait_down(15.0)
+    from tools.logs.reader import read_tlog
+    counts = read_tlog(tlog).counts
+    assert counts["SET_ATTITUDE_TARGET"] > 200 and counts.get("SET_POSITION_TARGET_LOCAL_NED", 0) == 0
+
+
+def _fly_tcp_waypoints(tmp: Path) -> None:
+    with vehicle() as (v, mon):
+        (port,) = distinct_free_ports(1)
+        with socat(f"TCP-LISTEN:{port},bind={LOCALHOST},reuseaddr",
+                   f"UDP:{LOCALHOST}:{v.ports.api}"):
+            time.sleep(0.5)
+            c = Companion([str(DATA / "waypoints.csv"), "--speed-scale", "2", "--autopilot",
+                           f"tcp:{LOCALHOST}:{port}", "--no-log"])
+            code, doc = c.result(180)
+        _check_flight(code, doc, "".join(c.err))
+        assert OFFBOARD in mon.modes and mon.wait_down(15.0)
+
+
+def _fly_serial_helix(tmp: Path) -> None:
+    with vehicle() as (v, mon):
+        pty = tmp / "autopilot-tty"
+        with socat(f"PTY,link={pty},raw,echo=0", f"UDP:{LOCALHOST}:{v.ports.api}"):
+            _wait_for(pty.exists, 10.0, "the socat pty")
+            c = Companion(["paper-helix", "--duration", "6", "--autopilot",
+                           f"serial:{pty}:921600", "--no-log"])
+            code, doc = c.result(180)
+        _check_flight(code, doc, "".join(c.err))
+        assert OFFBOARD in mon.modes and mon.wait_down(15.0)
+
+
+@pytest.mark.parametrize("flight", [_fly_udp_helix, _fly_tcp_waypoints, _fly_serial_helix],
+                         ids=["udp-helix", "tcp-waypoints", "serial-helix"])
+def test_companion_flies_over_each_link_kind(tmp_path: Path, flight: object) -> None:
+    flight(tmp_path)   # type: ignore[operator]
+
+
+class MavProxy:
+    """MAVProxy listening on the GCS link (commands piped into its stdin)."""
+
+    def __init__(self, port: int) -> None:
+        exe = mavproxy_path()
+        assert exe is not None
+        self.proc = subprocess.Popen([str(exe), f"--master=udpin:{LOCALHOST}:{port}",
+                                      "--no-state"], cwd=REPO, text=True,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, bufsize=1)
+        self.lines: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def saw(self, text: str) -> bool:
+        return any(text in line for line in list(self.lines))
+
+    def send(self, command: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            assert self.proc.stdin is not None
+            self.proc.stdin.close()
+        try:
+            self.proc.wait(5.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(5.0)
+
+
+@pytest.mark.interop
+def test_mavproxy_sees_both_through_the_router_and_takes_over(tmp_path: Path) -> None:
+    require_tool(mavproxy_path() is not None, "MAVProxy 1.8.75 (mavproxy.py)")
+    with vehicle() as (v, mon):
+        (gcs_port,) = distinct_free_ports(1)
+        mp = MavProxy(gcs_port)
+        tlog = tmp_path / "takeover.tlog"
+        c = Companion(["hover", "--duration", "120", "--autopilot",
+                       f"udpin:{LOCALHOST}:{v.ports.api_remote}",
+                       "--gcs", f"udpout:{LOCALHOST}:{gcs_port}", "--log", str(tlog)])
+        try:
+            _wait_for(lambda: mp.saw("Detected vehicle 1:1"), 30.0, "MAVProxy sees 1:1")
+            _wait_for(lambda: c.saw("fly: track:"), 60.0, "the companion tracking")
+            _wait_for(lambda: mp.saw("OFFBOARD>"), 10.0, "MAVProxy shows OFFBOARD")
+            mp.send("status HEARTBEAT")          # both heartbeats, ids kept by the router
+            _wait_for(lambda: mp.saw("hover thrust"), 10.0, "our STATUSTEXT in MAVProxy")
+            mp.send("long DO_SET_MODE 1 4 3")    # the pilot takes over: HOLD
+            _wait_for(lambda: c.saw("stopped streaming"), 10.0, "the companion to stop")
+            _wait_for(lambda: HOLD in mon.modes, 10.0, "HOLD on the vehicle")
+            mp.send("long DO_SET_MODE 1 4 6")    # and lands it, still through the router
+            _wait_for(lambda: LAND in mon.modes, 10.0, "LAND on the vehicle")
+            assert mon.wait_down(40.0), "vehicle did not land and disarm"
+            code, doc = c.result(60)
+        finally:
+            c.kill()
+            mp.close()
+    assert code == 1 and doc["ok"] is False, doc
+    assert str(doc["stop"]).startswith("autopilot left OFFBOARD"), doc["stop"]
+    assert doc["routed"]["to_autopilot"] > 0 and doc["routed"]["to_gcs"] > 100
+    assert mon.modes.index(HOLD, mon.modes.index(OFFBOARD)) < mon.modes.index(LAND)
+    assert OFFBOARD not in mon.modes[mon.modes.index(LAND):]
+    _assert_silent_after_stop(tlog)
+
+
+def _assert_silent_after_stop(tlog: Path) -> None:
+    """No SET_ATTITUDE_TARGET in our tlog after our 'stopped streaming' STATUSTEXT."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(tlog))
+    stopped_at = None
+    after = 0
+    while (m := log.recv_match(type=["STATUSTEXT", "SET_ATTITUDE_TARGET"])) is not None:
+        if m.get_type() == "STATUSTEXT" and m.get_srcComponent() == 191 \
+                and "stopped streaming" in m.text:
+            stopped_at = stopped_at or m._timestamp
+        elif m.get_type() == "SET_ATTITUDE_TARGET" and stopped_at is not None:
+            after += 1
+    assert stopped_at is not None and after == 0, (stopped_at, after)
+
+
+class Gcs:
+    """A pymavlink ground station listening on the companion's GCS link."""
+
+    def __init__(self, port: int) -> None:
+        os.environ.setdefault("MAVLINK20", "1")
+        from pymavlink import mavutil
+        self.conn = mavutil.mavlink_connection(f"udpin:{LOCALHOST}:{port}", source_system=255,
+                                               source_component=190)
+        self.seen: set[tuple[int, int]] = set()
+        self.texts: list[str] = []
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        next_hb = 0.0
+        while not self._stop.is_set():
+            if time.monotonic() > next_hb and self.seen:
+                next_hb = time.monotonic() + 1.0
+                self.conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+            m = self.conn.recv_match(blocking=True, timeout=0.1)
+            if m is None:
+                continue
+            if m.get_type() == "HEARTBEAT":
+                self.seen.add((m.get_srcSystem(), m.get_srcComponent()))
+            elif m.get_type() == "STATUSTEXT":
+                self.texts.append(m.text)
+
+    def stop_streams(self) -> None:
+        """SET_MESSAGE_INTERVAL -1 for every estimate stream, to the autopilot (1/1)."""
+        for msg_id in (331, 32, 31, 105):    # ODOMETRY, LOCAL_POSITION_NED, ATT_Q, HIGHRES_IMU
+            self.conn.mav.command_long_send(1, 1, 511, 0, msg_id, -1, 0, 0, 0, 0, 0)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(2.0)
+        self.conn.close()
+
+
+def test_stale_estimate_stops_streaming_and_the_autopilot_holds() -> None:
+    with vehicle() as (v, mon):
+        (gcs_port,) = distinct_free_ports(1)
+        gcs = Gcs(gcs_port)
+        c = Companion(["hover", "--duration", "120", "--autopilot",
+                       f"udpin:{LOCALHOST}:{v.ports.api_remote}",
+                       "--gcs", f"udpout:{LOCALHOST}:{gcs_port}", "--no-log"])
+        try:
+            _wait_for(lambda: c.saw("fly: track:"), 60.0, "the companion tracking")
+            assert {(1, 1), (1, 191)} <= gcs.seen, gcs.seen      # both, through the router
+            _wait_for(lambda: OFFBOARD in mon.modes, 10.0, "OFFBOARD")
+            gcs.stop_streams()
+            _wait_for(lambda: c.saw("stale estimate"), 10.0, "a stale-estimate stop")
+            _wait_for(lambda: mon.modes[-1] == HOLD, 10.0, "the vehicle's own HOLD")
+            _wait_for(lambda: any("stopped streaming" in t for t in gcs.texts), 5.0,
+                      "our STATUSTEXT at the GCS")
+            time.sleep(2.0)
+            assert mon.modes[-1] == HOLD and mon.armed, mon.modes
+            c.proc.send_signal(signal.SIGINT)            # we quit; the autopilot keeps holding
+            code, doc = c.result(30)
+        finally:
+            c.kill()
+            gcs.close()
+    assert code != 0 and str(doc["stop"]).startswith("stale estimate"), doc
+
+
+def test_autopilot_link_loss_stops_streaming_and_the_autopilot_holds() -> None:
+    with vehicle() as (v, mon):
+        (relay_port,) = distinct_free_ports(1)
+        with socat(f"UDP-LISTEN:{relay_port},bind={LOCALHOST},reuseaddr",
+                   f"UDP:{LOCALHOST}:{v.ports.api}") as relay:
+            c = Companion(["hover", "--duration", "120", "--autopilot",
+                           f"udpout:{LOCALHOST}:{relay_port}", "--no-log"])
+            try:
+                _wait_for(lambda: c.saw("fly: track:"), 60.0, "the companion tracking")
+                _wait_for(lambda: OFFBOARD in mon.modes, 10.0, "OFFBOARD")
+                relay.kill()                                 # the link is cut both ways
+                _wait_for(lambda: c.saw("autopilot link lost"), 15.0, "a link-loss stop")
+                code, doc = c.result(30)
+                _wait_for(lambda: mon.modes[-1] == HOLD, 10.0, "the vehicle's own HOLD")
+                assert mon.armed, "the autopilot holds in the air on its own"
+            finally:
+                c.kill()
+    assert code == 1 and str(doc["stop"]).startswith("autopilot link lost"), doc

@@ -1,0 +1,126 @@
+"""The companion's fixed-rate loop: setpoint + predicted estimate -> SET_ATTITUDE_TARGET.
+
+It is the fly commander's ``Streamer`` with another ``emit``: each tick runs the safety monitor
+and ``bridge.companion.pilot.Pilot`` instead of sending the position setpoint. After a stop it
+never sends again (the autopilot's own offboard-loss failsafe takes over).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import TextIO
+
+from bridge.companion.estimate import ClockMap, IntakeState
+from bridge.companion.pilot import Pilot
+from bridge.companion.safety import SafetyInputs, SafetyLimits, Stop, check
+from flightcore.stages import PositionTarget
+from tools.fly.link import Link
+from tools.fly.plan import Setpoint
+from tools.fly.px4 import Px4Mode
+from tools.fly.runtime import Streamer
+
+JERK_DT_S = 0.004                # central difference of the setpoint's acceleration [s]
+CLOCK_WINDOW_S = 10.0            # TIMESYNC samples this recent map the vehicle clock
+CLOCK_RTT_MAX_S = 0.05
+
+
+class CompanionState:
+    """Shared between the receiver thread (writes ``intake``) and the loop (reads it)."""
+
+    def __init__(self) -> None:
+        self.intake = IntakeState()
+        self.clock = ClockMap()              # written with each estimate part
+        self.takeover = ""                    # set by the relay
+        self.lock = threading.Lock()
+
+
+class AttitudeStreamer(Streamer):
+    """Runs ``pilot`` at ``rate_hz`` and sends its SET_ATTITUDE_TARGET on ``link``."""
+
+    def __init__(self, link: Link, rate_hz: float, pilot: Pilot, state: CompanionState,
+                 limits: SafetyLimits, takeover: Callable[[], str] = lambda: "",
+                 err: TextIO = sys.stderr) -> None:
+        super().__init__(link, rate_hz)
+        self.pilot = pilot
+        self.state = state
+        self.limits = limits
+        self.takeover = takeover
+        self.err = err
+        self.stop_reason: Stop | None = None
+        self.expect_offboard = True          # cleared before we switch away ourselves
+        self.in_control = False              # the autopilot has shown OFFBOARD
+        self.latency_ms: list[float] = []    # estimate stamp -> our send [ms]
+        self.horizon_ms: list[float] = []    # prediction horizon [ms]
+        self.max_error_m = 0.0
+        self.on_stop: list[Callable[[Stop], None]] = []
+
+    # -- the vehicle clock -------------------------------------------------------------------
+    def clock(self, now: float) -> tuple[float, float]:
+        """(vehicle clock - ours [s], one-way link delay [s]).
+
+        The offset comes from the estimate stamps (``ClockMap``, follows a pausing vehicle
+        clock); the one-way delay from the quickest recent TIMESYNC round trip (0 without).
+        """
+        with self.link.tel.lock:
+            rtts = [c.rtt_s for c in self.link.tel.clock[-32:]
+                    if now - c.t_s < CLOCK_WINDOW_S and c.rtt_s < CLOCK_RTT_MAX_S]
+        one_way = min(rtts) / 2.0 if rtts else 0.0
+        return self.state.clock.offset_s() + one_way, one_way
+
+    # -- one tick ------------------------------------------------------------------------------
+    def emit(self, now: float, sp: Setpoint) -> bool:
+        if self.stop_reason is not None:
+            return False
+        intake = self.state.intake
+        if not intake.ready:
+            return False
+        offset, one_way = self.clock(now)
+        if not math.isfinite(offset):
+            return False
+        tel = self.link.tel
+        mode_offboard = tel.mode is Px4Mode.OFFBOARD
+        if self.expect_offboard and mode_offboard:
+            self.in_control = True
+        target = self._target(now, sp)
+        t_apply = now + offset + one_way
+        out = self.pilot.step(target, intake, t_apply)
+        self.max_error_m = max(self.max_error_m, out.pos_error_m)
+        stop = check(SafetyInputs(now, intake.newest_rx_s(), tel.last_rx_s, out.pos_error_m,
+                                  self.in_control and self.expect_offboard, mode_offboard,
+                                  self.takeover() if self.expect_offboard else ""),
+                     self.limits)
+        if stop is not None:
+            self.halt(stop)
+            return False
+        c = out.cmd
+        self.link.send("set_attitude_target_send", self.boot_ms(now) & 0xFFFFFFFF,
+                       *self.link.target, c.type_mask, list(c.q_ned_frd), *c.rate_frd_rad_s,
+                       c.thrust)
+        sent = time.monotonic()
+        self.latency_ms.append((sent - (intake.t_s() - offset)) * 1000.0)
+        self.horizon_ms.append(out.horizon_s * 1000.0)
+        return True
+
+    def halt(self, stop: Stop) -> None:
+        """Stop sending for good (first reason wins) and tell the ``on_stop`` callbacks."""
+        with self.state.lock:
+            if self.stop_reason is not None:
+                return
+            self.stop_reason = stop
+        for cb in self.on_stop:
+            cb(stop)
+
+    def _target(self, now: float, sp: Setpoint) -> PositionTarget:
+        """The setpoint with jerk from its acceleration (central difference of the source)."""
+        src = self._source
+        jerk = (0.0, 0.0, 0.0)
+        if src is not None:
+            a1 = src(now + JERK_DT_S).acc_ned_m_s2
+            a0 = src(now - JERK_DT_S).acc_ned_m_s2
+            jerk = tuple((b - a) / (2.0 * JERK_DT_S) for a, b in zip(a0, a1, strict=True))
+        return PositionTarget(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, jerk, sp.yaw_rad,
+                              sp.yaw_rate_rad_s)
