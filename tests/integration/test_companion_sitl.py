@@ -38,7 +38,8 @@ DATA = REPO / "tests" / "data"
 HOLD = (4 << 16) | (3 << 24)
 OFFBOARD = 6 << 16
 LAND = (4 << 16) | (6 << 24)
-FLIGHT = ["--takeoff-alt", "1.5", "--descent-speed", "3", "--timeout", "20", "--no-progress"]
+FLIGHT = ["--takeoff-alt", "1.5", "--descent-speed", "3", "--timeout", "20", "--no-progress",
+          "--estimate-timeout", "0.8"]      # a loaded 2-core machine stalls for 0.3 s at times
 
 
 @contextlib.contextmanager
@@ -69,13 +70,19 @@ def socat(*addresses: str) -> Iterator[subprocess.Popen[bytes]]:
         proc.wait(5.0)
 
 
-def _wait_for(cond: object, timeout_s: float, what: str) -> None:
+def _wait_for(cond: object, timeout_s: float, what: str, c: Companion | None = None) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         if cond():   # type: ignore[operator]
             return
         time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+    seen = "" if c is None else "\ncompanion stderr:\n" + "".join(c.err[-40:])
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}{seen}")
+
+
+def _after(modes: list[int], first: int, then: int) -> bool:
+    """``then`` shows in the heartbeat's mode history after ``first`` did."""
+    return first in modes and then in modes[modes.index(first) + 1:]
 
 
 def _cli(*args: str) -> list[str]:
@@ -138,7 +145,8 @@ def _fly_udp_helix(tmp: Path) -> None:
         assert OFFBOARD in mon.modes and mon.wait_down(15.0)
     from tools.logs.reader import read_tlog
     counts = read_tlog(tlog).counts
-    assert counts["SET_ATTITUDE_TARGET"] > 200 and counts.get("SET_POSITION_TARGET_LOCAL_NED", 0) == 0
+    assert counts["SET_ATTITUDE_TARGET"] > 200
+    assert counts.get("SET_POSITION_TARGET_LOCAL_NED", 0) == 0
 
 
 def _fly_tcp_waypoints(tmp: Path) -> None:
@@ -220,16 +228,17 @@ def test_mavproxy_sees_both_through_the_router_and_takes_over(tmp_path: Path) ->
                        f"udpin:{LOCALHOST}:{v.ports.api_remote}",
                        "--gcs", f"udpout:{LOCALHOST}:{gcs_port}", "--log", str(tlog)])
         try:
-            _wait_for(lambda: mp.saw("Detected vehicle 1:1"), 30.0, "MAVProxy sees 1:1")
-            _wait_for(lambda: c.saw("fly: track:"), 60.0, "the companion tracking")
+            # both components through the router, ids kept (MAVProxy shows only its primary
+            # vehicle's STATUSTEXT; ours reach a GCS in the stale-estimate test)
+            _wait_for(lambda: mp.saw("Detected vehicle 1:1 "), 30.0, "MAVProxy sees 1:1")
+            _wait_for(lambda: mp.saw("Detected vehicle 1:191 "), 10.0, "MAVProxy sees 1:191")
+            _wait_for(lambda: c.saw("fly: track:"), 60.0, "the companion tracking", c)
             _wait_for(lambda: mp.saw("OFFBOARD>"), 10.0, "MAVProxy shows OFFBOARD")
-            mp.send("status HEARTBEAT")          # both heartbeats, ids kept by the router
-            _wait_for(lambda: mp.saw("hover thrust"), 10.0, "our STATUSTEXT in MAVProxy")
             mp.send("long DO_SET_MODE 1 4 3")    # the pilot takes over: HOLD
-            _wait_for(lambda: c.saw("stopped streaming"), 10.0, "the companion to stop")
-            _wait_for(lambda: HOLD in mon.modes, 10.0, "HOLD on the vehicle")
+            _wait_for(lambda: c.saw("stopped streaming"), 10.0, "the companion to stop", c)
+            _wait_for(lambda: _after(mon.modes, OFFBOARD, HOLD), 10.0, "HOLD on the vehicle")
             mp.send("long DO_SET_MODE 1 4 6")    # and lands it, still through the router
-            _wait_for(lambda: LAND in mon.modes, 10.0, "LAND on the vehicle")
+            _wait_for(lambda: _after(mon.modes, HOLD, LAND), 10.0, "LAND on the vehicle")
             assert mon.wait_down(40.0), "vehicle did not land and disarm"
             code, doc = c.result(60)
         finally:
@@ -238,8 +247,9 @@ def test_mavproxy_sees_both_through_the_router_and_takes_over(tmp_path: Path) ->
     assert code == 1 and doc["ok"] is False, doc
     assert str(doc["stop"]).startswith("autopilot left OFFBOARD"), doc["stop"]
     assert doc["routed"]["to_autopilot"] > 0 and doc["routed"]["to_gcs"] > 100
-    assert mon.modes.index(HOLD, mon.modes.index(OFFBOARD)) < mon.modes.index(LAND)
-    assert OFFBOARD not in mon.modes[mon.modes.index(LAND):]
+    i_off = mon.modes.index(OFFBOARD)
+    i_land = mon.modes.index(LAND, i_off)
+    assert HOLD in mon.modes[i_off:i_land] and OFFBOARD not in mon.modes[i_off + 1:], mon.modes
     _assert_silent_after_stop(tlog)
 
 
@@ -306,12 +316,12 @@ def test_stale_estimate_stops_streaming_and_the_autopilot_holds() -> None:
                        f"udpin:{LOCALHOST}:{v.ports.api_remote}",
                        "--gcs", f"udpout:{LOCALHOST}:{gcs_port}", "--no-log"])
         try:
-            _wait_for(lambda: c.saw("fly: track:"), 60.0, "the companion tracking")
+            _wait_for(lambda: c.saw("fly: track:"), 60.0, "the companion tracking", c)
             assert {(1, 1), (1, 191)} <= gcs.seen, gcs.seen      # both, through the router
             _wait_for(lambda: OFFBOARD in mon.modes, 10.0, "OFFBOARD")
             gcs.stop_streams()
-            _wait_for(lambda: c.saw("stale estimate"), 10.0, "a stale-estimate stop")
-            _wait_for(lambda: mon.modes[-1] == HOLD, 10.0, "the vehicle's own HOLD")
+            _wait_for(lambda: c.saw("stale estimate"), 10.0, "a stale-estimate stop", c)
+            _wait_for(lambda: _after(mon.modes, OFFBOARD, HOLD), 10.0, "the vehicle's HOLD")
             _wait_for(lambda: any("stopped streaming" in t for t in gcs.texts), 5.0,
                       "our STATUSTEXT at the GCS")
             time.sleep(2.0)
@@ -324,21 +334,60 @@ def test_stale_estimate_stops_streaming_and_the_autopilot_holds() -> None:
     assert code != 0 and str(doc["stop"]).startswith("stale estimate"), doc
 
 
+class UdpRelay:
+    """A UDP relay on 127.0.0.1 between the companion and the vehicle that can be cut."""
+
+    def __init__(self, vehicle_port: int) -> None:
+        import socket
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind((LOCALHOST, 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind((LOCALHOST, 0))
+        self.port = self.front.getsockname()[1]
+        self.vehicle = (LOCALHOST, vehicle_port)
+        self.peer: tuple[str, int] | None = None
+        self.cut = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        import select
+        while not self.cut.is_set():
+            ready, _, _ = select.select([self.front, self.back], [], [], 0.1)
+            for sock in ready:
+                try:
+                    data, addr = sock.recvfrom(65535)
+                    if self.cut.is_set():
+                        return
+                    if sock is self.front:
+                        self.peer = addr
+                        self.back.sendto(data, self.vehicle)
+                    elif self.peer is not None:
+                        self.front.sendto(data, self.peer)
+                except OSError:
+                    continue
+
+    def close(self) -> None:
+        self.cut.set()
+        self._t.join(2.0)
+        self.front.close()
+        self.back.close()
+
+
 def test_autopilot_link_loss_stops_streaming_and_the_autopilot_holds() -> None:
     with vehicle() as (v, mon):
-        (relay_port,) = distinct_free_ports(1)
-        with socat(f"UDP-LISTEN:{relay_port},bind={LOCALHOST},reuseaddr",
-                   f"UDP:{LOCALHOST}:{v.ports.api}") as relay:
-            c = Companion(["hover", "--duration", "120", "--autopilot",
-                           f"udpout:{LOCALHOST}:{relay_port}", "--no-log"])
-            try:
-                _wait_for(lambda: c.saw("fly: track:"), 60.0, "the companion tracking")
-                _wait_for(lambda: OFFBOARD in mon.modes, 10.0, "OFFBOARD")
-                relay.kill()                                 # the link is cut both ways
-                _wait_for(lambda: c.saw("autopilot link lost"), 15.0, "a link-loss stop")
-                code, doc = c.result(30)
-                _wait_for(lambda: mon.modes[-1] == HOLD, 10.0, "the vehicle's own HOLD")
-                assert mon.armed, "the autopilot holds in the air on its own"
-            finally:
-                c.kill()
+        relay = UdpRelay(v.ports.api)
+        c = Companion(["hover", "--duration", "120", "--autopilot",
+                       f"udpout:{LOCALHOST}:{relay.port}", "--no-log"])
+        try:
+            _wait_for(lambda: c.saw("fly: track:"), 60.0, "the companion tracking", c)
+            _wait_for(lambda: OFFBOARD in mon.modes, 10.0, "OFFBOARD")
+            relay.cut.set()                                  # the link is cut both ways
+            _wait_for(lambda: c.saw("autopilot link lost"), 15.0, "a link-loss stop", c)
+            code, doc = c.result(30)
+            _wait_for(lambda: _after(mon.modes, OFFBOARD, HOLD), 10.0, "the vehicle's HOLD")
+            assert mon.armed, "the autopilot holds in the air on its own"
+        finally:
+            c.kill()
+            relay.close()
     assert code == 1 and str(doc["stop"]).startswith("autopilot link lost"), doc

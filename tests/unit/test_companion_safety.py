@@ -32,6 +32,9 @@ def test_stale_estimate_stops() -> None:
 def test_link_loss_stops_and_is_reported_before_the_stale_estimate() -> None:
     stop = check(_inputs(estimate_rx_s=98.0, link_rx_s=98.5), LIMITS)
     assert stop is not None and stop.reason is StopReason.LINK_LOST
+    # nothing at all for longer than the estimate bound: the link, not the estimate
+    stop = check(_inputs(estimate_rx_s=99.5, link_rx_s=99.5), LIMITS)
+    assert stop is not None and stop.reason is StopReason.LINK_LOST
 
 
 def test_position_error_beyond_bound_stops() -> None:

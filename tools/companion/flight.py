@@ -202,7 +202,8 @@ class CompanionCommander(Commander):
         ask-to-land: the autopilot's own failsafe owns a lost companion link)."""
         s = self.streamer
         age = self.link.age_s()
-        if s.stop_reason is None and s.running and age > self.copts.limits.link_loss_s:
+        streaming = s.running or s.sent > 0
+        if s.stop_reason is None and streaming and age > self.copts.limits.link_loss_s:
             s.halt(Stop(StopReason.LINK_LOST, f"no message for {age:.1f} s"))
         if s.stop_reason is not None:
             raise SafetyStopError(f"stopped streaming: {s.stop_reason.text()}")

@@ -56,6 +56,7 @@ class AttitudeStreamer(Streamer):
         self.latency_ms: list[float] = []    # estimate stamp -> our send [ms]
         self.horizon_ms: list[float] = []    # prediction horizon [ms]
         self.max_error_m = 0.0
+        self.send_errors = 0
         self.on_stop: list[Callable[[Stop], None]] = []
 
     # -- the vehicle clock -------------------------------------------------------------------
@@ -97,9 +98,13 @@ class AttitudeStreamer(Streamer):
             self.halt(stop)
             return False
         c = out.cmd
-        self.link.send("set_attitude_target_send", self.boot_ms(now) & 0xFFFFFFFF,
-                       *self.link.target, c.type_mask, list(c.q_ned_frd), *c.rate_frd_rad_s,
-                       c.thrust)
+        try:
+            self.link.send("set_attitude_target_send", self.boot_ms(now) & 0xFFFFFFFF,
+                           *self.link.target, c.type_mask, list(c.q_ned_frd),
+                           *c.rate_frd_rad_s, c.thrust)
+        except OSError:                  # e.g. ICMP unreachable from a dead peer: the link
+            self.send_errors += 1        # monitor decides, the loop keeps running
+            return False
         sent = time.monotonic()
         self.latency_ms.append((sent - (intake.t_s() - offset)) * 1000.0)
         self.horizon_ms.append(out.horizon_s * 1000.0)
