@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 import signal
@@ -279,6 +280,7 @@ class Gcs:
                                                source_component=190)
         self.seen: set[tuple[int, int]] = set()
         self.texts: list[str] = []
+        self.pos: tuple[float, float, float] | None = None    # the autopilot's, via us
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, daemon=True)
         self._t.start()
@@ -296,6 +298,8 @@ class Gcs:
                 self.seen.add((m.get_srcSystem(), m.get_srcComponent()))
             elif m.get_type() == "STATUSTEXT":
                 self.texts.append(m.text)
+            elif m.get_type() == "LOCAL_POSITION_NED" and m.get_srcComponent() == 1:
+                self.pos = (m.x, m.y, m.z)
 
     def stop_streams(self) -> None:
         """SET_MESSAGE_INTERVAL -1 for every estimate stream, to the autopilot (1/1)."""
@@ -391,3 +395,50 @@ def test_autopilot_link_loss_stops_streaming_and_the_autopilot_holds() -> None:
             c.kill()
             relay.close()
     assert code == 1 and str(doc["stop"]).startswith("autopilot link lost"), doc
+
+
+def test_listen_flies_a_scripts_position_setpoints() -> None:
+    """A MAVROS-style script on the GCS link: stream position setpoints, OFFBOARD, arm, move,
+    LAND; the companion flies the setpoints with its own loop (they never reach the vehicle)."""
+    with vehicle() as (v, mon):
+        (gcs_port,) = distinct_free_ports(1)
+        gcs = Gcs(gcs_port)
+        c = Companion(["--listen", "--autopilot", f"udpin:{LOCALHOST}:{v.ports.api_remote}",
+                       "--gcs", f"udpout:{LOCALHOST}:{gcs_port}", "--no-log"])
+        stop = threading.Event()
+        target = [0.0, 0.0, -1.5]
+
+        def stream() -> None:                    # position only: type_mask 0x0FF8
+            while not stop.is_set():
+                gcs.conn.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0x0FF8, *target,
+                                                                0, 0, 0, 0, 0, 0, 0, 0)
+                time.sleep(0.05)
+        streamer = threading.Thread(target=stream, daemon=True)
+        try:
+            _wait_for(lambda: c.saw("listening for SET_POSITION_TARGET"), 60.0,
+                      "the companion listening", c)
+            _wait_for(lambda: (1, 1) in gcs.seen, 10.0, "the autopilot through the router")
+            streamer.start()
+            time.sleep(1.0)
+            gcs.conn.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)   # OFFBOARD
+            _wait_for(lambda: mon.modes[-1] == OFFBOARD, 10.0, "OFFBOARD on the script's ask")
+            gcs.conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)   # arm
+            _wait_for(lambda: mon.armed, 10.0, "armed")
+            _wait_for(lambda: gcs.pos is not None and abs(gcs.pos[2] + 1.5) < 0.1, 20.0,
+                      "the climb to the script's setpoint", c)
+            target[0] = 1.0
+            _wait_for(lambda: gcs.pos is not None and abs(gcs.pos[0] - 1.0) < 0.1, 20.0,
+                      "the move to the script's next setpoint", c)
+            gcs.conn.mav.command_long_send(1, 1, 21, 0, 0, 0, 0, math.nan, math.nan,
+                                           math.nan, math.nan)                  # NAV_LAND
+            _wait_for(lambda: _after(mon.modes, OFFBOARD, LAND), 10.0, "LAND")
+            stop.set()
+            assert mon.wait_down(40.0)
+            code, doc = c.result(60)
+        finally:
+            stop.set()
+            c.kill()
+            gcs.close()
+    assert code == 0 and doc["ok"] is True, doc
+    assert doc["gcs_setpoints"] > 100 and doc["setpoints_sent"] > 300, doc
+    assert str(doc["stop"]).startswith("autopilot left OFFBOARD"), doc

@@ -43,8 +43,10 @@ class AttitudeStreamer(Streamer):
 
     def __init__(self, link: Link, rate_hz: float, pilot: Pilot, state: CompanionState,
                  limits: SafetyLimits, takeover: Callable[[], str] = lambda: "",
-                 err: TextIO = sys.stderr) -> None:
+                 err: TextIO = sys.stderr,
+                 gate: Callable[[float], bool] = lambda _now: True) -> None:
         super().__init__(link, rate_hz)
+        self.gate = gate                     # False: no setpoint to fly now (nothing sent)
         self.pilot = pilot
         self.state = state
         self.limits = limits
@@ -77,7 +79,7 @@ class AttitudeStreamer(Streamer):
         if self.stop_reason is not None:
             return False
         intake = self.state.intake
-        if not intake.ready:
+        if not intake.ready or not self.gate(now):
             return False
         offset, one_way = self.clock(now)
         if not math.isfinite(offset):
@@ -89,8 +91,9 @@ class AttitudeStreamer(Streamer):
         target = self._target(now, sp)
         t_apply = now + offset + one_way
         out = self.pilot.step(target, intake, t_apply)
-        self.max_error_m = max(self.max_error_m, out.pos_error_m)
-        stop = check(SafetyInputs(now, intake.newest_rx_s(), tel.last_rx_s, out.pos_error_m,
+        err = self._error_then(intake, intake.t_s() - offset)
+        self.max_error_m = max(self.max_error_m, err)
+        stop = check(SafetyInputs(now, intake.newest_rx_s(), tel.last_rx_s, err,
                                   self.in_control and self.expect_offboard, mode_offboard,
                                   self.takeover() if self.expect_offboard else ""),
                      self.limits)
@@ -109,6 +112,14 @@ class AttitudeStreamer(Streamer):
         self.latency_ms.append((sent - (intake.t_s() - offset)) * 1000.0)
         self.horizon_ms.append(out.horizon_s * 1000.0)
         return True
+
+    def _error_then(self, intake: IntakeState, t_est: float) -> float:
+        """Tracking error [m] at the estimate's own time ``t_est`` (our clock): the estimated
+        position against the setpoint of that moment (a late estimate is no error)."""
+        src = self._source
+        if src is None or intake.pos is None:
+            return math.nan
+        return math.dist(intake.pos.pos_ned_m, src(t_est).pos_ned_m)
 
     def halt(self, stop: Stop) -> None:
         """Stop sending for good (first reason wins) and tell the ``on_stop`` callbacks."""
