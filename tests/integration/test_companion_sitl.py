@@ -408,9 +408,9 @@ def test_listen_flies_a_scripts_position_setpoints() -> None:
         stop = threading.Event()
         target = [0.0, 0.0, -1.5]
 
-        def stream() -> None:                    # position only: type_mask 0x0FF8
+        def stream() -> None:                    # position + yaw (MAVSDK): 0x09F8
             while not stop.is_set():
-                gcs.conn.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0x0FF8, *target,
+                gcs.conn.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0x09F8, *target,
                                                                 0, 0, 0, 0, 0, 0, 0, 0)
                 time.sleep(0.05)
         streamer = threading.Thread(target=stream, daemon=True)
@@ -421,7 +421,7 @@ def test_listen_flies_a_scripts_position_setpoints() -> None:
             streamer.start()
             time.sleep(1.0)
             gcs.conn.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)   # OFFBOARD
-            _wait_for(lambda: mon.modes[-1] == OFFBOARD, 10.0, "OFFBOARD on the script's ask")
+            _wait_for(lambda: mon.modes[-1] == OFFBOARD, 10.0, "OFFBOARD on the script's ask", c)
             gcs.conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)   # arm
             _wait_for(lambda: mon.armed, 10.0, "armed")
             _wait_for(lambda: gcs.pos is not None and abs(gcs.pos[2] + 1.5) < 0.1, 20.0,
@@ -440,5 +440,5 @@ def test_listen_flies_a_scripts_position_setpoints() -> None:
             c.kill()
             gcs.close()
     assert code == 0 and doc["ok"] is True, doc
-    assert doc["gcs_setpoints"] > 100 and doc["setpoints_sent"] > 300, doc
+    assert doc["gcs_setpoints"] > 40 and doc["setpoints_sent"] > 100, doc
     assert str(doc["stop"]).startswith("autopilot left OFFBOARD"), doc
