@@ -94,3 +94,16 @@ def test_timesync_offset_maps_the_vehicle_clock() -> None:
     assert times[100] == pytest.approx(100.0 + 100 * 0.02, abs=2e-4)
     times2, kind2 = sample_times(s)
     assert kind2 == "vehicle" and times2[100] == pytest.approx(100.0 + 100 * 0.02 + 0.005)
+
+
+def test_json_summary_prints_metres_unrounded() -> None:
+    """A 0.4 mm RMSE must not print as 0.0 (``fly --json`` and ``companion --json``)."""
+    from tools.fly.commander import FlightResult
+    from tools.fly.report import to_json
+    from tools.fly.tracking import ErrorStats
+    r = FlightResult(True, "completed", "circle", "offboard", (("track", 5.0),),
+                     ErrorStats(0.00041234567, 0.0012345678, 250, 5.0, "timesync"), 12.0, True,
+                     None, 300, {"target_rmse_m": 0.00012345678})
+    doc = to_json(r)
+    assert doc["rmse_m"] == 0.00041234567 and doc["max_error_m"] == 0.0012345678
+    assert doc["target_rmse_m"] == 0.00012345678
