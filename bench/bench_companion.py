@@ -34,7 +34,10 @@ def _flight(kind: str, rate_hz: float) -> dict[str, Any]:
     v.start()
     try:
         url = f"udpin:127.0.0.1:{v.ports.api_remote}"
-        link = ["--connect", url] if kind == "fly" else ["--autopilot", url]
+        # the safety bounds are not what is measured here: a loaded machine stalls for 0.5 s
+        link = ["--connect", url] if kind == "fly" else ["--autopilot", url,
+                                                         "--estimate-timeout", "1.5",
+                                                         "--max-error", "50"]
         cmd = [sys.executable, "-m", "tools.cli", kind, *COMMON, *link, "--rate", f"{rate_hz:g}"]
         load0 = os.getloadavg()[0]
         proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)

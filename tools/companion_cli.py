@@ -89,7 +89,7 @@ def register(subparsers: Any) -> None:
     add_flight_arguments(p, rate_help="position-loop rate", prefix="companion")
     p.add_argument("--estimate-rate", type=float, default=0.0, metavar="HZ",
                    help="rate asked for ODOMETRY/HIGHRES_IMU (default 2x --rate, at most 250)")
-    p.add_argument("--estimate-timeout", type=float, default=0.3, metavar="S",
+    p.add_argument("--estimate-timeout", type=float, default=0.5, metavar="S",
                    help="estimate older than this stops the stream (default %(default)g s)")
     p.add_argument("--max-error", type=float, default=3.0, metavar="M",
                    help="position error beyond this stops the stream (default %(default)g m)")

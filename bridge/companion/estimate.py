@@ -233,18 +233,21 @@ class ClockMap:
 
     Each sample gives t_vehicle - t_rx = offset - delay <= offset; the largest over the last
     ``window_s`` [s] is the offset less the smallest delay (add the link's one-way delay from
-    TIMESYNC to get the offset itself). The window follows a vehicle clock that pauses or
-    jumps (a frozen SITL pauses its time) within ``window_s``.
+    TIMESYNC to get the offset itself). The window follows a drifting vehicle clock within
+    ``window_s``; a drop of more than ``jump_s`` (a frozen SITL pauses its time) restarts it.
     """
 
-    def __init__(self, window_s: float = 1.0) -> None:
+    def __init__(self, window_s: float = 1.0, jump_s: float = 0.25) -> None:
         self.window_s = window_s
+        self.jump_s = jump_s              # a drop this large: the vehicle clock paused
         self._samples: deque[tuple[float, float]] = deque()   # (t_rx, t_vehicle - t_rx)
         self._offset = -math.inf          # one float: readable from another thread
 
     def add(self, t_vehicle_s: float, t_rx_s: float) -> None:
         d = t_vehicle_s - t_rx_s
         q = self._samples
+        if q and d < q[0][1] - self.jump_s:  # the vehicle clock stood still: start afresh
+            q.clear()                         # (a merely late sample is overtaken by the next)
         while q and q[-1][1] <= d:          # a monotonic deque: the front is the maximum
             q.pop()
         q.append((t_rx_s, d))

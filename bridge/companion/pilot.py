@@ -4,6 +4,11 @@ One ``Pilot.step`` per loop tick: predict the estimate to the vehicle time at wh
 will act, run the cascade's position stage on it (LQI with feed-forward and the thrust/mass
 estimate), and turn the attitude target into SET_ATTITUDE_TARGET fields. The autopilot runs the
 attitude and rate loops and keeps its failsafes.
+
+PX4 flies the quaternion of an attitude target and drops its roll/pitch rates (only the yaw
+rate feeds forward: mavlink_receiver ``handle_message_set_attitude_target``), so it holds one
+attitude for a whole period of ours. We send the desired attitude of the middle of that period
+(turned by the body-rate feed-forward for half a period), and the rates as well.
 """
 
 from __future__ import annotations
@@ -11,7 +16,12 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from bridge.companion.estimate import IntakeState, measured_acc_ned, predict
+from bridge.companion.estimate import (
+    IntakeState,
+    measured_acc_ned,
+    predict,
+    propagate_attitude,
+)
 from bridge.companion.thrust import AttitudeCommand, ThrustScale, command, rotor_speeds_for
 from flightcore.cascade import Cascade
 from flightcore.config import ControllerConfig
@@ -89,6 +99,9 @@ class Pilot:
                                         self.model.gravity_m_s2)
         err = math.inf if target.pos_ned_m is None else math.dist(est.pos_ned_m,
                                                                   target.pos_ned_m)
+        if out.q_ned_frd is not None:           # the attitude of mid-period (see above)
+            out = out._replace(q_ned_frd=propagate_attitude(out.q_ned_frd, out.rate_frd_rad_s,
+                                                            0.5 * self.dt_s))
         return StepOut(command(out, self.scale), est, err, t_vehicle_s - intake.t_s())
 
 

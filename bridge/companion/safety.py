@@ -34,7 +34,7 @@ class StopReason(Enum):
 class SafetyLimits:
     """Bounds [s, m]."""
 
-    estimate_timeout_s: float = 0.3
+    estimate_timeout_s: float = 0.5
     link_loss_s: float = 1.0
     max_error_m: float = 3.0
 

@@ -129,7 +129,8 @@ def test_clock_map_takes_the_least_delayed_sample_and_follows_a_paused_vehicle_c
         t_rx = 10.0 + 0.1 * i
         c.add(t_rx - delay + 5.0, t_rx)
     assert c.offset_s() == pytest.approx(5.0 - 0.001)
-    for i in range(20):                                          # the vehicle paused 2 s
-        t_rx = 12.0 + 0.1 * i
-        c.add(t_rx - 0.002 + 3.0, t_rx)
-    assert c.offset_s() == pytest.approx(3.0 - 0.002)
+    c.add(12.0 - 0.002 + 3.0, 12.0)                              # the vehicle paused 2 s
+    assert c.offset_s() == pytest.approx(3.0 - 0.002)            # followed at once
+    c.add(12.1 - 0.100 + 3.0, 12.1)                              # a late sample: no jump
+    c.add(12.2 - 0.001 + 3.0, 12.2)
+    assert c.offset_s() == pytest.approx(3.0 - 0.001)
