@@ -68,6 +68,7 @@ def main(argv: list[str] | None = None) -> None:
         runs["companion_100"].append(_flight("companion", 100.0))
     base = _rmse(runs["fly_50"])
     out: dict[str, Any] = {"helix_s": HELIX_S, "rounds": ROUNDS, "fly_rmse_m": base,
+                           "fly_rmse_each_m": [d.get("rmse_m") for d in runs["fly_50"]],
                            "wall_s": time.monotonic() - t0,
                            "load_avg_1min": os.getloadavg()[0],
                            "load_during": max(d["load"] for r in runs.values() for d in r)}
@@ -76,6 +77,7 @@ def main(argv: list[str] | None = None) -> None:
         lat50 = [d["latency_p50_ms"] for d in runs[key] if d.get("latency_p50_ms") is not None]
         lat99 = [d["latency_p99_ms"] for d in runs[key] if d.get("latency_p99_ms") is not None]
         out[key] = {"rmse_m": rm, "ratio": rm / base, "target_ratio": target,
+                    "rmse_each_m": [d.get("rmse_m") for d in runs[key]],
                     "latency_p50_ms": statistics.median(lat50) if lat50 else None,
                     "latency_p99_ms": statistics.median(lat99) if lat99 else None,
                     "hover_source": runs[key][0].get("hover_source"),
