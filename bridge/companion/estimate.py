@@ -237,7 +237,7 @@ class ClockMap:
     ``window_s``; a drop of more than ``jump_s`` (a frozen SITL pauses its time) restarts it.
     """
 
-    def __init__(self, window_s: float = 1.0, jump_s: float = 0.25) -> None:
+    def __init__(self, window_s: float = 1.0, jump_s: float = 0.5) -> None:
         self.window_s = window_s
         self.jump_s = jump_s              # a drop this large: the vehicle clock paused
         self._samples: deque[tuple[float, float]] = deque()   # (t_rx, t_vehicle - t_rx)

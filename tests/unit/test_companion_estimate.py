@@ -131,6 +131,6 @@ def test_clock_map_takes_the_least_delayed_sample_and_follows_a_paused_vehicle_c
     assert c.offset_s() == pytest.approx(5.0 - 0.001)
     c.add(12.0 - 0.002 + 3.0, 12.0)                              # the vehicle paused 2 s
     assert c.offset_s() == pytest.approx(3.0 - 0.002)            # followed at once
-    c.add(12.1 - 0.100 + 3.0, 12.1)                              # a late sample: no jump
+    c.add(12.1 - 0.400 + 3.0, 12.1)                              # a late sample: no jump
     c.add(12.2 - 0.001 + 3.0, 12.2)
     assert c.offset_s() == pytest.approx(3.0 - 0.001)

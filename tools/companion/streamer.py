@@ -91,7 +91,7 @@ class AttitudeStreamer(Streamer):
         target = self._target(now, sp)
         t_apply = now + offset + one_way
         out = self.pilot.step(target, intake, t_apply)
-        err = self._error_then(intake, intake.t_s() - offset)
+        err = self._error_then(intake, offset)
         self.max_error_m = max(self.max_error_m, err)
         stop = check(SafetyInputs(now, intake.newest_rx_s(), tel.last_rx_s, err,
                                   self.in_control and self.expect_offboard, mode_offboard,
@@ -113,13 +113,13 @@ class AttitudeStreamer(Streamer):
         self.horizon_ms.append(out.horizon_s * 1000.0)
         return True
 
-    def _error_then(self, intake: IntakeState, t_est: float) -> float:
-        """Tracking error [m] at the estimate's own time ``t_est`` (our clock): the estimated
-        position against the setpoint of that moment (a late estimate is no error)."""
-        src = self._source
-        if src is None or intake.pos is None:
+    def _error_then(self, intake: IntakeState, offset_s: float) -> float:
+        """Tracking error [m] at the position estimate's own time: the estimated position
+        against the setpoint of that moment (a late estimate is no error)."""
+        src, pos = self._source, intake.pos
+        if src is None or pos is None:
             return math.nan
-        return math.dist(intake.pos.pos_ned_m, src(t_est).pos_ned_m)
+        return math.dist(pos.pos_ned_m, src(pos.t_s - offset_s).pos_ned_m)
 
     def halt(self, stop: Stop) -> None:
         """Stop sending for good (first reason wins) and tell the ``on_stop`` callbacks."""
