@@ -29,9 +29,15 @@ COMMON = ["paper-helix", "--duration", f"{HELIX_S:g}", "--json", "--no-progress"
 
 def _flight(kind: str, rate_hz: float) -> dict[str, Any]:
     """One flight of ``kind`` ("fly" | "companion") against a fresh vehicle; its JSON."""
-    from tests.integration.sitl_harness import REPO, SitlVehicle
-    v = SitlVehicle(stats_json=False)
-    v.start()
+    from tests.integration.sitl_harness import REPO, SitlError, SitlVehicle
+    for attempt in range(3):             # free ports can be taken by others before the bind
+        v = SitlVehicle(stats_json=False)
+        try:
+            v.start(30.0)
+            break
+        except SitlError:
+            if attempt == 2:
+                raise
     try:
         url = f"udpin:127.0.0.1:{v.ports.api_remote}"
         # the safety bounds are not what is measured here: a loaded machine stalls for 0.5 s
