@@ -5,7 +5,7 @@ boot]: position/velocity (ODOMETRY or LOCAL_POSITION_NED), attitude/rates (ODOME
 ATTITUDE_QUATERNION) and the accelerometer (HIGHRES_IMU). ``intake`` keeps the newest of each
 (pure: state in, state out); ``predict`` carries every part to one vehicle time.
 
-    decode_*(msg, t_rx_s) -> Part | None        intake(state, part) -> state
+    decode(msg, t_rx_s) -> (Part, ...)          intake(state, part) -> state
     predict(state, t_vehicle_s, acc_ned_m_s2, rotor_speed) -> Estimate
 """
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 from flightcore.frames import Quat, Vec3, quat_to_euler
@@ -161,6 +162,34 @@ def decode_highres_imu(msg: Any, t_rx_s: float) -> ImuPart | None:
     if not _finite(*acc) or not (msg.fields_updated & 0x7 or msg.fields_updated == 0):
         return None
     return ImuPart(msg.time_usec / 1e6, t_rx_s, acc)
+
+
+PartsOf = Callable[[Any, float], tuple["Part", ...]]
+
+
+def _one(decoder: Callable[[Any, float], Part | None]) -> PartsOf:
+    def parts(msg: Any, t_rx_s: float) -> tuple[Part, ...]:
+        part = decoder(msg, t_rx_s)
+        return () if part is None else (part,)
+    return parts
+
+
+def _odometry_parts(msg: Any, t_rx_s: float) -> tuple[Part, ...]:
+    return decode_odometry(msg, t_rx_s) or ()
+
+
+DECODERS: dict[str, PartsOf] = {
+    "ODOMETRY": _odometry_parts,
+    "LOCAL_POSITION_NED": _one(decode_local_position),
+    "ATTITUDE_QUATERNION": _one(decode_attitude_quaternion),
+    "HIGHRES_IMU": _one(decode_highres_imu),
+}
+
+
+def decode(msg: Any, t_rx_s: float) -> tuple[Part, ...]:
+    """The estimate parts in a pymavlink message (none for other messages or bad values)."""
+    decoder = DECODERS.get(msg.get_type())
+    return () if decoder is None else decoder(msg, t_rx_s)
 
 
 def intake(state: IntakeState, part: Part) -> IntakeState:

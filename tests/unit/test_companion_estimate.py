@@ -67,8 +67,10 @@ def test_decoders_read_pymavlink_messages_and_refuse_bad_values() -> None:
     assert pos.t_s == 2.5 and pos.pos_ned_m == (1.0, 2.0, -3.0)
     assert pos.vel_ned_m_s == pytest.approx((0.0, 1.0, 0.0), abs=1e-6)   # body FRD -> NED
     assert att.rate_frd_rad_s == pytest.approx((0.0, 0.0, 0.2))
+    assert est.decode(odo, 5.0) == (pos, att)
     lpn = mav.MAVLink_local_position_ned_message(1234, 1, 2, 3, 4, 5, math.nan)
-    assert est.decode_local_position(lpn, 0.0) is None
+    assert est.decode_local_position(lpn, 0.0) is None and est.decode(lpn, 0.0) == ()
+    assert est.decode(mav.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3), 0.0) == ()
     aq = mav.MAVLink_attitude_quaternion_message(1000, 2.0, 0.0, 0.0, 0.0, 0, 0, 0)
     assert est.decode_attitude_quaternion(aq, 0.0) is None          # not a unit quaternion
 

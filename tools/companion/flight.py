@@ -122,20 +122,8 @@ class CompanionCommander(Commander):
         if (msg.get_srcSystem(), msg.get_srcComponent()) != (tel.sysid, tel.compid) \
                 or tel.sysid == 0:
             return
-        name = msg.get_type()
-        parts: tuple[est.Part, ...] = ()
-        if name == "ODOMETRY":
-            parts = est.decode_odometry(msg, t_rx) or ()
-        elif name == "LOCAL_POSITION_NED":
-            p = est.decode_local_position(msg, t_rx)
-            parts = (p,) if p else ()
-        elif name == "ATTITUDE_QUATERNION":
-            a = est.decode_attitude_quaternion(msg, t_rx)
-            parts = (a,) if a else ()
-        elif name == "HIGHRES_IMU":
-            i = est.decode_highres_imu(msg, t_rx)
-            parts = (i,) if i else ()
-        elif name == "PARAM_VALUE" and msg.param_id == "MPC_THR_HOVER":
+        parts = est.decode(msg, t_rx)
+        if not parts and msg.get_type() == "PARAM_VALUE" and msg.param_id == "MPC_THR_HOVER":
             self._param_hover = float(msg.param_value)
         state = self.state
         for part in parts:
