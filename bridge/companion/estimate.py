@@ -22,6 +22,8 @@ from flightcore.stages import Estimate
 GRAVITY_M_S2 = 9.80665
 MAX_PREDICT_S = 0.25              # never extrapolate further than this [s]
 ACC_DERIVE_DT_S = (0.002, 0.25)   # velocity differences this far apart give an acceleration [s]
+IMU_TRUST_M_S2 = 1.0              # the IMU is used while it agrees with the velocities this well
+IMU_AVERAGING = 0.1               # weight of one sample in the disagreement average
 MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_BODY_FRD = 12
 MAV_FRAME_LOCAL_FRD = 20
@@ -60,6 +62,7 @@ class IntakeState(NamedTuple):
     att: AttPart | None = None
     imu: ImuPart | None = None
     acc_ned_m_s2: Vec3 | None = None      # from velocity differences (no IMU needed)
+    imu_disagreement_m_s2: float = math.inf   # average |IMU acceleration - velocity derivative|
     count: int = 0
 
     @property
@@ -210,13 +213,22 @@ def intake(state: IntakeState, part: Part) -> IntakeState:
         return state._replace(att=part, count=state.count + 1)
     if state.imu is not None and part.t_s <= state.imu.t_s:
         return state
-    return state._replace(imu=part, count=state.count + 1)
+    dis = state.imu_disagreement_m_s2
+    if state.att is not None and state.acc_ned_m_s2 is not None:
+        f = rotate(state.att.q_ned_frd, part.specific_force_frd_m_s2)
+        a = state.acc_ned_m_s2
+        d = math.dist((f[0], f[1], f[2] + GRAVITY_M_S2), a)
+        dis = d if not math.isfinite(dis) else dis + IMU_AVERAGING * (d - dis)
+    return state._replace(imu=part, imu_disagreement_m_s2=dis, count=state.count + 1)
 
 
 def imu_fresh(state: IntakeState, max_age_s: float = 0.05) -> bool:
-    """True when an accelerometer sample is within ``max_age_s`` [s] of the attitude's time."""
+    """True when an accelerometer sample is within ``max_age_s`` [s] of the attitude's time
+    and the IMU has agreed with the velocity derivative (an IMU stream that reports gravity
+    only, or in another frame, is not used)."""
     return state.imu is not None and state.att is not None and \
-        abs(state.imu.t_s - state.att.t_s) <= max_age_s
+        abs(state.imu.t_s - state.att.t_s) <= max_age_s and \
+        state.imu_disagreement_m_s2 < IMU_TRUST_M_S2
 
 
 def measured_acc_ned(state: IntakeState) -> Vec3 | None:

@@ -53,9 +53,18 @@ def test_specific_force_from_velocities_without_an_imu() -> None:
     assert e.specific_force_frd_m_s2 == pytest.approx((0.0, 0.0, -est.GRAVITY_M_S2))
 
 
-def test_imu_gives_the_acceleration_when_fresh() -> None:
-    s = est.intake(_state(), est.ImuPart(10.0, 0.0, (1.0, 0.0, -est.GRAVITY_M_S2)))
-    assert est.measured_acc_ned(s) == pytest.approx((1.0, 0.0, 0.0))
+def test_imu_gives_the_acceleration_when_fresh_and_consistent() -> None:
+    s = _state()._replace(acc_ned_m_s2=(1.0, 0.0, 0.0))
+    s = est.intake(s, est.ImuPart(10.0, 0.0, (1.0, 0.0, -est.GRAVITY_M_S2)))
+    assert est.imu_fresh(s) and est.measured_acc_ned(s) == pytest.approx((1.0, 0.0, 0.0))
+
+
+def test_an_imu_reporting_gravity_only_is_not_trusted() -> None:
+    s = _state()._replace(acc_ned_m_s2=(4.0, 0.0, 0.0))          # accelerating north
+    for i in range(5):
+        s = est.intake(s, est.ImuPart(10.0 + 0.01 * i, 0.0, (0.0, 0.0, -est.GRAVITY_M_S2)))
+    assert not est.imu_fresh(s)
+    assert est.measured_acc_ned(s) == (4.0, 0.0, 0.0)             # the velocity derivative
 
 
 def test_decoders_read_pymavlink_messages_and_refuse_bad_values() -> None:
