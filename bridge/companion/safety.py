@@ -65,10 +65,10 @@ def check(inp: SafetyInputs, limits: SafetyLimits) -> Stop | None:
     """The first stop condition that holds, in the order link, estimate, mode, error."""
     link_age = inp.now_s - inp.link_rx_s
     est_age = inp.now_s - inp.estimate_rx_s
-    # A silent link is noticed first as a stale estimate: when nothing at all arrives for as
-    # long, it is the link.
+    # A silent link is noticed first as a stale estimate: when the rest of the link (hundreds
+    # of messages a second) has been silent for half as long, it is the link.
     if link_age > limits.link_loss_s or (est_age > limits.estimate_timeout_s
-                                         and link_age > limits.estimate_timeout_s):
+                                         and link_age > 0.5 * limits.estimate_timeout_s):
         return Stop(StopReason.LINK_LOST, f"no message for {link_age:.1f} s")
     if est_age > limits.estimate_timeout_s:
         return Stop(StopReason.STALE_ESTIMATE, f"estimate {est_age * 1000:.0f} ms old")

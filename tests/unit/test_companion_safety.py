@@ -35,6 +35,9 @@ def test_link_loss_stops_and_is_reported_before_the_stale_estimate() -> None:
     # nothing at all for longer than the estimate bound: the link, not the estimate
     stop = check(_inputs(estimate_rx_s=99.5, link_rx_s=99.5), LIMITS)
     assert stop is not None and stop.reason is StopReason.LINK_LOST
+    # a heartbeat that came just after the last estimate does not make it a stale estimate
+    stop = check(_inputs(estimate_rx_s=99.6, link_rx_s=99.61), LIMITS)
+    assert stop is not None and stop.reason is StopReason.LINK_LOST
 
 
 def test_position_error_beyond_bound_stops() -> None:
