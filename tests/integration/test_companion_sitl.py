@@ -81,6 +81,19 @@ def _wait_for(cond: object, timeout_s: float, what: str, c: Companion | None = N
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}{seen}")
 
 
+def _offboard_loss_holds(mon: Monitor) -> None:
+    """COM_OBL_RC_ACT 5 (Hold): the offboard-loss action an operator sets for a companion
+    (PX4's default without RC is NAV_RCL_ACT's Return). PARAM_SET on the vehicle's GCS link
+    through the listener's own connection (the link keeps its first partner), INT32 sent
+    bytewise as PX4 expects; the HOLD asserted later shows it took."""
+    import struct
+    _wait_for(lambda: mon.armed is not None, 20.0, "the vehicle's heartbeat")
+    value = struct.unpack("<f", struct.pack("<i", 5))[0]
+    for _ in range(3):
+        mon.conn.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", value, 6)   # MAV_PARAM_TYPE_INT32
+        time.sleep(0.2)
+
+
 def _after(modes: list[int], first: int, then: int) -> bool:
     """``then`` shows in the heartbeat's mode history after ``first`` did."""
     return first in modes and then in modes[modes.index(first) + 1:]
@@ -314,6 +327,7 @@ class Gcs:
 
 def test_stale_estimate_stops_streaming_and_the_autopilot_holds() -> None:
     with vehicle() as (v, mon):
+        _offboard_loss_holds(mon)
         (gcs_port,) = distinct_free_ports(1)
         gcs = Gcs(gcs_port)
         c = Companion(["hover", "--duration", "120", "--autopilot",
@@ -380,6 +394,7 @@ class UdpRelay:
 
 def test_autopilot_link_loss_stops_streaming_and_the_autopilot_holds() -> None:
     with vehicle() as (v, mon):
+        _offboard_loss_holds(mon)
         relay = UdpRelay(v.ports.api)
         c = Companion(["hover", "--duration", "120", "--autopilot",
                        f"udpout:{LOCALHOST}:{relay.port}", "--no-log"])
