@@ -1,11 +1,12 @@
 # Two entry points, each creating its own virtualenv on first use.
 #   make demo   set up and fly the demo (main job): installs flightcore only
 #   make test   set up and run the test suite (what CI runs): adds the test extras
+#   make check  the fast loop while editing: ruff + unit tests (< 60 s)
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: demo test paper bench lint clean
+.PHONY: demo test check typecheck paper bench lint clean
 
 $(BIN)/.base: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,7 +26,15 @@ paper: $(BIN)/.base
 
 test: $(BIN)/.test
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
+
+check: $(BIN)/.test
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q -p no:cacheprovider tests/unit
+
+typecheck: $(BIN)/.test
+	$(BIN)/mypy
 
 bench: $(BIN)/.test
 	$(BIN)/python -m bench

@@ -1,15 +1,19 @@
-"""Loop health of `flightcore sitl`: jitter at 250 Hz while streaming to two clients.
+"""Loop health of `flightcore sitl` against the OS floor measured beside it, in the same run.
 
-Runs ``flightcore sitl --attitude-hz 250 --position-hz 50`` with two UDP clients (API and GCS
-links, both receiving every stream), the API client flying offboard with 50 Hz
-SET_POSITION_TARGET_LOCAL_NED, and reports the vehicle's own loop statistics: rate, wake-up
-jitter p50/p99/max, deadline misses, setpoint-to-actuation latency, CPU; plus the idle CPU on
-the ground and the time to the first heartbeat. Baseline (same run): a bare sleep loop at
-250 Hz in this process, i.e. the OS timer floor.
+Runs ``flightcore sitl --realtime`` at the controller's default rates (``--attitude-hz`` /
+``--position-hz`` to change) with two UDP clients (API and GCS links, both receiving every
+stream), the API client flying a 2 m circle in OFFBOARD with 50 Hz
+SET_POSITION_TARGET_LOCAL_NED. **Beside** the vehicle, for the same wall-clock window, a floor
+process runs a bare absolute-deadline sleep loop at the same rate and priority: what the
+machine gives any sleeping process right now. Prints the vehicle's max lateness and the floor's
+max, p99, deadline misses, and the misses attributable to the process: those the floor did not
+see (no floor wake-up late by >= ``FLOOR_LATE_S`` within one period of the miss) and that the
+stall watchdog did not find runnable-without-CPU (``bridge.watchdog``). With the watchdog the
+JSON names each stall's cause and carries the thread stacks.
 
-    .venv/bin/python -m bench loop                    # short run (20 s)
-    .venv/bin/python -m bench.bench_loop --minutes 10
-    FLIGHTCORE_BENCH_LOOP_MINUTES=10 .venv/bin/python -m bench loop
+    .venv/bin/python -m bench loop                    # 20 s flight
+    .venv/bin/python -m bench loop --json             # one JSON document
+    .venv/bin/python -m bench.bench_loop --minutes 10 --json > loop-10min.json
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -25,9 +30,13 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-RATE_HZ = 250
+FLOOR_LATE_S = 0.001          # floor wake-ups later than this are kept as "host was busy" marks
+WATCHDOG_MS = 3.0
+TARGET_P99_US = 1000.0
+TARGET_MAX_OVER_FLOOR_US = 1000.0
 
 
 def _free_port() -> int:
@@ -36,30 +45,41 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def baseline(seconds: float) -> dict[str, float]:
-    """Wake-up lateness of a bare absolute-deadline sleep loop at RATE_HZ (SCHED_FIFO if
-    allowed, like the vehicle)."""
-    rt = False
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
-        rt = True
-    except (AttributeError, OSError):
-        pass
-    period = 1.0 / RATE_HZ
-    lat = []
-    t0 = time.perf_counter()
-    n = int(seconds * RATE_HZ)
-    for k in range(1, n + 1):
+def floor_loop(rate_hz: float, out: Path, realtime: bool) -> None:
+    """The floor process: sleep to absolute deadlines until SIGINT, then write JSON."""
+    if realtime:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
+        except (AttributeError, OSError):
+            realtime = False
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    period = 1.0 / rate_hz
+    lat: list[float] = []
+    marks: list[tuple[float, float]] = []
+    perf = time.perf_counter
+    t0 = perf()
+    k = 0
+    while not stop.is_set():
+        k += 1
         dl = t0 + k * period
-        d = dl - time.perf_counter()
+        d = dl - perf()
         if d > 0:
             time.sleep(d)
-        lat.append(time.perf_counter() - dl)
-    if rt:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        late = perf() - dl
+        lat.append(late)
+        if late > FLOOR_LATE_S:
+            marks.append((dl, late))
+        if late > 0.5:                     # frozen: re-anchor like the vehicle does
+            t0, k = perf(), 0
     lat.sort()
-    return {"p50_us": lat[len(lat) // 2] * 1e6, "p99_us": lat[int(0.99 * len(lat))] * 1e6,
-            "max_us": lat[-1] * 1e6, "misses": sum(x > period for x in lat)}
+    n = len(lat)
+    out.write_text(json.dumps({
+        "realtime": realtime, "wakeups": n,
+        "p50_us": lat[n // 2] * 1e6 if n else math.nan,
+        "p99_us": lat[int(0.99 * n)] * 1e6 if n else math.nan,
+        "max_us": lat[-1] * 1e6 if n else math.nan,
+        "misses": sum(x > period for x in lat), "late_marks": marks}))
 
 
 class Client:
@@ -96,9 +116,9 @@ class Client:
                 elif name == "COMMAND_ACK":
                     self.acks[m.command] = m.result
 
-    def send(self, msg: object) -> None:
+    def send(self, msg: Any) -> None:
         if self.peer is not None:
-            self.sock.sendto(bytes(msg.pack(self.mav)), self.peer)  # type: ignore[attr-defined]
+            self.sock.sendto(bytes(msg.pack(self.mav)), self.peer)
 
     def command(self, cmd: int, *params: float, timeout: float = 10.0) -> int | None:
         from pymavlink.dialects.v20 import common as mav
@@ -116,92 +136,187 @@ class Client:
         return self.acks.get(cmd)
 
 
-def run_vehicle(seconds: float, fly: bool, tmp: Path) -> dict[str, object]:
+def circle_streamer(api: Client, t_launch: float, stop: threading.Event) -> None:
+    """50 Hz position + velocity setpoints on a 2 m circle at 1 m/s, 2 m up (NED)."""
+    from pymavlink.dialects.v20 import common as mav
+    m = mav
+    ignore_acc_yawrate = (m.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                          | m.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                          | m.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                          | m.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+    r, w = 2.0, 0.5
+    t0 = time.monotonic()
+    nxt = t0
+    while not stop.is_set():
+        now = time.monotonic()
+        t = now - t0
+        ang = w * t
+        sp = mav.MAVLink_set_position_target_local_ned_message(
+            int((now - t_launch) * 1000), 1, 1, m.MAV_FRAME_LOCAL_NED, ignore_acc_yawrate,
+            r * math.cos(ang) - r, r * math.sin(ang), -2.0,
+            -r * w * math.sin(ang), r * w * math.cos(ang), 0.0, 0, 0, 0, 0.0, 0.0)
+        api.send(sp)
+        nxt += 0.02
+        time.sleep(max(0.0, nxt - time.monotonic()))
+
+
+def run_vehicle(seconds: float, fly: bool, tmp: Path, rates: tuple[int | None, int | None],
+                floor_hz: float | None) -> dict[str, Any]:
+    """One vehicle run; with ``floor_hz`` a floor process runs beside it the whole time."""
     from pymavlink.dialects.v20 import common as mav
     api, gcs = Client(), Client()
     stats = tmp / f"stats-{int(fly)}.json"
-    cmd = [sys.executable, "-m", "tools.cli", "sitl", "--realtime", "--attitude-hz", str(RATE_HZ),
-           "--position-hz", "50", "--api-port", str(_free_port()), "--api-remote",
-           f"127.0.0.1:{api.port}", "--gcs-port", str(_free_port()), "--gcs-remote",
-           f"127.0.0.1:{gcs.port}", "--stats-json", str(stats)]
+    cmd = [sys.executable, "-m", "tools.cli", "sitl", "--realtime",
+           "--api-port", str(_free_port()), "--api-remote", f"127.0.0.1:{api.port}",
+           "--gcs-port", str(_free_port()), "--gcs-remote", f"127.0.0.1:{gcs.port}",
+           "--stats-json", str(stats), "--watchdog-ms", str(WATCHDOG_MS)]
+    for flag, val in zip(("--attitude-hz", "--position-hz"), rates, strict=True):
+        if val is not None:
+            cmd += [flag, str(val)]
+    floor_out = tmp / f"floor-{int(fly)}.json"
+    floor = None
+    if floor_hz is not None:
+        floor = subprocess.Popen([sys.executable, "-m", "bench.bench_loop", "--floor-out",
+                                  str(floor_out), "--floor-hz", str(floor_hz)], cwd=REPO)
     t_launch = time.monotonic()
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, text=True)
+    stop = threading.Event()
     try:
-        while api.first_hb is None and time.monotonic() - t_launch < 10:
+        while api.first_hb is None and time.monotonic() - t_launch < 20:
             time.sleep(0.005)
         hb_s = (api.first_hb or math.nan) - t_launch
         if fly:
-            sp = mav.MAVLink_set_position_target_local_ned_message(
-                0, 1, 1, 1, 0x09F8, 0.0, 0.0, -2.0, 0, 0, 0, 0, 0, 0, 0.0, 0.0)
-            stop = threading.Event()
-
-            def stream() -> None:
-                nxt = time.monotonic()
-                while not stop.is_set():
-                    sp.time_boot_ms = int((time.monotonic() - t_launch) * 1000)
-                    api.send(sp)
-                    nxt += 0.02
-                    time.sleep(max(0.0, nxt - time.monotonic()))
-            th = threading.Thread(target=stream, daemon=True)
-            th.start()
+            threading.Thread(target=circle_streamer, args=(api, t_launch, stop),
+                             daemon=True).start()
             time.sleep(0.5)
-            api.command(176, 1, 6, 0)
-            api.command(400, 1)
+            api.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0)        # PX4 OFFBOARD
+            api.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         t0 = time.monotonic()
         c0 = api.count + gcs.count
         time.sleep(seconds)
         rx_rate = (api.count + gcs.count - c0) / (time.monotonic() - t0)
-        if fly:
-            stop.set()
-        proc.send_signal(2)
-        proc.communicate(timeout=30)
+        stop.set()
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
     finally:
+        stop.set()
         if proc.poll() is None:
             proc.kill()
+        if floor is not None:
+            floor.send_signal(signal.SIGINT)
+            floor.wait(30)
         api.stop = gcs.stop = True
-    data = json.loads(stats.read_text())
+    data: dict[str, Any] = json.loads(stats.read_text())
     data["first_heartbeat_s"] = hb_s
     data["client_rx_msgs_per_s"] = rx_rate
+    if floor is not None:
+        data["floor"] = json.loads(floor_out.read_text())
     return data
 
 
-def main(minutes: float | None = None) -> None:
+def attribute(fly: dict[str, Any]) -> dict[str, Any]:
+    """Split the vehicle's deadline misses: seen by the floor beside it, runnable without a
+    CPU (watchdog), or the process's own (listed with their lateness)."""
+    period = fly["control_period_us"] * 1e-6
+    marks = sorted(fly.get("floor", {}).get("late_marks", []))
+    cpu_stalls = [(s["deadline_s"], s["lateness_s"]) for s in
+                  fly.get("watchdog", {}).get("stalls", []) if s["cause"] == "cpu"]
+    host = cpu = own = 0
+    own_list: list[dict[str, float]] = []
+    for t0, t1 in fly["miss_windows"]:
+        lo, hi = t0 - period, t1 + period
+        if any(m0 < hi and m0 + ml > lo for m0, ml in marks):
+            host += 1
+        elif any(abs(d - t0) < 1e-6 for d, _ in cpu_stalls):
+            cpu += 1
+        else:
+            own += 1
+            own_list.append({"deadline_s": t0, "late_to_end_us": (t1 - t0) * 1e6})
+    return {"seen_by_floor": host, "runnable_without_cpu": cpu, "process": own,
+            "process_misses": own_list[:20]}
+
+
+def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[str, Any]:
+    floor = fly["floor"]
+    att = attribute(fly)
+    wd = fly.get("watchdog", {})
+    out = {
+        "load_avg_1_5_15": list(os.getloadavg()),
+        "cpus": os.cpu_count(), "flight_s": seconds, "realtime": fly["realtime"],
+        "rate_hz": fly["rate_hz"], "target_hz": fly["target_hz"], "ticks": fly["ticks"],
+        "max_lateness_us": fly["jitter_max_us"], "floor_max_us": floor["max_us"],
+        "p99_us": fly["jitter_p99_us"], "floor_p99_us": floor["p99_us"],
+        "p50_us": fly["jitter_p50_us"], "floor_p50_us": floor["p50_us"],
+        "deadline_misses": fly["deadline_misses"], "floor_misses": floor["misses"],
+        "misses_attributable_to_process": att["process"],
+        "miss_attribution": {k: v for k, v in att.items() if k != "process_misses"},
+        "process_misses": att["process_misses"],
+        "work_p99_us": fly["work_p99_us"], "work_max_us": fly["work_max_us"],
+        "setpoint_to_rotor_p99_us": fly["rotor_latency_p99_us"],
+        "cpu_percent": fly["cpu_percent"], "idle_cpu_percent": idle["cpu_percent"],
+        "first_heartbeat_s": fly["first_heartbeat_s"], "boot_s": fly["boot_s"],
+        "client_rx_msgs_per_s": fly["client_rx_msgs_per_s"],
+        "gc": fly.get("gc"), "watchdog_stalls": wd.get("count", 0),
+        "watchdog_causes": wd.get("causes", {}),
+        "handler_errors": fly["handler_errors"], "links": fly["links"],
+    }
+    out["pass"] = {
+        "max_within_floor_plus_1ms":
+            out["max_lateness_us"] <= out["floor_max_us"] + TARGET_MAX_OVER_FLOOR_US,
+        "p99_le_1ms": out["p99_us"] <= TARGET_P99_US,
+        "no_process_misses": att["process"] == 0}
+    out["stalls"] = wd.get("stalls", [])[:10]
+    return out
+
+
+def cli(argv: list[str]) -> None:
+    ap = argparse.ArgumentParser(prog="python -m bench loop", description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=None, help="flight length [min]")
+    ap.add_argument("--json", action="store_true", help="print one JSON document")
+    ap.add_argument("--attitude-hz", type=int, default=None)
+    ap.add_argument("--position-hz", type=int, default=None)
+    ap.add_argument("--floor-out", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--floor-hz", type=float, default=500.0, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.floor_out is not None:
+        floor_loop(args.floor_hz, args.floor_out, realtime=True)
+        return
+    minutes = args.minutes
     if minutes is None:
         minutes = float(os.environ.get("FLIGHTCORE_BENCH_LOOP_MINUTES", "0") or 0)
     seconds = minutes * 60.0 if minutes > 0 else 20.0
-    base = baseline(min(seconds, 20.0))
+    from flightcore.config import load_controller
+    cfg = load_controller("default")
+    rate = args.attitude_hz or cfg.attitude_hz
+    rates = (args.attitude_hz, args.position_hz)
     with tempfile.TemporaryDirectory() as tmp:
-        idle = run_vehicle(10.0, False, Path(tmp))
-        fly = run_vehicle(seconds, True, Path(tmp))
-    print(f"baseline sleep loop {RATE_HZ} Hz (OS timer floor): p50 {base['p50_us']:.0f} us, "
-          f"p99 {base['p99_us']:.0f} us, max {base['max_us']:.0f} us, "
-          f"{base['misses']} periods overrun")
-    print(f"first heartbeat after launch: {fly['first_heartbeat_s']:.3f} s "
-          f"(idle run {idle['first_heartbeat_s']:.3f} s); controller ready after "
-          f"{fly['boot_s']:.2f} s")
-    print(f"idle on the ground (disarmed, streaming to 2 clients): CPU "
-          f"{idle['cpu_percent']:.1f} % of one core, jitter p99 {idle['jitter_p99_us']:.0f} us")
-    print(f"flying offboard {seconds:.0f} s at {fly['rate_hz']:.1f} Hz (target "
-          f"{fly['target_hz']:.0f}), clients receive {fly['client_rx_msgs_per_s']:.0f} msg/s, "
-          f"realtime={fly['realtime']}:")
-    print(f"  jitter p50 {fly['jitter_p50_us']:.0f} us, p99 {fly['jitter_p99_us']:.0f} us, "
-          f"max {fly['jitter_max_us']:.0f} us; p99 / baseline p99 = "
-          f"{fly['jitter_p99_us'] / max(base['p99_us'], 1e-9):.2f}")
-    print(f"  deadline misses {fly['deadline_misses']} of {fly['ticks']} ticks (freezes > 0.5 s:"
-          f" {fly['stalls']}, {fly['stall_s']:.2f} s); tick work p99 "
-          f"{fly['work_p99_us']:.0f} us of {fly['control_period_us']:.0f} us")
-    print(f"  setpoint-to-actuation n={fly['latency_n']}: p50 {fly['latency_p50_us']:.0f} us, "
-          f"p99 {fly['latency_p99_us']:.0f} us, max {fly['latency_max_us']:.0f} us to the tick "
-          f"that uses it; to its rotor command p50 {fly['rotor_latency_p50_us']:.0f} us, p99 "
-          f"{fly['rotor_latency_p99_us']:.0f} us "
-          f"(control period {fly['control_period_us']:.0f} us, position period "
-          f"{fly['position_period_us']:.0f} us)")
-    print(f"  CPU {fly['cpu_percent']:.1f} % of one core")
-    verdict = "PASS" if fly["jitter_p99_us"] <= 1000 and fly["deadline_misses"] == 0 else "FAIL"
-    print(f"  target p99 <= 1000 us and no deadline miss: {verdict}")
+        idle = run_vehicle(5.0, False, Path(tmp), rates, None)
+        fly = run_vehicle(seconds, True, Path(tmp), rates, float(rate))
+    out = summary(fly, idle, seconds)
+    if args.json:
+        print(json.dumps(out, indent=1, default=str))
+        return
+    f = fly["floor"]
+    print(f"load {out['load_avg_1_5_15']} on {out['cpus']} CPUs; flying a circle in OFFBOARD "
+          f"{seconds:.0f} s at {out['rate_hz']:.1f} Hz (target {out['target_hz']:.0f}), "
+          f"realtime={out['realtime']}, clients receive {out['client_rx_msgs_per_s']:.0f} msg/s")
+    print(f"  lateness p50 {out['p50_us']:.0f} us, p99 {out['p99_us']:.0f} us, max "
+          f"{out['max_lateness_us']:.0f} us | floor beside: p50 {f['p50_us']:.0f}, p99 "
+          f"{f['p99_us']:.0f}, max {f['max_us']:.0f} us; max - floor max = "
+          f"{out['max_lateness_us'] - f['max_us']:.0f} us")
+    print(f"  deadline misses {out['deadline_misses']} of {out['ticks']} ticks (floor "
+          f"{f['misses']}); attribution {out['miss_attribution']}; watchdog stalls > "
+          f"{WATCHDOG_MS:g} ms: {out['watchdog_stalls']} {out['watchdog_causes']}")
+    print(f"  tick work p99 {out['work_p99_us']:.0f} us, max {out['work_max_us']:.0f} us; "
+          f"setpoint-to-rotor p99 {out['setpoint_to_rotor_p99_us']:.0f} us; GC {out['gc']}")
+    print(f"  CPU {out['cpu_percent']:.1f} % flying, {out['idle_cpu_percent']:.1f} % idle; "
+          f"first heartbeat {out['first_heartbeat_s']:.3f} s, ready {out['boot_s']:.2f} s")
+    print(f"  targets (max <= floor max + 1 ms, p99 <= 1 ms, no process misses): {out['pass']}")
+
+
+def main() -> None:
+    cli([])
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--minutes", type=float, default=None, help="flight length [min]")
-    main(ap.parse_args().minutes)
+    cli(sys.argv[1:])

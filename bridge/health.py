@@ -78,15 +78,21 @@ class HealthMonitor:
         self.latency = array("d")
         self.rotor_latency = array("d")
         self.misses = 0
+        self.miss_at = array("d")      # deadline [s, perf_counter] of each miss (attribution)
+        self.miss_late = array("d")    # its lateness [s]
         self.ticks = 0
         self.stalls = 0
         self.stall_s = 0.0
 
-    def tick(self, lateness_s: float, work_s: float, missed: bool, ticks: int = 1) -> None:
+    def tick(self, lateness_s: float, work_s: float, missed: bool, ticks: int = 1,
+             deadline_s: float = 0.0) -> None:
         """One wake-up of the loop that ran ``ticks`` control ticks (more when idle)."""
         self.lateness.append(lateness_s)
         self.work.append(work_s)
-        self.misses += missed
+        if missed:
+            self.misses += 1
+            self.miss_at.append(deadline_s)
+            self.miss_late.append(lateness_s + work_s)
         self.ticks += ticks
 
     def stall(self, seconds: float) -> None:

@@ -18,7 +18,11 @@ from pymavlink.dialects.v20 import common as mav
 
 from bridge.streams import LinkKind, StreamTable
 
-MAX_DATAGRAMS_PER_POLL = 256
+MAX_DATAGRAMS_PER_POLL = 16        # parsed per call: the I/O thread's work between two ticks
+RX_RATE_HZ = 2000.0                # datagrams parsed per second per link (a GCS sends < 300)
+RX_BURST = 200                     # token-bucket depth [datagrams]
+DISCARD_PER_POLL = 256             # over the limit: read and drop (unparsed) at most this many
+MAX_DATAGRAM = 2048                # bytes parsed per datagram (a MAVLink 2 frame is <= 280)
 Addr = tuple[str, int]
 SIGNING_EPOCH_UNIX_S = 1420070400           # MAVLink 2 signing time starts 2015-01-01
 UNSIGNED_ALLOWED = frozenset({0, 109})      # HEARTBEAT, RADIO_STATUS
@@ -78,6 +82,8 @@ class Link:
         self.mav.robust_parsing = True
         self.streams = StreamTable(kind)
         self.stats: Counter[str] = Counter()
+        self.tokens = float(RX_BURST)
+        self.t_tokens = time.perf_counter()
 
     def enable_signing(self, key: bytes, link_id: int) -> None:
         """MAVLink 2 signing: sign what we send; accept only correctly signed messages (and
@@ -106,16 +112,42 @@ class Link:
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def recv(self) -> list[Any]:
-        """Parse every waiting datagram; returns the messages (bad data included).
+    def _take_token(self) -> bool:
+        """Token bucket: RX_RATE_HZ datagrams/s parsed, bursts of RX_BURST."""
+        now = time.perf_counter()
+        self.tokens = min(float(RX_BURST), self.tokens + (now - self.t_tokens) * RX_RATE_HZ)
+        self.t_tokens = now
+        if self.tokens < 1.0:
+            return False
+        self.tokens -= 1.0
+        return True
+
+    def _discard(self) -> None:
+        """Over the rate limit: drop waiting datagrams unparsed (counted), so a flood costs a
+        syscall per datagram and leaves the newest traffic, not a stale backlog, queued."""
+        for _ in range(DISCARD_PER_POLL):
+            try:
+                self.sock.recv(1)
+            except BlockingIOError:
+                return
+            except OSError:
+                continue
+            self.stats["rx_rate_limited"] += 1
+
+    def recv(self, budget: int = MAX_DATAGRAMS_PER_POLL) -> list[Any]:
+        """Parse up to ``budget`` waiting datagrams within the link's rate limit; returns the
+        messages (bad data included). Datagrams over the limit are dropped and counted.
 
         Each message gets ``fc_arrival``: its datagram's arrival on the ``time.perf_counter``
         clock [s] (the kernel's receive stamp when available, else the time it was read).
         """
         out: list[Any] = []
-        for _ in range(MAX_DATAGRAMS_PER_POLL):
+        for _ in range(budget):
+            if not self._take_token():
+                self._discard()
+                break
             try:
-                data, anc, _flags, addr = self.sock.recvmsg(65535, 64)
+                data, anc, flags, addr = self.sock.recvmsg(MAX_DATAGRAM, 64)
                 arrival = time.perf_counter()
                 for level, kind, cdata in anc:
                     if (level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS
@@ -124,16 +156,24 @@ class Link:
                         age = time.time() - (sec + nsec * 1e-9)
                         arrival -= min(max(age, 0.0), 1.0)
             except BlockingIOError:
+                self.tokens += 1.0           # nothing read: give the token back
                 break
             except OSError as exc:           # ICMP port unreachable from an earlier send
                 if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
                     continue
                 raise
             self.stats["rx_datagrams"] += 1
+            if flags & socket.MSG_TRUNC:
+                self.stats["rx_oversize"] += 1       # the rest of the datagram is dropped
             try:
                 msgs = self.mav.parse_buffer(data) or []
             except Exception:                # pymavlink raises MAVError on garbage
                 self.stats["rx_garbage"] += 1
+                msgs = []
+            finally:
+                self._end_datagram()
+            self.tokens -= max(0, len(msgs) - 1)    # the limit counts messages, not datagrams
+            if not msgs:
                 continue
             if any(m.get_type() != "BAD_DATA" for m in msgs):
                 self.peer = (addr[0], addr[1])     # rejected (e.g. unsigned) traffic does not
@@ -142,6 +182,17 @@ class Link:
                 m.fc_arrival = arrival
             out.extend(msgs)
         return out
+
+    def _end_datagram(self) -> None:
+        """A MAVLink frame never spans UDP datagrams: drop a partial frame at the end of one
+        (a truncated or lying length field) so it cannot swallow the start of the next."""
+        m = self.mav
+        if m.buf_len() > 0:
+            self.stats["rx_partial_frame"] += 1
+            m.buf = bytearray()
+            m.buf_index = 0
+            m.expected_length = mav.HEADER_LEN_V1 + 2
+            m.have_prefix_error = False
 
     def pack(self, msg: Any) -> bytes:
         buf = bytes(msg.pack(self.mav))

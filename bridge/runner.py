@@ -31,6 +31,7 @@ from bridge.link import Addr, Link
 from bridge.streams import BUILDERS, LinkKind
 from bridge.tlog import TlogWriter
 from bridge.vehicle import Out, StreamAction, Vehicle, VehicleSetup
+from bridge.watchdog import GcRecorder, Watchdog
 
 INBOX_MAX = 512
 SETPOINT_BURST_MAX = 16        # setpoints kept between two ticks (oldest dropped, counted)
@@ -39,6 +40,11 @@ SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGE
 SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
 RT_PRIORITY_CONTROL = 20      # SCHED_FIFO priorities (the loops sleep nearly all the time)
 RT_PRIORITY_IO = 10
+RT_PRIORITY_WATCHDOG = 30     # wakes only when the loop is already late
+IO_GUARD_S = 0.0005            # I/O work stops this long before a control deadline (GIL free)
+IO_WAIT_MAX_S = 0.02           # longest the I/O thread waits for a tick that does not come
+GC_YOUNG = 700                 # collect the young generation after this many allocations
+GC_OLDER = 10                  # (CPython's default thresholds, run by the I/O thread instead)
 STALL_S = 0.5                  # further behind than this: a freeze; vehicle time pauses
 # (shorter delays are caught up tick by tick, keeping vehicle time locked to wall time so
 # TIMESYNC offsets stay valid; longer ones would otherwise look like a setpoint loss)
@@ -59,6 +65,7 @@ class RunnerOptions:
     spin_us: float = 0.0       # busy-wait this long before a deadline (0 = sleep only)
     realtime: bool = False     # try SCHED_FIFO for the control and I/O threads (Linux)
     signing_key: bytes | None = None   # MAVLink 2 signing on both links when set
+    watchdog_ms: float = 0.0   # dump every thread's stack when a tick is this late (0 = off)
 
 
 class Runner:
@@ -103,7 +110,17 @@ class Runner:
         self.reanchor = False
         self.clock_ref = (time.perf_counter(), 0.0)
         self.rt_io = False
+        # the control thread publishes its next deadline and counts finished ticks, so the I/O
+        # thread works only between ticks (see _yield_to_tick)
+        self.next_deadline = math.inf
+        self.tick_seq = 0
+        self.tick_cond = threading.Condition(threading.Lock())
+        self.io_waits = 0
         self.cpu_s = 0.0
+        self.gc_rec = GcRecorder()
+        self.watchdog = (Watchdog(opts.watchdog_ms * 1e-3, self.gc_rec,
+                                  RT_PRIORITY_WATCHDOG if opts.realtime else 0)
+                         if opts.watchdog_ms > 0 else None)
         self.ready_line = (
             f"flightcore sitl: ready sysid={s.sysid} "
             f"gcs={_fmt(self.links[0].bind_addr)}->{_fmt(opts.gcs_remote)} "
@@ -114,6 +131,9 @@ class Runner:
         """Start I/O (heartbeats at once), the controller design and the control loop."""
         self.t_start = time.perf_counter()
         self.cpu_start = time.process_time()
+        self.gc_rec.install()
+        if self.watchdog is not None:
+            self.watchdog.start()
         io = threading.Thread(target=self._io_loop, name="sitl-io", daemon=True)
         io.start()
         self.threads.append(io)
@@ -142,6 +162,9 @@ class Runner:
         self.request_stop()
         for th in self.threads:
             th.join(timeout=5.0)
+        if self.watchdog is not None:
+            self.watchdog.stop.set()
+        self.gc_rec.remove()
         self.wall_s = time.perf_counter() - self.t_start
         self.cpu_s = time.process_time() - self.cpu_start
         self._flush_outq()
@@ -165,9 +188,15 @@ class Runner:
         if self.opts.signing_key is not None:
             out["signing"] = {ln.name: ln.signing_stats() for ln in self.links}
         out["inbox_dropped"] = self.dropped
+        out["io_waits_for_tick"] = self.io_waits
         out["handler_errors"] = self.errors
         out["boot_s"] = self.boot_s
         out["realtime"] = {"control": self.rt_control, "io": self.rt_io}
+        out["gc"] = self.gc_rec.to_json()
+        out["miss_windows"] = [(t, t + d) for t, d in zip(self.health.miss_at,
+                                                          self.health.miss_late, strict=True)]
+        if self.watchdog is not None:
+            out["watchdog"] = self.watchdog.to_json()
         return out
 
     # ------------------------------------------------------------------ design
@@ -183,6 +212,10 @@ class Runner:
         sys.setswitchinterval(SWITCH_INTERVAL_S)     # hand the GIL to the loop promptly
         gc.collect()
         gc.freeze()            # start-up objects (numpy, scipy, control) leave the GC's scans
+        gc.disable()           # from now on the I/O thread collects, between ticks (_gc_step)
+        self.gc_rec.reset()
+        if self.watchdog is not None:
+            self.watchdog.reset()
         self.boot_s = time.perf_counter() - self.t_start
         self.reanchor = True       # the loop restarts its deadlines and its health record
 
@@ -215,11 +248,16 @@ class Runner:
         spin = self.opts.spin_us * 1e-6
         idle_batch = max(1, v.rates.position_every // v.rates.attitude_every)
         health = self.health
+        wd = self.watchdog
+        if wd is not None:
+            wd.control_tid = threading.get_native_id()
         t0 = time.perf_counter()
         k = 0
         perf = time.perf_counter
         while not self.stop.is_set():
             deadline = t0 + k * period
+            if wd is not None:
+                wd.due = deadline
             now = perf()
             if now < deadline:
                 if deadline - now > spin:
@@ -234,6 +272,10 @@ class Runner:
                 self.t_start = wake
                 self.cpu_start = time.process_time()
             lateness = wake - deadline
+            if wd is not None:
+                wd.woke = deadline
+                if lateness > wd.bound_s:
+                    wd.woke_late(deadline, lateness)
             if lateness > STALL_S:
                 # The process (or the whole machine: cgroup throttling, VM steal) was frozen.
                 # Vehicle time pauses with it instead of jumping ahead, so a host freeze does
@@ -259,8 +301,12 @@ class Runner:
                 v.outbox.clear()
                 with contextlib.suppress(OSError):
                     self.wake_w.send(b"x")
-            health.tick(lateness, end - wake, end > deadline + batch * period, batch)
+            health.tick(lateness, end - wake, end > deadline + batch * period, batch, deadline)
             k += batch
+            self.next_deadline = t0 + k * period
+            with self.tick_cond:
+                self.tick_seq += 1
+                self.tick_cond.notify_all()
 
     def _drain_inbox(self, v: Vehicle, tick_wall: float) -> None:
         sps = self.setpoints
@@ -312,7 +358,9 @@ class Runner:
                     except BlockingIOError:
                         pass
                     continue
+                self._yield_to_tick()
                 self._receive(r, links.index(r))
+            self._yield_to_tick()
             self._flush_outq()
             snap = self.vehicle.snapshot
             now_sim = self.sim_time(perf())
@@ -320,12 +368,40 @@ class Runner:
                 for mid in link.streams.due(now_sim):
                     if mid == mav.MAVLINK_MSG_ID_HOME_POSITION and not snap.ready:
                         continue                     # no home before initialisation
+                    self._yield_to_tick()
                     try:
                         self._send(link, BUILDERS[mid](snap))
                     except (ValueError, OverflowError, TypeError, struct.error):
                         self.errors += 1              # a value a field cannot carry
             if self.tlog is not None:
                 self.tlog.maybe_flush()
+            self._gc_step()
+
+    def _yield_to_tick(self) -> None:
+        """I/O work runs between control ticks: while a tick is due within IO_GUARD_S (or is
+        running), wait for it to finish, so the control thread finds the GIL free at its
+        deadline instead of waiting up to a switch interval for Python I/O work to let go.
+        Each unit of I/O work between two calls is bounded (a link's MAX_DATAGRAMS_PER_POLL
+        datagrams, one stream message, the outbox)."""
+        if time.perf_counter() < self.next_deadline - IO_GUARD_S:
+            return
+        seq = self.tick_seq
+        self.io_waits += 1
+        with self.tick_cond:
+            self.tick_cond.wait_for(lambda: self.tick_seq != seq or self.stop.is_set(),
+                                    IO_WAIT_MAX_S)
+
+    def _gc_step(self) -> None:
+        """The cyclic collector, run here between ticks instead of wherever an allocation
+        crosses a threshold (which could be inside a control tick); CPython's thresholds."""
+        if gc.isenabled():
+            return                               # still starting up: automatic collection
+        young, gen1, gen2 = gc.get_count()
+        if young < GC_YOUNG:
+            return
+        self._yield_to_tick()
+        gen = (2 if gen2 >= GC_OLDER else 1) if gen1 >= GC_OLDER else 0
+        gc.collect(gen)
 
     def _receive(self, link: Link, index: int) -> None:
         try:

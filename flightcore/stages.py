@@ -87,11 +87,9 @@ def position_stage(target: PositionTarget, est: Estimate, mem: PositionMemory, g
 def _errors(target: PositionTarget, est: Estimate) -> tuple[Vec3, Vec3, Vec3]:
     """Position error, velocity error and acceleration feed-forward (zeros where uncontrolled)."""
     p, v = est.pos_ned_m, est.vel_ned_m_s
-    e = ZERO if target.pos_ned_m is None else tuple(a - b for a, b in zip(p, target.pos_ned_m,
-                                                                           strict=True))
+    e = ZERO if target.pos_ned_m is None else _sub(p, target.pos_ned_m)
     vref = target.vel_ned_m_s or ZERO
-    ev = ZERO if target.pos_ned_m is None and target.vel_ned_m_s is None else \
-        tuple(a - b for a, b in zip(v, vref, strict=True))
+    ev = ZERO if target.pos_ned_m is None and target.vel_ned_m_s is None else _sub(v, vref)
     return e, ev, target.acc_ned_m_s2 or ZERO
 
 
@@ -209,7 +207,8 @@ def _default_position(target: PositionTarget, est: Estimate, mem: PositionMemory
     r_ff = (yaw_rate * math.cos(pitch_d) - q_ff * math.sin(roll_d)) / cr if abs(cr) > 1e-3 else 0.0
 
     att = AttitudeTarget(q_d, (p_ff, q_ff, r_ff), thrust, t)
-    return StageOutput(att, PositionMemory(tuple(new_int), tpm, saturated, dist), tuple(acc))
+    return StageOutput(att, PositionMemory((new_int[0], new_int[1], new_int[2]), tpm, saturated,
+                                           dist), (acc[0], acc[1], acc[2]))
 
 
 def _external_acceleration(est: Estimate, mem: PositionMemory, tpm: float, tau_s: float,
@@ -321,6 +320,10 @@ def _qmul(a: Quat, b: Quat) -> Quat:
             aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx,
             aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _sub(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
 def _cross(a: Vec3, b: Vec3) -> Vec3:

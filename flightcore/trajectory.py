@@ -182,14 +182,15 @@ class MinimumJerk:
         a, b = wps[k], wps[k + 1]
         T = b.t_s - a.t_s
         s, ds, dds, d3s, d4s = _quintic(t_s - a.t_s, T)
-        dpos = tuple(pb - pa for pa, pb in zip(a.pos_ned_m, b.pos_ned_m, strict=True))
+        pa, pb = a.pos_ned_m, b.pos_ned_m
+        dpos: Vec3 = (pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2])
         dyaw = b.yaw_rad - a.yaw_rad
         return FlatRef(
-            pos_ned_m=tuple(pa + d * s for pa, d in zip(a.pos_ned_m, dpos, strict=True)),
-            vel_ned_m_s=tuple(d * ds for d in dpos),
-            acc_ned_m_s2=tuple(d * dds for d in dpos),
-            jerk_ned_m_s3=tuple(d * d3s for d in dpos),
-            snap_ned_m_s4=tuple(d * d4s for d in dpos),
+            pos_ned_m=(pa[0] + dpos[0] * s, pa[1] + dpos[1] * s, pa[2] + dpos[2] * s),
+            vel_ned_m_s=_scale(dpos, ds),
+            acc_ned_m_s2=_scale(dpos, dds),
+            jerk_ned_m_s3=_scale(dpos, d3s),
+            snap_ned_m_s4=_scale(dpos, d4s),
             yaw_rad=a.yaw_rad + dyaw * s,
             yaw_rate_rad_s=dyaw * ds,
         )
@@ -299,3 +300,7 @@ def _ramped_phase(t: float, w: float, ramp_s: float) -> tuple[float, float, floa
     big_s = tau**4 * (2.5 - 3 * tau + tau**2)
     s, ds, dds, d3, _ = _quintic(t, ramp_s)
     return w * ramp_s * big_s, w * s, w * ds, w * dds, w * d3
+
+
+def _scale(v: Vec3, k: float) -> Vec3:
+    return (v[0] * k, v[1] * k, v[2] * k)

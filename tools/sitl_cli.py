@@ -63,6 +63,9 @@ def register(subparsers: Any) -> None:
                    help="ask for SCHED_FIFO priority for the loop threads (Linux, root or "
                         "CAP_SYS_NICE); off by default: a real-time thread that falls behind "
                         "can starve other programs on the machine, such as its own GCS")
+    p.add_argument("--watchdog-ms", type=float, default=0.0, metavar="MS",
+                   help="when a control tick is this late, record every thread's stack and "
+                        "the GC passes around it (in --stats-json; 0 = off)")
     g = p.add_argument_group("fleet and MQTT")
     g.add_argument("--count", type=int, default=None, metavar="N",
                    help="run N vehicles, one supervised 'flightcore sitl' process each: vehicle "
@@ -116,6 +119,8 @@ def build_options(args: argparse.Namespace) -> Any:
     lat, lon, alt = args.home
     if not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
         raise FlightcoreError(f"--home out of range: {lat} {lon} {alt}")
+    if not (math.isfinite(args.watchdog_ms) and args.watchdog_ms >= 0):
+        raise FlightcoreError("--watchdog-ms must be >= 0")
     if args.duration is not None and not args.duration > 0:
         raise FlightcoreError("--duration must be > 0")
     cfg = load_controller(args.controller)
@@ -164,7 +169,8 @@ def build_options(args: argparse.Namespace) -> Any:
     return RunnerOptions(setup, (args.bind, gcs_port), gcs_remote, (args.bind, api_port),
                          api_remote, speed=args.speed, log_path=args.log,
                          duration_s=args.duration, spin_us=args.spin_us,
-                         realtime=args.realtime, signing_key=key)
+                         realtime=args.realtime, signing_key=key,
+                         watchdog_ms=args.watchdog_ms)
 
 
 def build_mqtt(args: argparse.Namespace, sysid: int) -> Any:

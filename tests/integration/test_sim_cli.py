@@ -78,3 +78,9 @@ def test_sim_on_sensor_models(tmp_path: Path) -> None:
     assert "est[mm]" in table and "nees" in table
     bad = _flightcore("sim", str(sc), "--sensors", "sonar")
     assert bad.returncode != 0 and "unknown sensors 'sonar'" in bad.stderr
+
+
+def test_console_script_runs() -> None:
+    out = subprocess.run([sys.executable, "-m", "tools.cli", "scenarios"], capture_output=True,
+                         text=True, timeout=60, check=True)
+    assert "paper-nominal" in out.stdout

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -95,9 +93,3 @@ def test_cli_errors_are_one_line_and_nonzero(tmp_path: Path, capsys: pytest.Capt
     assert "mass_kg must be finite" in capsys.readouterr().err
     assert main(["sim", "paper-nominal", "--controller", "pid"]) == 2
     assert "unknown controller" in capsys.readouterr().err
-
-
-def test_console_script_runs() -> None:
-    out = subprocess.run([sys.executable, "-m", "tools.cli", "scenarios"], capture_output=True,
-                         text=True, timeout=60, check=True)
-    assert "paper-nominal" in out.stdout

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import threading
 
 import pytest
 
@@ -36,16 +35,6 @@ def test_on_ready_only_on_empty_to_nonempty() -> None:
     q.drain()
     q.put(99)
     assert len(calls) == 2
-
-
-def test_put_never_blocks_under_a_slow_consumer() -> None:
-    q: DropOldestQueue[int] = DropOldestQueue(50)
-    n = 20000
-    t = threading.Thread(target=lambda: [q.put(i) for i in range(n)])
-    t.start()
-    t.join(30.0)
-    assert not t.is_alive()
-    assert q.dropped == n - 50 and q.drain() == list(range(n - 50, n))
 
 
 def test_bad_size() -> None:

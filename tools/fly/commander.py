@@ -22,7 +22,7 @@ from tools.fly import px4
 from tools.fly.link import Link, LinkError, PosSample
 from tools.fly.plan import Plan, Setpoint, SetpointSource, Shape, YawMode, anchor
 from tools.fly.px4 import Cmd, LandedState, Px4Mode, Result
-from tools.fly.runtime import Phase, PhaseClock, Progress, Streamer
+from tools.fly.runtime import InterruptLatch, Phase, PhaseClock, Progress, Streamer
 from tools.fly.shapes import transit
 from tools.fly.tracking import EMPTY, ErrorStats, against_targets, errors, stats
 from tools.fly.urls import Endpoint
@@ -82,6 +82,8 @@ class Commander:
         self.shape, self.yaw_mode, self.opts, self.out = shape, yaw_mode, opts, out
         self.link = Link(opts.endpoint, sysid=opts.sysid, compid=opts.compid, tlog=opts.tlog,
                          target_sysid=opts.target_sysid)
+        self.interrupts = InterruptLatch()
+        self.link.poll_hook = self.interrupts.check     # every wait of the link polls Ctrl-C
         self.phases = PhaseClock(self._say)
         self.streamer = Streamer(self.link, opts.rate_hz)
         self.progress = Progress(enabled=opts.progress,
@@ -122,6 +124,7 @@ class Commander:
             return None
 
     def _check_link(self) -> None:
+        self.interrupts.check()             # a Ctrl-C whose KeyboardInterrupt was lost
         age = self.link.age_s()
         if age > self.opts.link_loss_s:
             raise LinkLostError(f"link lost: no telemetry for {age:.1f} s")
@@ -130,6 +133,10 @@ class Commander:
 
     # -- run -------------------------------------------------------------------------------
     def run(self) -> FlightResult:
+        with self.interrupts.installed():
+            return self._run()
+
+    def _run(self) -> FlightResult:
         t_start = time.monotonic()
         reason, ok, armed_once = "completed", False, False
         try:
@@ -146,6 +153,7 @@ class Commander:
             self._hold_then_land()
             ok = True
         except KeyboardInterrupt:
+            self.interrupts.acknowledge()
             reason = "interrupted (Ctrl-C)"
             if armed_once:
                 self._say(f"fly: {reason}: holding and landing (Ctrl-C again to stop waiting)")
@@ -393,6 +401,7 @@ class Commander:
             if self.link.tel.armed:
                 self._hold_then_land()
         except KeyboardInterrupt:
+            self.interrupts.acknowledge()
             self._say("fly: stopped waiting; the vehicle's offboard-loss failsafe holds and "
                       "lands it")
         except FlightcoreError as exc:

@@ -105,6 +105,7 @@ class Link:
         self._thread: threading.Thread | None = None
         self.conn: Any = None
         self.rx_errors = 0
+        self.poll_hook: Callable[[], None] | None = None   # run by every wait (may raise)
 
     # -- lifecycle -------------------------------------------------------------------------
     def open(self) -> None:
@@ -241,6 +242,8 @@ class Link:
         """Poll ``cond`` until true or ``timeout_s`` [s] passes."""
         end = time.monotonic() + timeout_s
         while True:
+            if self.poll_hook is not None:
+                self.poll_hook()
             if cond():
                 return True
             if time.monotonic() >= end:
@@ -259,6 +262,8 @@ class Link:
             self.acks.get_nowait()
         result: Result | None = None
         for attempt in range(retries):
+            if self.poll_hook is not None:
+                self.poll_hook()
             self.send("command_long_send", sysid, compid, int(cmd), attempt, *p)
             end = time.monotonic() + timeout_s
             while (left := end - time.monotonic()) > 0:

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from enum import Enum
-from typing import TextIO
+from types import FrameType
+from typing import Any, TextIO
 
 from tools.fly.link import Link
 from tools.fly.plan import Setpoint
@@ -47,6 +49,56 @@ class PhaseClock:
             yield
         finally:
             self.times[phase] = self.times.get(phase, 0.0) + time.monotonic() - t0
+
+
+class InterruptLatch:
+    """Ctrl-C (SIGINT, and SIGTERM where the CLI maps it to Ctrl-C) as a latched state.
+
+    CPython runs a Python signal handler in the main thread at its next bytecode boundary, even
+    inside a finalizer (``__del__``, a weakref or GC callback run by the collector); a
+    KeyboardInterrupt raised there is printed as "Exception ignored" and lost. So the handler
+    installed here counts the signal before raising, and the flight loops call ``check()``: a
+    lost KeyboardInterrupt is raised again at the next check (at most one poll period later).
+    """
+
+    def __init__(self) -> None:
+        self.received = 0
+        self.handled = 0
+        self._old: dict[int, Any] = {}
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        self.received += 1
+        old = self._old.get(signum)
+        if callable(old):
+            old(signum, frame)
+        raise KeyboardInterrupt
+
+    @contextmanager
+    def installed(self) -> Iterator[InterruptLatch]:
+        """Install the handlers while the block runs (main thread only; else a no-op)."""
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        sigs = [signal.SIGINT]
+        if callable(signal.getsignal(signal.SIGTERM)):     # the CLI maps SIGTERM to Ctrl-C
+            sigs.append(signal.SIGTERM)
+        self._old = {s: signal.signal(s, self._on_signal) for s in sigs}
+        try:
+            yield self
+        finally:
+            for s, h in self._old.items():
+                signal.signal(s, h)
+            self._old = {}
+
+    def acknowledge(self) -> None:
+        """The KeyboardInterrupt of every signal so far has been caught and acted on."""
+        self.handled = self.received
+
+    def check(self) -> None:
+        """Raise KeyboardInterrupt for a signal whose exception was lost."""
+        if self.received > self.handled:
+            self.handled = self.received
+            raise KeyboardInterrupt
 
 
 SetpointFn = Callable[[float], Setpoint]   # monotonic time [s] -> setpoint

@@ -1,0 +1,245 @@
+"""Stall watchdog of the real-time loop: who held the process when a control tick was late.
+
+A thread that sleeps until each control deadline plus ``bound_s``; if the control thread has
+not woken for that deadline by then, it records a ``Stall``: every thread's Python stack
+(``sys._current_frames``), the Linux state of the control thread (``R`` = runnable, waiting
+for a CPU: the host or another process has it; ``S`` = asleep on a futex after its deadline:
+waiting for the GIL, held by the thread whose stack is shown) and its run-queue delay over the
+stall (``/proc/self/task/TID/schedstat``), plus every cyclic-GC pass (``gc.callbacks``) that
+overlapped it. The watchdog costs one short wake-up per late tick only: it sleeps through
+ticks that are on time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import os
+import sys
+import threading
+import time
+import traceback
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+MAX_STALLS = 50                # stalls kept with their stacks (later ones only counted)
+GC_EVENTS = 512                # recent GC passes kept
+
+
+@dataclass(frozen=True, slots=True)
+class GcPass:
+    """One cyclic-GC pass: start on ``time.perf_counter`` [s], duration [s], generation."""
+
+    t_s: float
+    dur_s: float
+    generation: int
+    thread: str
+    collected: int
+
+
+@dataclass(slots=True)
+class Stall:
+    """A control tick later than the bound (times on ``time.perf_counter`` [s])."""
+
+    deadline_s: float
+    lateness_s: float = float("nan")       # filled in when the control thread wakes
+    detected_s: float = float("nan")
+    control_state: str = "?"               # /proc task state at detection: R, S, D, ...
+    control_syscall: str = "?"             # what it is blocked in: sleep, futex (GIL), ...
+    cpu_wait_frac: float = float("nan")    # share of detection..wake spent runnable, no CPU
+    watchdog_late_s: float = 0.0           # how late the watchdog itself woke [s]
+    run_delay_at_detect_s: float = float("nan")
+    gc: list[GcPass] = field(default_factory=list)
+    stacks: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def cause(self) -> str:
+        """Best attribution: ``gc`` (a collector pass overlapped), ``gil`` (blocked on a futex
+        after its deadline: waiting for the GIL another thread holds), ``cpu`` (runnable, no
+        CPU: other processes or the host), ``timer`` (still in its sleep after the deadline:
+        the kernel/host woke it late), or ``unknown``."""
+        if any(g.dur_s > 0.25 * self.lateness_s for g in self.gc):
+            return "gc"
+        if self.cpu_wait_frac > 0.5 or self.control_state == "R":
+            return "cpu"
+        if self.control_syscall in ("futex", "gil"):
+            return "gil"
+        if self.control_syscall == "sleep":
+            return "timer"
+        return "unknown"
+
+    def to_json(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["cause"] = self.cause
+        out["gc"] = [asdict(g) for g in self.gc]
+        return out
+
+
+def _task_path(tid: int, name: str) -> str:
+    return f"/proc/self/task/{tid}/{name}"
+
+
+def task_state(tid: int) -> str:
+    """Linux scheduler state letter of thread ``tid`` ('?' if unreadable)."""
+    try:
+        with open(_task_path(tid, "stat")) as f:
+            return f.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return "?"
+
+
+# x86_64 / aarch64 syscall numbers of what a stalled control thread can be blocked in
+_SYSCALLS = {202: "futex", 98: "futex", 230: "sleep", 115: "sleep", 35: "sleep", 101: "sleep"}
+
+
+def task_syscall(tid: int) -> str:
+    """The system call thread ``tid`` is blocked in (``sleep``, ``futex``, ``running``, ...)."""
+    try:
+        with open(_task_path(tid, "syscall")) as f:
+            first = f.read().split()[0]
+    except (OSError, IndexError):
+        return "?"
+    if first == "running":
+        return "running"
+    try:
+        return _SYSCALLS.get(int(first), f"syscall {first}")
+    except ValueError:
+        return first
+
+
+def run_delay_s(tid: int) -> float:
+    """Time thread ``tid`` has spent runnable but waiting for a CPU [s] (nan if unknown)."""
+    try:
+        with open(_task_path(tid, "schedstat")) as f:
+            return int(f.read().split()[1]) * 1e-9
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+class GcRecorder:
+    """Records each cyclic-GC pass via ``gc.callbacks`` (a few us per pass)."""
+
+    def __init__(self) -> None:
+        self.passes: deque[GcPass] = deque(maxlen=GC_EVENTS)
+        self._t0 = 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the passes so far (start-up is not steady state)."""
+        self.passes.clear()
+        self.total = [0, 0, 0]
+        self.max_s = [0.0, 0.0, 0.0]
+        self.sum_s = [0.0, 0.0, 0.0]
+
+    def __call__(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._t0 = time.perf_counter()
+            return
+        dur = time.perf_counter() - self._t0
+        g = info.get("generation", 0)
+        self.total[g] += 1
+        self.max_s[g] = max(self.max_s[g], dur)
+        self.sum_s[g] += dur
+        self.passes.append(GcPass(self._t0, dur, g, threading.current_thread().name,
+                                  info.get("collected", 0)))
+
+    def install(self) -> None:
+        if self not in gc.callbacks:
+            gc.callbacks.append(self)
+
+    def remove(self) -> None:
+        with contextlib.suppress(ValueError):
+            gc.callbacks.remove(self)
+
+    def between(self, t0: float, t1: float) -> list[GcPass]:
+        return [p for p in list(self.passes) if p.t_s < t1 and p.t_s + p.dur_s > t0]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"passes": list(self.total), "max_ms": [x * 1e3 for x in self.max_s],
+                "total_ms": [x * 1e3 for x in self.sum_s], "enabled": gc.isenabled(),
+                "counts": list(gc.get_count()), "tracked_young": len(gc.get_objects(0))}
+
+
+class Watchdog:
+    """Watches a control loop that publishes ``due`` (the deadline it sleeps toward) and
+    ``woke`` (the last deadline it woke for), both on ``time.perf_counter`` [s]."""
+
+    def __init__(self, bound_s: float, gc_rec: GcRecorder, rt_priority: int = 0) -> None:
+        self.bound_s = bound_s
+        self.rt_priority = rt_priority     # SCHED_FIFO above the loop's, so it sees CPU stalls
+        self.gc = gc_rec
+        self.due = float("inf")
+        self.woke = float("-inf")
+        self.control_tid = 0
+        self.stalls: list[Stall] = []
+        self.count = 0
+        self.active = False            # recording starts at reset() (steady state)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="sitl-watchdog", daemon=True)
+
+    def start(self) -> None:
+        self.thread.start()
+
+    def reset(self) -> None:
+        """Forget stalls so far (start-up is not steady state)."""
+        self.stalls.clear()
+        self.count = 0
+        self.active = True
+
+    def _run(self) -> None:
+        if self.rt_priority > 0 and hasattr(os, "sched_setscheduler"):
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+        perf = time.perf_counter
+        while not self.stop.is_set():
+            due = self.due
+            if due == float("inf"):
+                self.stop.wait(0.05)
+                continue
+            t_check = due + self.bound_s
+            delay = t_check - perf()
+            if delay > 0:
+                self.stop.wait(delay)
+            if self.woke >= due or self.due != due or not self.active:
+                # on time: wait for the next deadline to be published
+                while self.due == due and not self.stop.is_set():
+                    self.stop.wait(self.bound_s * 0.5)
+                continue
+            self._record(due, max(0.0, perf() - t_check))
+            while self.woke < due and not self.stop.is_set():
+                self.stop.wait(0.0005)
+
+    def _record(self, due: float, own_late: float) -> None:
+        self.count += 1
+        tid = self.control_tid
+        state = task_state(tid) if tid else "?"
+        call = task_syscall(tid) if tid else "?"
+        stall = Stall(due, detected_s=time.perf_counter(), control_state=state,
+                      control_syscall=call,
+                      watchdog_late_s=own_late,
+                      run_delay_at_detect_s=run_delay_s(tid) if tid else float("nan"))
+        if len(self.stalls) < MAX_STALLS:
+            names = {t.ident: t.name for t in threading.enumerate()}
+            me = threading.get_ident()
+            stall.stacks = {names.get(ident, str(ident)): traceback.format_stack(frame)[-6:]
+                            for ident, frame in sys._current_frames().items() if ident != me}
+            self.stalls.append(stall)
+
+    def woke_late(self, deadline: float, lateness: float) -> None:
+        """Control thread: it woke ``lateness`` [s] after ``deadline``."""
+        if not self.stalls or self.stalls[-1].deadline_s != deadline:
+            return
+        st = self.stalls[-1]
+        st.lateness_s = lateness
+        if self.control_tid:
+            waited = run_delay_s(self.control_tid) - st.run_delay_at_detect_s
+            st.cpu_wait_frac = waited / max(time.perf_counter() - st.detected_s, 1e-6)
+        st.gc = self.gc.between(deadline, deadline + lateness)
+
+    def to_json(self) -> dict[str, Any]:
+        causes: dict[str, int] = {}
+        for s in self.stalls:
+            causes[s.cause] = causes.get(s.cause, 0) + 1
+        return {"bound_ms": self.bound_s * 1e3, "count": self.count, "causes": causes,
+                "gc": self.gc.to_json(), "stalls": [s.to_json() for s in self.stalls]}
