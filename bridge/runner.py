@@ -32,6 +32,7 @@ from bridge.streams import BUILDERS, LinkKind
 from bridge.tlog import TlogWriter
 from bridge.vehicle import Out, StreamAction, Vehicle, VehicleSetup
 from bridge.watchdog import GcRecorder, Watchdog
+from flightcore.errors import FlightcoreError
 
 INBOX_MAX = 512
 SETPOINT_BURST_MAX = 16        # setpoints kept between two ticks (oldest dropped, counted)
@@ -82,12 +83,20 @@ class Runner:
         if opts.signing_key is not None:
             for i, link in enumerate(self.links):
                 link.enable_signing(opts.signing_key, i)
-        self.tlog = TlogWriter(opts.log_path) if opts.log_path else None
+        self.tlog: TlogWriter | None = None
+        self.tlog_error: str | None = None
+        if opts.log_path:
+            try:
+                self.tlog = TlogWriter(opts.log_path)
+            except FlightcoreError as exc:      # the vehicle flies without its log
+                self.tlog_error = str(exc)
+                print(f"flightcore sitl: {exc}; running without a telemetry log",
+                      file=sys.stderr, flush=True)
         self.inbox: deque[tuple[Any, int] | Callable[[], None]] = deque()
         # setpoints since the last tick, oldest first: each is validated and counted by the
         # vehicle, the last valid one wins (a single latest-wins slot let a malformed setpoint
         # displace a good one, and dropped whichever was displaced uncounted)
-        self.setpoints: deque[tuple[Any, int, float]] = deque()
+        self.setpoints: list[deque[tuple[Any, int, float]]] = [deque(), deque()]  # per link
         self.outq: deque[Out | StreamAction] = deque()
         self.stop = threading.Event()
         self.wake_r, self.wake_w = socket.socketpair()
@@ -189,6 +198,9 @@ class Runner:
             out["signing"] = {ln.name: ln.signing_stats() for ln in self.links}
         out["inbox_dropped"] = self.dropped
         out["io_waits_for_tick"] = self.io_waits
+        if self.opts.log_path:
+            out["tlog"] = (self.tlog.stats() if self.tlog is not None
+                           else {"path": self.opts.log_path, "error": self.tlog_error})
         out["handler_errors"] = self.errors
         out["boot_s"] = self.boot_s
         out["realtime"] = {"control": self.rt_control, "io": self.rt_io}
@@ -287,7 +299,7 @@ class Runner:
             self._drain_inbox(v, deadline)
             # Disarmed at rest with nothing to do: run a position period of ticks per wake-up
             # (the plant is not stepped then), so idle costs little CPU.
-            batch = idle_batch if (v.at_rest() and not self.inbox and not self.setpoints
+            batch = idle_batch if (v.at_rest() and not self.inbox and not any(self.setpoints)
                                    and not v.outbox) else 1
             for _ in range(batch):
                 self._guard(v.tick, perf)
@@ -309,9 +321,11 @@ class Runner:
                 self.tick_cond.notify_all()
 
     def _drain_inbox(self, v: Vehicle, tick_wall: float) -> None:
-        sps = self.setpoints
-        while sps:
-            msg, link, arrival = sps.popleft()
+        sps = [self.setpoints[0].popleft() for _ in range(len(self.setpoints[0]))]
+        if self.setpoints[1]:
+            sps += [self.setpoints[1].popleft() for _ in range(len(self.setpoints[1]))]
+            sps.sort(key=lambda item: item[2])          # both links, in order of arrival
+        for msg, link, arrival in sps:
             self._guard(v.handle, msg, link, (tick_wall - arrival) * self.opts.speed)
             # latest setpoint wins: time the one the position step actually uses (timing the
             # first unused arrival made setpoints streamed before OFFBOARD count as ~0.5 s)
@@ -418,10 +432,14 @@ class Runner:
                 self._timesync(link, msg, arrival)
                 continue
             if msg.get_type() in SETPOINT_TYPES:
-                if len(self.setpoints) >= SETPOINT_BURST_MAX:
-                    self.setpoints.popleft()
+                if msg.target_system not in (0, self.opts.setup.sysid):
+                    link.stats["rx_setpoint_not_for_us"] += 1     # not worth a control tick
+                    continue
+                queue = self.setpoints[index]
+                if len(queue) >= SETPOINT_BURST_MAX:    # per link: a flood on one link does
+                    queue.popleft()                     # not displace the other's setpoints
                     self.dropped += 1
-                self.setpoints.append((msg, index, arrival))
+                queue.append((msg, index, arrival))
                 continue
             if len(self.inbox) >= INBOX_MAX:
                 self.dropped += 1

@@ -59,3 +59,19 @@ def test_tlog_format(tmp_path: Path) -> None:
     w.close()
     data = path.read_bytes()
     assert struct.unpack(">Q", data[:8])[0] == 1_700_000_000_250_000 and data[8:] == b"\xfd\x01"
+
+
+def test_tlog_on_a_full_disk_reports_once_and_never_raises() -> None:
+    import io
+
+    from bridge.tlog import FLUSH_BYTES
+
+    err = io.StringIO()
+    w = TlogWriter("/dev/full", err=err)          # every write: ENOSPC
+    for _ in range(2 * FLUSH_BYTES // 40):
+        w.write(b"\xfd" + bytes(31))
+    w.maybe_flush()
+    w.close()
+    assert w.failed == "No space left on device"
+    assert err.getvalue().count("write failed") == 1 and "flight continues" in err.getvalue()
+    assert w.dropped == w.records and w.stats()["bytes"] == 0
