@@ -14,8 +14,11 @@ link), each with a floor loop beside the vehicle (``bench.bench_loop``):
    requests, commands for other systems, message requests).
 
 Prints per flight: the vehicle's loop rate, max/p99 lateness and deadline misses against the
-floor beside it, the tracking RMSE against the circle and its change from the clean flight,
-the link drop counters; and whether the vehicle survived (no crash, no handler error).
+floor beside it, the tracking RMSE (LOCAL_POSITION_NED against the vehicle's own
+POSITION_TARGET_LOCAL_NED of the same vehicle time, from 8 s after arming) and its change from
+the clean flight, the same against the circle at the time of receipt (includes transport and
+host delays), the link drop counters; and whether the vehicle survived (no crash, no handler
+error, heartbeats to the end, clean exit).
 
     .venv/bin/python -m bench fuzz                         # >= 100 k datagrams, ~4 min
     .venv/bin/python -m bench fuzz --json
@@ -44,7 +47,7 @@ from typing import Any
 from bench.bench_loop import REPO, Client, attribute
 
 RADIUS_M, OMEGA_RAD_S, ALT_M = 2.0, 0.5, 2.0
-SETTLE_S = 8.0                 # tracking error is measured from here (take-off transient)
+SETTLE_S = 8.0                 # tracking error is measured from this long after arming
 SYSID = 1
 OTHER = 42                     # a system id that is not ours
 
@@ -80,8 +83,8 @@ class Hostile:
         return fn()
 
     def _num(self) -> float:
-        return self.rng.choice([math.nan, math.inf, -math.inf, 1e38, -1e38, 3.4e38, 1e-45,
-                                0.0, -0.0, 1e9])
+        """A value no field may carry (a finite in-range value would be a real command)."""
+        return self.rng.choice([math.nan, math.inf, -math.inf, 1e38, -1e38, 3.4e38])
 
     def _pack(self, msg: Any) -> bytes:
         return bytes(msg.pack(self.m2))
@@ -93,13 +96,13 @@ class Hostile:
         if c == 0:      # non-finite / huge setpoint for us
             return mav.MAVLink_set_position_target_local_ned_message(
                 r.getrandbits(32), SYSID, 1, r.choice([1, 7, 8, 9, 0, 255]),
-                r.getrandbits(16), n(), n(), n(), n(), n(), n(), n(), n(), n(), n(), n())
+                r.getrandbits(16) & ~0x7, n(), n(), n(), n(), n(), n(), n(), n(), n(), n(), n())
         if c == 1:      # a valid setpoint for another system
             return mav.MAVLink_set_position_target_local_ned_message(
                 0, OTHER, 1, 1, 0, 50.0, 50.0, -50.0, 0, 0, 0, 0, 0, 0, 0, 0)
         if c == 2:      # non-unit / non-finite attitude target for us
             return mav.MAVLink_set_attitude_target_message(
-                0, SYSID, 1, r.getrandbits(8), [n(), n(), n(), n()], n(), n(), n(), n())
+                0, SYSID, 1, r.getrandbits(8) & ~0x80, [n(), n(), n(), n()], n(), n(), n(), n())
         if c == 3:      # an unknown command, NaN params
             return mav.MAVLink_command_long_message(
                 SYSID, 1, r.randrange(31000, 31999), r.randrange(256), *[n() for _ in range(7)])
@@ -199,6 +202,9 @@ class Flyer(Client):
         self.t0: float | None = None
         self.samples: list[tuple[float, float, float, float]] = []
         self.heartbeats = 0
+        self.t_armed = math.inf          # stream clock [s] at the ARM ack
+        self.by_boot_ms: dict[int, tuple[float, float, float, float]] = {}
+        self.targets: dict[int, tuple[float, float, float]] = {}
 
     def _rx(self) -> None:
         while not self.stop:
@@ -219,6 +225,9 @@ class Flyer(Client):
                     self.acks[m.command] = m.result
                 elif name == "LOCAL_POSITION_NED" and self.t0 is not None:
                     self.samples.append((now - self.t0, m.x, m.y, m.z))
+                    self.by_boot_ms[m.time_boot_ms] = (now - self.t0, m.x, m.y, m.z)
+                elif name == "POSITION_TARGET_LOCAL_NED" and self.t0 is not None:
+                    self.targets[m.time_boot_ms] = (m.x, m.y, m.z)
 
     def stream(self, stop: threading.Event) -> None:
         from pymavlink.dialects.v20 import common as mav
@@ -236,11 +245,20 @@ class Flyer(Client):
             nxt += 0.02
             time.sleep(max(0.0, nxt - time.monotonic()))
 
+    def target_rmse_m(self) -> float:
+        """RMSE [m] of LOCAL_POSITION_NED against the vehicle's own POSITION_TARGET_LOCAL_NED
+        of the same vehicle time: the controller's tracking, free of transport delays."""
+        errs = [(x - tx) ** 2 + (y - ty) ** 2 + (z - tz) ** 2
+                for ms, (t, x, y, z) in self.by_boot_ms.items()
+                if t >= self.t_armed + SETTLE_S and ms in self.targets
+                for tx, ty, tz in (self.targets[ms],)]
+        return math.sqrt(sum(errs) / len(errs)) if errs else math.nan
+
     def rmse_m(self, lag_s: float) -> float:
         """RMSE [m] of the received position against the circle ``lag_s`` earlier."""
         errs = []
         for t, x, y, z in self.samples:
-            if t < SETTLE_S:
+            if t < self.t_armed + SETTLE_S:
                 continue
             (rx, ry, rz), _ = circle(t - lag_s)
             errs.append((x - rx) ** 2 + (y - ry) ** 2 + (z - rz) ** 2)
@@ -352,12 +370,14 @@ def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
     try:
         while api.first_hb is None and time.monotonic() - t_launch < 30:
             time.sleep(0.01)
-        api.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                    20000)
+        for msg_id in (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                       mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED):
+            api.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 20000)
         threading.Thread(target=api.stream, args=(stop,), daemon=True).start()
         time.sleep(0.5)
         api.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0)            # PX4 OFFBOARD
         api.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        api.t_armed = time.monotonic() - (api.t0 or time.monotonic())
         time.sleep(2.0)
         rate = datagrams / max(seconds - 2.0, 1.0)
         if kind == "fuzz":
@@ -376,7 +396,7 @@ def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
                                             daemon=True))
         for th in threads:
             th.start()
-        time.sleep(seconds)
+        time.sleep(max(seconds, SETTLE_S + 4.0))
         hostile_stop.set()
         for th in threads:
             th.join(10)
@@ -404,6 +424,7 @@ def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
     if kind == "fuzz":
         out["hostile_kinds"] = {k: gens[0].counts[k] + gens[1].counts[k] for k in gens[0].counts}
     out["rmse_m"] = api.rmse_m(lag_s=0.0)
+    out["target_rmse_m"] = api.target_rmse_m()
     out["samples"] = len(api.samples)
     if st:
         out.update(rate_hz=st["rate_hz"], target_hz=st["target_hz"],
@@ -438,6 +459,7 @@ def cli(argv: list[str]) -> None:
     clean = runs[0]
     for r in runs:
         r["rmse_change_m"] = r["rmse_m"] - clean["rmse_m"]
+        r["target_rmse_change_m"] = r["target_rmse_m"] - clean["target_rmse_m"]
         r["survived"] = bool(r.get("alive_at_end") and r.get("exit_code") == 0
                              and r.get("handler_errors", 1) == 0
                              and r.get("heartbeats_last_1_5_s", 0) > 0)
@@ -453,7 +475,9 @@ def cli(argv: list[str]) -> None:
               f"{r.get('floor_max_us', math.nan):.0f}), p99 {r.get('p99_us', math.nan):.0f} us "
               f"(floor {r.get('floor_p99_us', math.nan):.0f}), misses "
               f"{r.get('deadline_misses')} ({r.get('misses_attributable_to_process')} process); "
-              f"RMSE {r['rmse_m'] * 100:.2f} cm (change {r['rmse_change_m'] * 100:+.2f} cm)")
+              f"tracking RMSE vs own target {r['target_rmse_m'] * 100:.2f} cm (change "
+              f"{r['target_rmse_change_m'] * 100:+.2f} cm), vs the circle at receipt "
+              f"{r['rmse_m'] * 100:.2f} cm ({r['rmse_change_m'] * 100:+.2f} cm)")
         print(f"         links {r.get('links')}; inbox dropped {r.get('inbox_dropped')}")
     fz = runs[1]
     print(f"fuzz kinds: {fz.get('hostile_kinds')}; vehicle counters: "

@@ -34,7 +34,7 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 FLOOR_LATE_S = 0.001          # floor wake-ups later than this are kept as "host was busy" marks
-WATCHDOG_MS = 3.0
+WATCHDOG_MS = 1.0
 TARGET_P99_US = 1000.0
 TARGET_MAX_OVER_FLOOR_US = 1000.0
 
@@ -216,11 +216,12 @@ def run_vehicle(seconds: float, fly: bool, tmp: Path, rates: tuple[int | None, i
 
 def attribute(fly: dict[str, Any]) -> dict[str, Any]:
     """Split the vehicle's deadline misses: seen by the floor beside it, runnable without a
-    CPU (watchdog), or the process's own (listed with their lateness)."""
+    CPU or woken late from its sleep by the kernel (watchdog), or the process's own (listed)."""
     period = fly["control_period_us"] * 1e-6
     marks = sorted(fly.get("floor", {}).get("late_marks", []))
+    host_causes = ("cpu", "timer")          # runnable without a CPU / woken late by the kernel
     cpu_stalls = [(s["deadline_s"], s["lateness_s"]) for s in
-                  fly.get("watchdog", {}).get("stalls", []) if s["cause"] == "cpu"]
+                  fly.get("watchdog", {}).get("stalls", []) if s["cause"] in host_causes]
     host = cpu = own = 0
     own_list: list[dict[str, float]] = []
     for t0, t1 in fly["miss_windows"]:
@@ -232,7 +233,7 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
         else:
             own += 1
             own_list.append({"deadline_s": t0, "late_to_end_us": (t1 - t0) * 1e6})
-    return {"seen_by_floor": host, "runnable_without_cpu": cpu, "process": own,
+    return {"seen_by_floor": host, "host_by_watchdog": cpu, "process": own,
             "process_misses": own_list[:20]}
 
 

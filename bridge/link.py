@@ -21,7 +21,7 @@ from bridge.streams import LinkKind, StreamTable
 MAX_DATAGRAMS_PER_POLL = 16        # parsed per call: the I/O thread's work between two ticks
 RX_RATE_HZ = 2000.0                # datagrams parsed per second per link (a GCS sends < 300)
 RX_BURST = 200                     # token-bucket depth [datagrams]
-DISCARD_PER_POLL = 256             # over the limit: read and drop (unparsed) at most this many
+DISCARD_PER_POLL = 32              # over the limit: read and drop (unparsed) at most this many
 MAX_DATAGRAM = 2048                # bytes parsed per datagram (a MAVLink 2 frame is <= 280)
 Addr = tuple[str, int]
 SIGNING_EPOCH_UNIX_S = 1420070400           # MAVLink 2 signing time starts 2015-01-01

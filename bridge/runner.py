@@ -316,6 +316,8 @@ class Runner:
             health.tick(lateness, end - wake, end > deadline + batch * period, batch, deadline)
             k += batch
             self.next_deadline = t0 + k * period
+            if wd is not None:
+                wd.done = deadline
             with self.tick_cond:
                 self.tick_seq += 1
                 self.tick_cond.notify_all()

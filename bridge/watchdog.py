@@ -23,7 +23,8 @@ from collections import deque
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-MAX_STALLS = 50                # stalls kept with their stacks (later ones only counted)
+MAX_STALLS = 50                # stalls recorded with their stacks
+MAX_KEPT = 20_000              # stalls recorded at all (later ones only counted)
 GC_EVENTS = 512                # recent GC passes kept
 
 
@@ -49,6 +50,8 @@ class Stall:
     control_syscall: str = "?"             # what it is blocked in: sleep, futex (GIL), ...
     cpu_wait_frac: float = float("nan")    # share of detection..wake spent runnable, no CPU
     watchdog_late_s: float = 0.0           # how late the watchdog itself woke [s]
+    in_tick: bool = False                  # it had woken and was held up inside the tick
+    overrun_s: float = float("nan")        # deadline to the end of that tick [s]
     run_delay_at_detect_s: float = float("nan")
     gc: list[GcPass] = field(default_factory=list)
     stacks: dict[str, list[str]] = field(default_factory=dict)
@@ -59,7 +62,7 @@ class Stall:
         after its deadline: waiting for the GIL another thread holds), ``cpu`` (runnable, no
         CPU: other processes or the host), ``timer`` (still in its sleep after the deadline:
         the kernel/host woke it late), or ``unknown``."""
-        if any(g.dur_s > 0.25 * self.lateness_s for g in self.gc):
+        if any(g.dur_s > 0.25 * self.overrun_s for g in self.gc):
             return "gc"
         if self.cpu_wait_frac > 0.5 or self.control_state == "R":
             return "cpu"
@@ -67,6 +70,8 @@ class Stall:
             return "gil"
         if self.control_syscall == "sleep":
             return "timer"
+        if self.in_tick and self.control_syscall == "running":
+            return "work"
         return "unknown"
 
     def to_json(self) -> dict[str, Any]:
@@ -162,8 +167,10 @@ class GcRecorder:
 
 
 class Watchdog:
-    """Watches a control loop that publishes ``due`` (the deadline it sleeps toward) and
-    ``woke`` (the last deadline it woke for), both on ``time.perf_counter`` [s]."""
+    """Watches a control loop that publishes ``due`` (the deadline it sleeps toward), ``woke``
+    (the last deadline it woke for) and ``done`` (the last deadline whose tick finished), all
+    on ``time.perf_counter`` [s]. A tick not finished ``bound_s`` after its deadline is a stall,
+    whether the thread woke late or was held up in the tick."""
 
     def __init__(self, bound_s: float, gc_rec: GcRecorder, rt_priority: int = 0) -> None:
         self.bound_s = bound_s
@@ -171,6 +178,7 @@ class Watchdog:
         self.gc = gc_rec
         self.due = float("inf")
         self.woke = float("-inf")
+        self.done = float("-inf")
         self.control_tid = 0
         self.stalls: list[Stall] = []
         self.count = 0
@@ -201,14 +209,15 @@ class Watchdog:
             delay = t_check - perf()
             if delay > 0:
                 self.stop.wait(delay)
-            if self.woke >= due or self.due != due or not self.active:
+            if self.done >= due or self.due != due or not self.active:
                 # on time: wait for the next deadline to be published
                 while self.due == due and not self.stop.is_set():
                     self.stop.wait(self.bound_s * 0.5)
                 continue
             self._record(due, max(0.0, perf() - t_check))
-            while self.woke < due and not self.stop.is_set():
+            while self.done < due and self.due == due and not self.stop.is_set():
                 self.stop.wait(0.0005)
+            self._finish(due)
 
     def _record(self, due: float, own_late: float) -> None:
         self.count += 1
@@ -216,7 +225,7 @@ class Watchdog:
         state = task_state(tid) if tid else "?"
         call = task_syscall(tid) if tid else "?"
         stall = Stall(due, detected_s=time.perf_counter(), control_state=state,
-                      control_syscall=call,
+                      control_syscall=call, in_tick=self.woke >= due,
                       watchdog_late_s=own_late,
                       run_delay_at_detect_s=run_delay_s(tid) if tid else float("nan"))
         if len(self.stalls) < MAX_STALLS:
@@ -224,18 +233,27 @@ class Watchdog:
             me = threading.get_ident()
             stall.stacks = {names.get(ident, str(ident)): traceback.format_stack(frame)[-6:]
                             for ident, frame in sys._current_frames().items() if ident != me}
+        if len(self.stalls) < MAX_KEPT:
             self.stalls.append(stall)
 
     def woke_late(self, deadline: float, lateness: float) -> None:
         """Control thread: it woke ``lateness`` [s] after ``deadline``."""
+        if self.stalls and self.stalls[-1].deadline_s == deadline:
+            self.stalls[-1].lateness_s = lateness
+
+    def _finish(self, deadline: float) -> None:
+        """The stalled tick is over: run-queue share since detection, overlapping GC."""
         if not self.stalls or self.stalls[-1].deadline_s != deadline:
             return
         st = self.stalls[-1]
-        st.lateness_s = lateness
+        now = time.perf_counter()
+        st.overrun_s = now - deadline
+        if st.lateness_s != st.lateness_s:
+            st.lateness_s = 0.0 if st.in_tick else st.overrun_s
         if self.control_tid:
             waited = run_delay_s(self.control_tid) - st.run_delay_at_detect_s
-            st.cpu_wait_frac = waited / max(time.perf_counter() - st.detected_s, 1e-6)
-        st.gc = self.gc.between(deadline, deadline + lateness)
+            st.cpu_wait_frac = waited / max(now - st.detected_s, 1e-6)
+        st.gc = self.gc.between(deadline, now)
 
     def to_json(self) -> dict[str, Any]:
         causes: dict[str, int] = {}

@@ -9,6 +9,7 @@ the Ctrl-C/link-loss paths are tested without the real SITL (tests/integration d
 from __future__ import annotations
 
 import _thread
+import io
 import math
 import os
 import threading
@@ -136,7 +137,9 @@ def _fly(port: int, name: str, tmp_path: Path, **kw: Any) -> Commander:
     shape = resolve(TrajectorySpec(name, duration_s=kw.pop("duration_s", 3.0), ramp_s=0.5))
     opts = FlyOptions(parse_url(f"udpin:127.0.0.1:{port}"), tlog=tmp_path / "f.tlog",
                       heartbeat_timeout_s=10.0, progress=False, takeoff_alt_m=1.0, **kw)
-    return Commander(shape, YawMode.HOLD, opts, out=open(os.devnull, "w"))
+    # (not an unclosed open(os.devnull): its finalizer runs Python code (a ResourceWarning)
+    # whenever the collector frees it, and a Ctrl-C arriving then was lost inside it)
+    return Commander(shape, YawMode.HOLD, opts, out=io.StringIO())
 
 
 def test_full_sequence_records_tlog_and_tracks(tmp_path: Path) -> None:
