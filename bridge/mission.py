@@ -94,7 +94,7 @@ class MissionItem(NamedTuple):
 
 
 class Upload(NamedTuple):
-    count: int
+    n_items: int               # (not "count": that would shadow tuple.count)
     items: tuple[MissionItem, ...]
     peer: tuple[int, int]
     link: int
@@ -290,7 +290,7 @@ class MissionProtocol:
             self._ack(msg, link, item, up.mission_type)
             return
         items = (*up.items, item)
-        if len(items) == up.count:
+        if len(items) == up.n_items:
             self.upload = None
             result = self._store_type(items, up.mission_type)
             self._ack(msg, link, result, up.mission_type)
