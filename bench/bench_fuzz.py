@@ -204,7 +204,7 @@ class Flyer(Client):
         self.heartbeats = 0
         self.t_armed = math.inf          # stream clock [s] at the ARM ack
         self.by_boot_ms: dict[int, tuple[float, float, float, float]] = {}
-        self.targets: dict[int, tuple[float, float, float]] = {}
+        self.targets: dict[int, tuple[float, float, float, float, float, float]] = {}
 
     def _rx(self) -> None:
         while not self.stop:
@@ -227,7 +227,7 @@ class Flyer(Client):
                     self.samples.append((now - self.t0, m.x, m.y, m.z))
                     self.by_boot_ms[m.time_boot_ms] = (now - self.t0, m.x, m.y, m.z)
                 elif name == "POSITION_TARGET_LOCAL_NED" and self.t0 is not None:
-                    self.targets[m.time_boot_ms] = (m.x, m.y, m.z)
+                    self.targets[m.time_boot_ms] = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
 
     def stream(self, stop: threading.Event) -> None:
         from pymavlink.dialects.v20 import common as mav
@@ -247,11 +247,19 @@ class Flyer(Client):
 
     def target_rmse_m(self) -> float:
         """RMSE [m] of LOCAL_POSITION_NED against the vehicle's own POSITION_TARGET_LOCAL_NED
-        of the same vehicle time: the controller's tracking, free of transport delays."""
-        errs = [(x - tx) ** 2 + (y - ty) ** 2 + (z - tz) ** 2
-                for ms, (t, x, y, z) in self.by_boot_ms.items()
-                if t >= self.t_armed + SETTLE_S and ms in self.targets
-                for tx, ty, tz in (self.targets[ms],)]
+        (the latest one applied at or before the sample's vehicle time, moved on with its
+        velocity): the controller's tracking, free of transport delays."""
+        import bisect
+        tms = sorted(self.targets)
+        errs = []
+        for ms, (t, x, y, z) in self.by_boot_ms.items():
+            i = bisect.bisect_right(tms, ms) - 1
+            if t < self.t_armed + SETTLE_S or i < 0 or ms - tms[i] > 50:
+                continue
+            tx, ty, tz, vx, vy, vz = self.targets[tms[i]]
+            dt = (ms - tms[i]) * 1e-3
+            errs.append((x - tx - vx * dt) ** 2 + (y - ty - vy * dt) ** 2
+                        + (z - tz - vz * dt) ** 2)
         return math.sqrt(sum(errs) / len(errs)) if errs else math.nan
 
     def rmse_m(self, lag_s: float) -> float:
