@@ -1,7 +1,7 @@
 """Hostile load on `flightcore sitl` while it flies a circle in OFFBOARD.
 
 Four flights of the same 2 m circle (1 m/s, 50 Hz position + velocity setpoints on the API
-link), each with a floor loop beside the vehicle (``bench.bench_loop``):
+link), each with a floor loop per CPU beside the vehicle (``bench.bench_loop``):
 
 1. ``clean``: no hostile traffic (the reference);
 2. ``fuzz``: random and mutated datagrams at both links (random bytes, truncated frames, bad
@@ -44,7 +44,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from bench.bench_loop import REPO, Client, attribute
+from bench.bench_loop import REPO, Client, attribute, start_floors, stop_floors
 
 RADIUS_M, OMEGA_RAD_S, ALT_M = 2.0, 0.5, 2.0
 SETTLE_S = 8.0                 # tracking error is measured from this long after arming
@@ -362,11 +362,7 @@ def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
            str(api_port), "--api-remote", f"127.0.0.1:{api.port}", "--gcs-port",
            str(gcs_port), "--gcs-remote", f"127.0.0.1:{gcs.port}", "--stats-json", str(stats),
            "--watchdog-ms", "3"]
-    floor_out = tmp / f"floor-{kind}.json"
-    floor_proc = None
-    if floor:
-        floor_proc = subprocess.Popen([sys.executable, "-m", "bench.bench_loop", "--floor-out",
-                                       str(floor_out), "--floor-hz", "500"], cwd=REPO)
+    floors = start_floors(500.0, tmp, kind) if floor else []
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     stop, hostile_stop = threading.Event(), threading.Event()
@@ -423,9 +419,7 @@ def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
         hostile_stop.set()
         if proc.poll() is None:
             proc.kill()
-        if floor_proc is not None:
-            floor_proc.send_signal(signal.SIGINT)
-            floor_proc.wait(30)
+        floor_data = stop_floors(floors)
         api.stop = gcs.stop = True
     st: dict[str, Any] = json.loads(stats.read_text()) if stats.is_file() else {}
     out["hostile_sent"] = sent[0][0] + sent[1][0]
@@ -442,8 +436,8 @@ def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
                    vehicle_counters={k: v for k, v in st["vehicle"].items()
                                      if k.startswith(("bad", "not_for", "rx_", "ign"))},
                    watchdog=st.get("watchdog", {}).get("causes", {}))
-        if floor_proc is not None and floor_out.is_file():
-            st["floor"] = json.loads(floor_out.read_text())
+        if floor_data:
+            st["floor"] = floor_data
             out["floor_max_us"] = st["floor"]["max_us"]
             out["floor_p99_us"] = st["floor"]["p99_us"]
             att = attribute(st)

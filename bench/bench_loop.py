@@ -4,12 +4,15 @@ Runs ``flightcore sitl --realtime`` at the controller's default rates (``--attit
 ``--position-hz`` to change) with two UDP clients (API and GCS links, both receiving every
 stream), the API client flying a 2 m circle in OFFBOARD with 50 Hz
 SET_POSITION_TARGET_LOCAL_NED. **Beside** the vehicle, for the same wall-clock window, a floor
-process runs a bare absolute-deadline sleep loop at the same rate and priority: what the
-machine gives any sleeping process right now. Prints the vehicle's max lateness and the floor's
-max, p99, deadline misses, and the misses attributable to the process: those the floor did not
-see (no floor wake-up late by >= ``FLOOR_LATE_S`` within one period of the miss) and that the
-stall watchdog did not find runnable-without-CPU (``bridge.watchdog``). With the watchdog the
-JSON names each stall's cause and carries the thread stacks.
+process per CPU (pinned) runs a bare absolute-deadline sleep loop at the same rate and
+priority: what the machine gives any sleeping process right now, on whichever CPU the
+vehicle's threads run (the floor figures are the worst over the CPUs). Prints the vehicle's
+max lateness and the floor's, p99, deadline misses, and the misses attributable to the
+process. Misses are grouped into stall events (a stall and its catch-up ticks); an event is the
+host's when a floor wake-up was late by >= ``FLOOR_LATE_S`` within one period of it, or when
+the stall watchdog (``bridge.watchdog``) found the control thread runnable without a CPU or
+still asleep past its deadline; otherwise it is the process's own, listed with the watchdog's
+record (cause, thread state, system call, stacks).
 
     .venv/bin/python -m bench loop                    # 20 s flight
     .venv/bin/python -m bench loop --json             # one JSON document
@@ -45,8 +48,10 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def floor_loop(rate_hz: float, out: Path, realtime: bool) -> None:
+def floor_loop(rate_hz: float, out: Path, realtime: bool, cpu: int | None = None) -> None:
     """The floor process: sleep to absolute deadlines until SIGINT, then write JSON."""
+    if cpu is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {cpu})
     if realtime:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
@@ -173,11 +178,7 @@ def run_vehicle(seconds: float, fly: bool, tmp: Path, rates: tuple[int | None, i
     for flag, val in zip(("--attitude-hz", "--position-hz"), rates, strict=True):
         if val is not None:
             cmd += [flag, str(val)]
-    floor_out = tmp / f"floor-{int(fly)}.json"
-    floor = None
-    if floor_hz is not None:
-        floor = subprocess.Popen([sys.executable, "-m", "bench.bench_loop", "--floor-out",
-                                  str(floor_out), "--floor-hz", str(floor_hz)], cwd=REPO)
+    floors = start_floors(floor_hz, tmp, f"{int(fly)}") if floor_hz is not None else []
     t_launch = time.monotonic()
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, text=True)
     stop = threading.Event()
@@ -202,39 +203,85 @@ def run_vehicle(seconds: float, fly: bool, tmp: Path, rates: tuple[int | None, i
         stop.set()
         if proc.poll() is None:
             proc.kill()
-        if floor is not None:
-            floor.send_signal(signal.SIGINT)
-            floor.wait(30)
+        floor_data = stop_floors(floors)
         api.stop = gcs.stop = True
     data: dict[str, Any] = json.loads(stats.read_text())
     data["first_heartbeat_s"] = hb_s
     data["client_rx_msgs_per_s"] = rx_rate
-    if floor is not None:
-        data["floor"] = json.loads(floor_out.read_text())
+    if floors:
+        data["floor"] = floor_data
     return data
 
 
+def start_floors(rate_hz: float, tmp: Path, tag: str) -> list[tuple[subprocess.Popen[bytes],
+                                                                    Path]]:
+    """One floor process pinned to each CPU the vehicle may run on."""
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [None]
+    out = []
+    for cpu in cpus:
+        path = tmp / f"floor-{tag}-{cpu}.json"
+        cmd = [sys.executable, "-m", "bench.bench_loop", "--floor-out", str(path),
+               "--floor-hz", str(rate_hz)]
+        if cpu is not None:
+            cmd += ["--floor-cpu", str(cpu)]
+        out.append((subprocess.Popen(cmd, cwd=REPO), path))
+    return out
+
+
+def stop_floors(floors: list[tuple[subprocess.Popen[bytes], Path]]) -> dict[str, Any]:
+    """Stop the floor processes; their worst case (max of max, max of p99, all late marks)."""
+    docs = []
+    for proc, path in floors:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(30)
+        if path.is_file():
+            docs.append(json.loads(path.read_text()))
+    if not docs:
+        return {}
+    return {"cpus": len(docs), "realtime": all(d["realtime"] for d in docs),
+            "wakeups": sum(d["wakeups"] for d in docs),
+            "p50_us": max(d["p50_us"] for d in docs), "p99_us": max(d["p99_us"] for d in docs),
+            "max_us": max(d["max_us"] for d in docs),
+            "misses": max(d["misses"] for d in docs),
+            "late_marks": sorted(m for d in docs for m in d["late_marks"])}
+
+
 def attribute(fly: dict[str, Any]) -> dict[str, Any]:
-    """Split the vehicle's deadline misses: seen by the floor beside it, runnable without a
-    CPU or woken late from its sleep by the kernel (watchdog), or the process's own (listed)."""
+    """Split the vehicle's deadline misses into stall events (a stall and the catch-up ticks
+    right after it) and attribute each event: seen by the floor beside it, host per the
+    watchdog (runnable without a CPU, or woken late from its sleep by the kernel), or the
+    process's own (listed with the watchdog's record when it has one)."""
     period = fly["control_period_us"] * 1e-6
     marks = sorted(fly.get("floor", {}).get("late_marks", []))
-    host_causes = ("cpu", "timer")          # runnable without a CPU / woken late by the kernel
-    cpu_stalls = [(s["deadline_s"], s["lateness_s"]) for s in
-                  fly.get("watchdog", {}).get("stalls", []) if s["cause"] in host_causes]
-    host = cpu = own = 0
-    own_list: list[dict[str, float]] = []
-    for t0, t1 in fly["miss_windows"]:
-        lo, hi = t0 - period, t1 + period
-        if any(m0 < hi and m0 + ml > lo for m0, ml in marks):
-            host += 1
-        elif any(abs(d - t0) < 1e-6 for d, _ in cpu_stalls):
-            cpu += 1
+    stalls = {round(s["deadline_s"], 6): s for s in fly.get("watchdog", {}).get("stalls", [])}
+    host_causes = ("cpu", "timer")
+    events: list[list[Any]] = []                 # [start, end, [deadlines]]
+    for t0, t1 in sorted(fly["miss_windows"]):
+        if events and t0 <= events[-1][1] + period:
+            events[-1][1] = max(events[-1][1], t1)
+            events[-1][2].append(t0)
         else:
-            own += 1
-            own_list.append({"deadline_s": t0, "late_to_end_us": (t1 - t0) * 1e6})
-    return {"seen_by_floor": host, "host_by_watchdog": cpu, "process": own,
-            "process_misses": own_list[:20]}
+            events.append([t0, t1, [t0]])
+    out: dict[str, Any] = {"events": len(events), "seen_by_floor": 0, "host_by_watchdog": 0,
+                           "process": 0, "process_events": 0, "process_misses": []}
+    for t0, t1, deadlines in events:
+        recs = [stalls[k] for k in (round(d, 6) for d in deadlines) if k in stalls]
+        if any(m0 < t1 + period and m0 + ml > t0 - period for m0, ml in marks):
+            out["seen_by_floor"] += len(deadlines)
+        elif any(r["cause"] in host_causes for r in recs):
+            out["host_by_watchdog"] += len(deadlines)
+        else:
+            out["process"] += len(deadlines)
+            out["process_events"] += 1
+            if len(out["process_misses"]) < 20:
+                r = recs[0] if recs else {}
+                out["process_misses"].append({
+                    "deadline_s": t0, "misses": len(deadlines), "late_to_end_us": (t1 - t0) * 1e6,
+                    "cause": r.get("cause"), "state": r.get("control_state"),
+                    "syscall": r.get("control_syscall"), "in_tick": r.get("in_tick"),
+                    "control_stack": (r.get("stacks", {}).get("sitl-control") or [""])[-1:],
+                    "io_stack": (r.get("stacks", {}).get("sitl-io") or [""])[-1:]})
+    return out
 
 
 def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[str, Any]:
@@ -251,6 +298,7 @@ def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[s
         "deadline_misses": fly["deadline_misses"], "floor_misses": floor["misses"],
         "misses_attributable_to_process": att["process"],
         "miss_attribution": {k: v for k, v in att.items() if k != "process_misses"},
+        "stall_events": att["events"],
         "process_misses": att["process_misses"],
         "work_p99_us": fly["work_p99_us"], "work_max_us": fly["work_max_us"],
         "setpoint_to_rotor_p99_us": fly["rotor_latency_p99_us"],
@@ -278,9 +326,10 @@ def cli(argv: list[str]) -> None:
     ap.add_argument("--position-hz", type=int, default=None)
     ap.add_argument("--floor-out", type=Path, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--floor-hz", type=float, default=500.0, help=argparse.SUPPRESS)
+    ap.add_argument("--floor-cpu", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.floor_out is not None:
-        floor_loop(args.floor_hz, args.floor_out, realtime=True)
+        floor_loop(args.floor_hz, args.floor_out, realtime=True, cpu=args.floor_cpu)
         return
     minutes = args.minutes
     if minutes is None:
