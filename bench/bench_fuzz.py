@@ -379,8 +379,8 @@ def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
             api.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 20000)
         threading.Thread(target=api.stream, args=(stop,), daemon=True).start()
         time.sleep(0.5)
-        api.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0)            # PX4 OFFBOARD
-        api.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        api.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0, timeout=120.0)   # PX4 OFFBOARD
+        api.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=120.0)  # when ready
         api.t_armed = time.monotonic() - (api.t0 or time.monotonic())
         time.sleep(2.0)
         rate = datagrams / max(seconds - 2.0, 1.0)

@@ -190,8 +190,8 @@ def run_vehicle(seconds: float, fly: bool, tmp: Path, rates: tuple[int | None, i
             threading.Thread(target=circle_streamer, args=(api, t_launch, stop),
                              daemon=True).start()
             time.sleep(0.5)
-            api.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0)        # PX4 OFFBOARD
-            api.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            api.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, 0, timeout=120.0)   # PX4 OFFBOARD
+            api.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=120.0)  # when ready
         t0 = time.monotonic()
         c0 = api.count + gcs.count
         time.sleep(seconds)
