@@ -47,3 +47,30 @@ def test_flood_and_many_clients_keep_flying(kind: str, tmp_path: Path) -> None:
     if kind == "flood":
         gcs = run["links"]["gcs"]
         assert gcs.get("rx_rate_limited", 0) > 0, gcs      # dropped, and counted
+
+
+def test_a_truncated_frame_does_not_swallow_the_next_datagram() -> None:
+    import socket
+    import time
+
+    from pymavlink.dialects.v20 import common as mav
+
+    from bridge.link import Link
+    from bridge.streams import LinkKind
+
+    link = Link("api", LinkKind.API, ("127.0.0.1", 0), ("127.0.0.1", 9), 1, 1)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        m = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+        hb = bytes(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(m))
+        tx.sendto(hb[:9], link.bind_addr)          # a header promising a payload
+        tx.sendto(hb, link.bind_addr)
+        msgs: list = []
+        deadline = time.monotonic() + 10.0
+        while not msgs and time.monotonic() < deadline:
+            time.sleep(0.01)
+            msgs = [x for x in link.recv() if x.get_type() == "HEARTBEAT"]
+        assert len(msgs) == 1 and link.stats["rx_partial_frame"] == 1
+    finally:
+        tx.close()
+        link.close()
