@@ -20,7 +20,7 @@ the clean flight, the same against the circle at the time of receipt (includes t
 host delays), the link drop counters; and whether the vehicle survived (no crash, no handler
 error, heartbeats to the end, clean exit).
 
-    .venv/bin/python -m bench fuzz                         # >= 100 k datagrams, ~4 min
+    .venv/bin/python -m bench fuzz                         # 120 k datagrams, ~6 min
     .venv/bin/python -m bench fuzz --json
     .venv/bin/python -m bench fuzz --datagrams 20000 --seconds 20
 """
@@ -44,6 +44,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from pymavlink.dialects.v20 import common as _mav
+
 from bench.bench_loop import REPO, Client, attribute, start_floors, stop_floors
 
 RADIUS_M, OMEGA_RAD_S, ALT_M = 2.0, 0.5, 2.0
@@ -51,7 +53,9 @@ SETTLE_S = 8.0                 # tracking error is measured from this long after
 SYSID = 1
 OTHER = 42                     # a system id that is not ours
 
-Frame = Callable[[random.Random], bytes]
+WANTED_IDS = frozenset({_mav.MAVLINK_MSG_ID_HEARTBEAT, _mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                        _mav.MAVLINK_MSG_ID_COMMAND_ACK,
+                        _mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED})
 
 
 # ------------------------------------------------------------------------ hostile datagrams
@@ -214,6 +218,11 @@ class Flyer(Client):
                 continue
             self.peer = addr
             now = time.monotonic()
+            # parse only what is used (the vehicle answers hostile requests with floods of
+            # PARAM_VALUE etc.: parsing those here would delay this process's setpoints)
+            if len(data) > 9 and data[0] == 0xFD and \
+                    data[7] | data[8] << 8 | data[9] << 16 not in WANTED_IDS:
+                continue
             for m in self.mav.parse_buffer(data) or []:
                 self.count += 1
                 name = m.get_type()
@@ -273,19 +282,21 @@ class Flyer(Client):
         return math.sqrt(sum(errs) / len(errs)) if errs else math.nan
 
 
-def send_hostile(sock: socket.socket, addr: Callable[[], tuple[str, int] | None], gen: Hostile,
-                 n: int, rate_hz: float, stop: threading.Event, sent: list[int]) -> None:
-    """``n`` hostile datagrams at ``rate_hz`` from ``sock`` (bursts of 10 per pacing step)."""
+def send_hostile(sock: socket.socket, addr: Callable[[], tuple[str, int] | None],
+                 datagrams: list[bytes], rate_hz: float, stop: threading.Event,
+                 sent: list[int]) -> None:
+    """``datagrams`` (made beforehand) at ``rate_hz`` from ``sock``, bursts of 10."""
     t0 = time.monotonic()
     k = 0
+    n = len(datagrams)
     while k < n and not stop.is_set():
         peer = addr()
         if peer is None:
             time.sleep(0.05)
             continue
-        for _ in range(10):
+        for data in datagrams[k:k + 10]:
             with contextlib.suppress(OSError):
-                sock.sendto(gen.next(), peer)
+                sock.sendto(data, peer)
             k += 1
         sent[0] = k
         delay = t0 + k / rate_hz - time.monotonic()
@@ -368,6 +379,8 @@ def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
     stop, hostile_stop = threading.Event(), threading.Event()
     sent = [[0], [0]]
     gens = [Hostile(seed), Hostile(seed + 1)]
+    made = ([[g.next() for _ in range(datagrams // 2)] for g in gens] if kind == "fuzz"
+            else [[], []])                 # made before the flight: no generator CPU in it
     threads: list[threading.Thread] = []
     t_launch = time.monotonic()
     out: dict[str, Any] = {"kind": kind}
@@ -387,9 +400,8 @@ def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
         if kind == "fuzz":
             for i, (sock, cl) in enumerate(((api.sock, api), (gcs.sock, gcs))):
                 threads.append(threading.Thread(
-                    target=send_hostile, args=(sock, lambda c=cl: c.peer, gens[i],
-                                               datagrams // 2, rate / 2, hostile_stop,
-                                               sent[i]), daemon=True))
+                    target=send_hostile, args=(sock, lambda c=cl: c.peer, made[i], rate / 2,
+                                               hostile_stop, sent[i]), daemon=True))
         elif kind == "flood":
             threads.append(threading.Thread(target=setpoint_flood,
                                             args=(gcs_port, 10_000.0, hostile_stop, sent[0]),
@@ -448,7 +460,7 @@ def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
 def cli(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(prog="python -m bench fuzz", description=__doc__.splitlines()[0])
     ap.add_argument("--datagrams", type=int, default=120_000, help="hostile datagrams (fuzz)")
-    ap.add_argument("--seconds", type=float, default=70.0, help="fuzz flight length [s]")
+    ap.add_argument("--seconds", type=float, default=125.0, help="fuzz flight length [s]")
     ap.add_argument("--other-seconds", type=float, default=30.0,
                     help="clean / flood / clients flight length [s]")
     ap.add_argument("--json", action="store_true")
