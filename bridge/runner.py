@@ -46,6 +46,7 @@ IO_GUARD_S = 0.0005            # I/O work stops this long before a control deadl
 IO_WAIT_MAX_S = 0.02           # longest the I/O thread waits for a tick that does not come
 GC_YOUNG = 700                 # collect the young generation after this many allocations
 GC_OLDER = 10                  # (CPython's default thresholds, run by the I/O thread instead)
+DESIGN_TIMEOUT_S = 120.0       # a redesign in the design process (normally ~0.1 s)
 STALL_S = 0.5                  # further behind than this: a freeze; vehicle time pauses
 # (shorter delays are caught up tick by tick, keeping vehicle time locked to wall time so
 # TIMESYNC offsets stay valid; longer ones would otherwise look like a setpoint loss)
@@ -108,6 +109,9 @@ class Runner:
         self.errors = 0                     # handler exceptions survived (bugs; should be 0)
         self.pending_latency: float | None = None
         self.threads: list[threading.Thread] = []
+        self._pool: Any = None                  # the design process (see _design)
+        self._pool_failed = False
+        self._pool_lock = threading.Lock()
         # every outgoing message, after it was sent: ``tap(msg, link)`` on the I/O thread
         # (streams, answers, STATUSTEXT; msg is packed, so msg.get_msgbuf() is the wire bytes)
         self.on_send: list[Callable[[Any, Link], None]] = []
@@ -174,6 +178,10 @@ class Runner:
         if self.watchdog is not None:
             self.watchdog.stop.set()
         self.gc_rec.remove()
+        with self._pool_lock:
+            if self._pool is not None:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool_failed = True
         self.wall_s = time.perf_counter() - self.t_start
         self.cpu_s = time.process_time() - self.cpu_start
         self._flush_outq()
@@ -217,6 +225,8 @@ class Runner:
         s = self.opts.setup
         cascade = make_cascade(s.controller, s.airframe, s.engine)
         self.inbox.append(lambda: self._attach(cascade))
+        with contextlib.suppress(Exception):      # start the design process now, not at the
+            self._design(s.controller, s.airframe)   # first parameter change in flight
 
     def _attach(self, cascade: Any) -> None:
         """Control thread: the vehicle gets its cascade; loop health is measured from here."""
@@ -233,14 +243,54 @@ class Runner:
 
     def _designer(self, cascade: Any, config: Any, done: Callable[[Exception | None], None]
                   ) -> None:
+        """Redesign the gains for a parameter change in the design process (no GIL shared
+        with the loop); the new gains are swapped in on the control thread, between ticks.
+
+        The waiting thread keeps the control thread's real-time policy (threads inherit it):
+        it only submits and unpickles, and a normal-priority thread that holds the GIL when
+        the scheduler preempts it stalls the loop until it runs again (under load, tens of ms).
+        The design itself ran in such a thread before: with a parameter change every 0.5 s in
+        flight, p99 lateness 11 ms and 82 ms stalls (as a real-time thread it also took a CPU
+        from the loop and tripped the kernel's real-time throttling).
+        """
         def job() -> None:
             err: Exception | None = None
+            gains = None
             try:
-                cascade.redesign(config)
+                gains = self._design(config, cascade.model)
             except Exception as exc:            # ConfigError or python-control failure
                 err = exc
-            self.inbox.append(lambda: done(err))
+
+            def finish() -> None:
+                if gains is not None:
+                    cascade.gains = gains
+                done(err)
+            self.inbox.append(finish)
         threading.Thread(target=job, name="sitl-redesign", daemon=True).start()
+
+    def _design(self, config: Any, model: Any) -> Any:
+        """``flightcore.design.design`` in a separate process (python-control/scipy hold the
+        GIL for tens of ms per design: in a thread of this process a redesign in flight
+        delayed control ticks), or here if that process cannot be had."""
+        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures.process import BrokenProcessPool
+
+        from flightcore.design import design
+        with self._pool_lock:
+            if self._pool is None and not self._pool_failed:
+                try:
+                    import multiprocessing
+                    self._pool = ProcessPoolExecutor(
+                        1, mp_context=multiprocessing.get_context("forkserver"))
+                except (OSError, ValueError, ImportError):
+                    self._pool_failed = True
+            pool = self._pool
+        if pool is not None:
+            try:
+                return pool.submit(design, config, model).result(DESIGN_TIMEOUT_S)
+            except (BrokenProcessPool, OSError, RuntimeError):
+                pass                              # (also: shutting down) design here
+        return design(config, model)
 
     # ------------------------------------------------------------------ control thread
     def _realtime(self, priority: int) -> bool:
