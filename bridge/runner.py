@@ -225,8 +225,19 @@ class Runner:
         s = self.opts.setup
         cascade = make_cascade(s.controller, s.airframe, s.engine)
         self.inbox.append(lambda: self._attach(cascade))
-        with contextlib.suppress(Exception):      # start the design process now, not at the
-            self._design(s.controller, s.airframe)   # first parameter change in flight
+        with contextlib.suppress(Exception):
+            # the process that forks design workers, started from this normal-priority thread
+            # (a process inherits its creator's scheduling policy)
+            from multiprocessing import forkserver
+            forkserver.ensure_running()
+
+    def _warm_design(self) -> None:
+        """Start the design worker now, not at the first parameter change in flight; from a
+        thread of the control thread's policy, so the pool's own threads (which take the GIL
+        to hand results over) run real time like the loop."""
+        s = self.opts.setup
+        with contextlib.suppress(Exception):
+            self._design(s.controller, s.airframe)
 
     def _attach(self, cascade: Any) -> None:
         """Control thread: the vehicle gets its cascade; loop health is measured from here."""
@@ -240,6 +251,7 @@ class Runner:
             self.watchdog.reset()
         self.boot_s = time.perf_counter() - self.t_start
         self.reanchor = True       # the loop restarts its deadlines and its health record
+        threading.Thread(target=self._warm_design, name="sitl-design-warm", daemon=True).start()
 
     def _designer(self, cascade: Any, config: Any, done: Callable[[Exception | None], None]
                   ) -> None:
