@@ -11,6 +11,10 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 IN_CI = bool(os.environ.get("FLIGHTCORE_REQUIRE_REAL_CLIENTS"))
+# Longest wait for a spawned process to start up (interpreter, numpy/scipy/control imports,
+# controller design). Measured: over 20 s with both cores under stress-ng and other load; a
+# wait that only bounds a failure costs nothing when things work.
+STARTUP_S = 90.0
 
 
 def require_tool(available: bool, what: str) -> None:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge.modes import px4_custom_mode
-from tests.conftest import REPO, free_udp_port, require_tool
+from tests.conftest import REPO, STARTUP_S, free_udp_port, require_tool
 
 LOCALHOST = "127.0.0.1"
 PX4_AUTO_LOITER = px4_custom_mode("AUTO.LOITER")
@@ -163,7 +163,7 @@ class MqttTap:
             return [m for m in self.messages if m.topic == topic]
 
     def wait(self, topic: str, pred: Callable[[Received], bool] = lambda m: True,
-             timeout_s: float = 15.0, after: float = 0.0) -> Received:
+             timeout_s: float = 60.0, after: float = 0.0) -> Received:
         """First message on ``topic`` received after ``after`` (monotonic) with ``pred``."""
         def find() -> Received | None:
             for m in self.on(topic):
@@ -311,7 +311,7 @@ class BridgeProc:
             sink.append(line)
         stream.close()
 
-    def wait_ready(self, timeout_s: float = 20.0) -> None:
+    def wait_ready(self, timeout_s: float = STARTUP_S) -> None:
         def ready() -> bool:
             if self.proc is not None and self.proc.poll() is not None:
                 raise AssertionError(f"flightcore mqtt exited {self.proc.returncode}\n"

@@ -17,6 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from bridge.modes import px4_custom_mode
+from tests.conftest import STARTUP_S
 from tests.integration.test_sitl_pymavlink import Sitl
 from tests.mavraw import with_extension
 
@@ -32,7 +33,7 @@ SLOWED = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
 class Client(Sitl):
     """The vehicle plus a pymavlink client with the few flows the tests need."""
 
-    def initialised(self, timeout: float = 30.0) -> None:
+    def initialised(self, timeout: float = STARTUP_S) -> None:
         """Wait until the vehicle is initialised (HOME_POSITION is announced then), then slow
         the onboard link's fast streams: a Python client on a loaded 2-core machine reads
         slower than 100 Hz ATTITUDE + 50 Hz positions arrive, and its socket drops the ACKs."""
