@@ -225,19 +225,23 @@ class Runner:
         s = self.opts.setup
         cascade = make_cascade(s.controller, s.airframe, s.engine)
         self.inbox.append(lambda: self._attach(cascade))
-        with contextlib.suppress(Exception):
-            # the process that forks design workers, started from this normal-priority thread
-            # (a process inherits its creator's scheduling policy)
-            from multiprocessing import forkserver
-            forkserver.ensure_running()
+        with contextlib.suppress(Exception):      # the design process, started now (not at
+            self._design(s.controller, s.airframe)   # the first parameter change in flight)
+        self._pool_threads_realtime()
 
-    def _warm_design(self) -> None:
-        """Start the design worker now, not at the first parameter change in flight; from a
-        thread of the control thread's policy, so the pool's own threads (which take the GIL
-        to hand results over) run real time like the loop."""
-        s = self.opts.setup
-        with contextlib.suppress(Exception):
-            self._design(s.controller, s.airframe)
+    def _pool_threads_realtime(self) -> None:
+        """The design pool's helper threads in this process take the GIL to pass calls and
+        results: with --realtime they run real time like the loop (a normal-priority thread
+        preempted while holding the GIL stalls the loop until it runs again)."""
+        if not self.opts.realtime or not hasattr(os, "sched_setscheduler"):
+            return
+        for th in threading.enumerate():
+            helper = type(th).__name__ == "_ExecutorManagerThread" or \
+                th.name == "QueueFeederThread"
+            if helper and th.native_id is not None:
+                with contextlib.suppress(OSError):
+                    os.sched_setscheduler(th.native_id, os.SCHED_FIFO,
+                                          os.sched_param(RT_PRIORITY_IO))
 
     def _attach(self, cascade: Any) -> None:
         """Control thread: the vehicle gets its cascade; loop health is measured from here."""
@@ -251,7 +255,6 @@ class Runner:
             self.watchdog.reset()
         self.boot_s = time.perf_counter() - self.t_start
         self.reanchor = True       # the loop restarts its deadlines and its health record
-        threading.Thread(target=self._warm_design, name="sitl-design-warm", daemon=True).start()
 
     def _designer(self, cascade: Any, config: Any, done: Callable[[Exception | None], None]
                   ) -> None:
@@ -292,8 +295,11 @@ class Runner:
             if self._pool is None and not self._pool_failed:
                 try:
                     import multiprocessing
+                    # forked from the normal-priority design thread at start-up: the worker
+                    # has flightcore, scipy and python-control imported already, and the
+                    # normal scheduling policy (a process inherits its creator's)
                     self._pool = ProcessPoolExecutor(
-                        1, mp_context=multiprocessing.get_context("forkserver"))
+                        1, mp_context=multiprocessing.get_context("fork"))
                 except (OSError, ValueError, ImportError):
                     self._pool_failed = True
             pool = self._pool
