@@ -498,8 +498,9 @@ def cli(argv: list[str]) -> None:
           f"{fz.get('vehicle_counters')}")
 
 
-def main() -> None:
-    cli([])
+def main(argv: list[str] | None = None) -> None:
+    """``python -m bench NAME [options]`` (see ``cli``)."""
+    cli(argv or [])
 
 
 if __name__ == "__main__":

@@ -364,8 +364,9 @@ def cli(argv: list[str]) -> None:
     print(f"  targets (max <= floor max + 1 ms, p99 <= 1 ms, no process misses): {out['pass']}")
 
 
-def main() -> None:
-    cli([])
+def main(argv: list[str] | None = None) -> None:
+    """``python -m bench NAME [options]`` (see ``cli``)."""
+    cli(argv or [])
 
 
 if __name__ == "__main__":
