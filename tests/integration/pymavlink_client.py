@@ -74,6 +74,8 @@ class HelixResult:
     clock: str = ""                   # how vehicle time was mapped onto the local clock
     bad_sent: int = 0                 # malformed setpoints sent among the good ones
     freezes: int = 0                  # times this process was frozen > FREEZE_S (see clock)
+    frozen_s: float = 0.0             # their total length (setpoint slots skipped) [s]
+    left_out: int = 0                 # position samples around them left out of t_s
 
     def error_m(self) -> np.ndarray:
         return np.linalg.norm(self.pos_ned_m - self.ref_ned_m, axis=1)
@@ -292,7 +294,7 @@ def fly_helix(client: PymavlinkClient, duration_s: float, rate_hz: float = 50.0,
         sync0 = None
     n_pos0 = len(client.positions)
     t0 = t0_first = time.monotonic()
-    k, late_max, bad = 0, 0.0, 0
+    k, late_max, bad, sent = 0, 0.0, 0, 0      # k: schedule slot (jumps over a freeze)
     freezes: list[tuple[float, float]] = []     # (local time a freeze ended, its length [s])
     while True:
         due = t0 + k * period
@@ -319,8 +321,9 @@ def fly_helix(client: PymavlinkClient, duration_s: float, rate_hz: float = 50.0,
         r = traj(t)
         client.send_setpoint(int(t * 1000), r.pos_ned_m, r.vel_ned_m_s, r.acc_ned_m_s2,
                              r.yaw_rad)
-        if bad_every and k % bad_every == bad_every - 1:
-            client.send_bad_setpoint(bad, int(t * 1000), r.pos_ned_m)
+        sent += 1
+        if bad_every and sent % bad_every == 0:     # (counted on sends, not slots: a freeze
+            client.send_bad_setpoint(bad, int(t * 1000), r.pos_ned_m)   # skips slots)
             bad += 1
         k += 1
         if client.custom_mode != OFFBOARD_CUSTOM:
@@ -356,5 +359,6 @@ def fly_helix(client: PymavlinkClient, duration_s: float, rate_hz: float = 50.0,
     sel = keep & (t_s >= 0.0) & (t_s <= duration_s)
     t_s = t_s[sel]
     ref = np.array([traj(float(t)).pos_ned_m for t in t_s]).reshape(-1, 3)
-    return HelixResult(t_s, samples[sel, 2:5], ref, k, late_max, start, duration_s, clock, bad,
-                       len(freezes))
+    return HelixResult(t_s, samples[sel, 2:5], ref, sent, late_max, start, duration_s, clock,
+                       bad, len(freezes), sum(f[1] for f in freezes),
+                       int(np.count_nonzero(~keep)))

@@ -41,8 +41,9 @@ def test_pymavlink_flies_paper_helix_with_feed_forward() -> None:
     assert result.bad_sent == result.setpoints // 5 > 0
     assert counters.get("bad_input", 0) >= result.bad_sent, counters
     # the vehicle reported its position throughout (LOCAL_POSITION_NED at the requested 100 Hz)
-    assert result.t_s.size > 0.8 * 100 * HELIX_S, result.t_s.size
-    assert result.setpoints >= 0.95 * 50 * HELIX_S
+    assert result.t_s.size + result.left_out > 0.8 * 100 * HELIX_S, result.t_s.size
+    assert result.setpoints >= 0.95 * 50 * (HELIX_S - result.frozen_s)   # slots lost to a freeze
+                                                                          # of this process
     # it followed the helix: 8 s at 5-7 m/s is ~45 m of path; ignored feed-forward leaves it
     # metres behind. Offline the same flight has RMSE ~3 cm after 2 s and ~0.1 m max (the bench
     # compares precisely); the bounds are loose because a stalled client or vehicle process on a
