@@ -147,9 +147,11 @@ def test_a_freeze_pauses_vehicle_time_instead_of_failing_offboard(tmp_path: Path
         while s.conn.recv_match(blocking=False) is not None:
             pass
         hb = s.recv("HEARTBEAT", 3)
-        assert hb is not None and hb.custom_mode == px4_custom_mode("OFFBOARD")
-        assert hb.base_mode & 128
     finally:
         s.close()
     stats = json.loads(s.stats.read_text())
-    assert stats["stalls"] >= 1 and stats["vehicle"].get("offboard_loss", 0) == 0
+    why = {k: stats.get(k) for k in ("stalls", "stall_s", "deadline_misses", "jitter_max_us",
+                                     "vehicle", "links")}   # (to tell a real loss on failure)
+    assert hb is not None and hb.custom_mode == px4_custom_mode("OFFBOARD"), why
+    assert hb.base_mode & 128, why
+    assert stats["stalls"] >= 1 and stats["vehicle"].get("offboard_loss", 0) == 0, why
