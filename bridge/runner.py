@@ -126,6 +126,7 @@ class Runner:
         # the control thread publishes its next deadline and counts finished ticks, so the I/O
         # thread works only between ticks (see _yield_to_tick)
         self.next_deadline = math.inf
+        self.period_s = math.inf                # control period [s] (set by the loop)
         self.tick_seq = 0
         self.tick_cond = threading.Condition(threading.Lock())
         self.io_waits = 0
@@ -324,7 +325,7 @@ class Runner:
     def _control_loop(self) -> None:
         self.rt_control = self._realtime(RT_PRIORITY_CONTROL)
         v = self.vehicle
-        period = 1.0 / (v.config.attitude_hz * self.opts.speed)
+        period = self.period_s = 1.0 / (v.config.attitude_hz * self.opts.speed)
         spin = self.opts.spin_us * 1e-6
         idle_batch = max(1, v.rates.position_every // v.rates.attitude_every)
         health = self.health
@@ -466,8 +467,11 @@ class Runner:
         running), wait for it to finish, so the control thread finds the GIL free at its
         deadline instead of waiting up to a switch interval for Python I/O work to let go.
         Each unit of I/O work between two calls is bounded (a link's MAX_DATAGRAMS_PER_POLL
-        datagrams, one stream message, the outbox)."""
-        if time.perf_counter() < self.next_deadline - IO_GUARD_S:
+        datagrams, one stream message, the outbox). A loop more than a period behind its
+        schedule (starved of CPU, catching up tick by tick) is not waited for: that would
+        throttle telemetry and setpoints to one unit per tick just when it is late."""
+        left = self.next_deadline - time.perf_counter()
+        if left >= IO_GUARD_S or left < -self.period_s:
             return
         seq = self.tick_seq
         self.io_waits += 1
