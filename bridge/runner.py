@@ -202,6 +202,9 @@ class Runner:
     def stats(self) -> dict[str, Any]:
         out: dict[str, Any] = self.report().to_json()
         out["vehicle"] = dict(self.vehicle.stats)
+        early = sum(ln.stats["rx_setpoint_not_for_us"] for ln in self.links)
+        if early:                       # setpoints for other systems, dropped on receipt
+            out["vehicle"]["not_for_us"] = out["vehicle"].get("not_for_us", 0) + early
         out["links"] = {ln.name: dict(ln.stats) for ln in self.links}
         if self.opts.signing_key is not None:
             out["signing"] = {ln.name: ln.signing_stats() for ln in self.links}
