@@ -54,6 +54,7 @@ class Plant:
         self._cos_crash_tilt = math.cos(math.radians(self.limits.crash_tilt_deg))
         self.landed = self.x[4] >= 0.0
         self.status = ExitStatus.OK
+        self.contact_accel_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def step(self, cmd: Rotors, w: tuple[float, ...], dt: float) -> ExitStatus:
         """Advance ``dt`` [s] with rotor speed commands ``cmd`` [rad/s] and exogenous ``w``."""
@@ -75,13 +76,19 @@ class Plant:
                                     or cos_tilt < self._cos_crash_tilt):
                 self.status = ExitStatus.GROUND_CRASH
             az = self._deriv(x, w1, w, du)[5]
+            v0 = self.x
             if az >= 0.0:                         # pushed into the ground: rest on it
                 x = (x[0], 0.0, x[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, x[10], 0.0)
+                # The ground stopped the vehicle within this step: the mean acceleration it
+                # applied beyond carrying the weight (what an accelerometer integrates).
+                self.contact_accel_ned = (-v0[1] / dt, -v0[3] / dt, -v0[5] / dt)
             else:                                 # lifting off
+                self.contact_accel_ned = (0.0, 0.0, -max(x[5], 0.0) / dt)
                 x = (*x[:4], 0.0, min(x[5], 0.0), *x[6:])
             self.landed = az >= 0.0
         else:
             self.landed = False
+            self.contact_accel_ned = (0.0, 0.0, 0.0)
         self.x = x
         return self.status
 
@@ -89,8 +96,10 @@ class Plant:
         """What an ideal accelerometer reads now: R^T (a - g z_NED) [m/s^2], FRD."""
         x = self.x
         P = self.params
-        if self.landed:                            # the ground carries the weight
-            return (0.0, 0.0, -P.gravity_m_s2)
+        if self.landed:        # the ground carries the weight (and stopped the vehicle)
+            a = self.contact_accel_ned             # level on the ground: R = Rz(yaw)
+            cp, sp = math.cos(x[10]), math.sin(x[10])
+            return (cp * a[0] + sp * a[1], -sp * a[0] + cp * a[1], a[2] - P.gravity_m_s2)
         b, m, c = P.thrust_coeff_n_s2, P.mass_kg, P.linear_drag_n_s_m
         o = self.omega
         thrust = b * (w[9] * o[0] ** 2 + w[10] * o[1] ** 2 + w[11] * o[2] ** 2
@@ -99,6 +108,9 @@ class Plant:
         fx = (-c * (x[1] - w[6]) + w[0]) / m
         fy = (-c * (x[3] - w[7]) + w[1]) / m
         fz = (-c * (x[5] - w[8]) + w[2]) / m
+        a = self.contact_accel_ned                 # the ground's push on the last step
+        if a != (0.0, 0.0, 0.0):
+            fx, fy, fz = fx + a[0], fy + a[1], fz + a[2]
         cf, sf = math.cos(x[6]), math.sin(x[6])
         ct, st = math.cos(x[8]), math.sin(x[8])
         cp, sp = math.cos(x[10]), math.sin(x[10])
