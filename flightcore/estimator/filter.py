@@ -64,6 +64,7 @@ class EstimatorStatus(NamedTuple):
     rejected: int
     late: int                           # measurements older than the horizon (fused at once)
     yaw_resets: int = 0                 # heading reset to the magnetometer after rejections
+    pos_resets: int = 0                 # position reset to GPS / mocap after rejections
 
 
 class _Queued(NamedTuple):
@@ -107,6 +108,7 @@ class Estimator:
         self._fused = self._rejected = self._late = 0
         self._mag_rejected_since: float | None = None
         self._yaw_resets = 0
+        self._pos_resets = 0
 
     # ---- inputs -------------------------------------------------------------------------
     def imu(self, s: ImuSample) -> None:
@@ -154,7 +156,7 @@ class Estimator:
             self.core_t, dr <= p.noaid_timeout_s, self.core_t - self._last_hgt_t
             <= p.noaid_timeout_s, dr, tuple(np.diag(self.P).tolist()), r["gps_pos"],
             r["gps_vel"], r["baro_hgt"], r["mag"], r["mocap_pos"], r["mocap_att"],
-            self._fused, self._rejected, self._late, self._yaw_resets)
+            self._fused, self._rejected, self._late, self._yaw_resets, self._pos_resets)
 
     # ---- the core at the fusion horizon ---------------------------------------------------
     def _core_step(self, e: _Queued) -> None:
@@ -238,12 +240,15 @@ class Estimator:
         pos = self.core.pos_ned_m
         rh = max(p.gps_pos_noise_m, m.eph_m) ** 2
         rv = max(p.gps_hgt_noise_m, m.epv_m) ** 2
+        rvel = max(p.gps_vel_noise_m_s, m.speed_accuracy_m_s) ** 2
         if self._apply("gps_pos", tuple(z[i] - pos[i] for i in range(3)), ekf.rows(ekf.POS),
                        (rh, rh, rv), p.gps_pos_gate):
             self._last_aid_t = self.core_t
             self._last_hgt_t = self.core_t
+        elif self.core_t - self._last_aid_t > p.gps_reset_timeout_s:
+            self._reset_to(z, (rh, rh, rv), m.vel_ned_m_s, rvel)
+            return
         vel = self.core.vel_ned_m_s
-        rvel = max(p.gps_vel_noise_m_s, m.speed_accuracy_m_s) ** 2
         self._apply("gps_vel", tuple(m.vel_ned_m_s[i] - vel[i] for i in range(3)),
                     ekf.rows(ekf.VEL), (rvel, rvel, rvel), p.gps_vel_gate)
 
@@ -322,6 +327,37 @@ class Estimator:
                        ekf.rows(ekf.POS), (rp, rp, rp), p.mocap_gate):
             self._last_aid_t = self.core_t
             self._last_hgt_t = self.core_t
+        elif self.core_t - self._last_aid_t > p.mocap_reset_timeout_s:
+            self._reset_to(m.pos_ned_m, (rp, rp, rp))
         ra = p.mocap_att_noise_rad ** 2
         self._apply("mocap_att", quat_to_rotvec(qmul(m.q_ned_frd, qconj(self.core.q_ned_frd))),
                     ekf.rows(ekf.ATT), (ra, ra, ra), p.mocap_gate)
+
+    def _reset_to(self, pos_ned_m: Vec3, pos_var_m2: Vec3, vel_ned_m_s: Vec3 | None = None,
+                  vel_var_m2_s2: float = 0.0) -> None:
+        """Reset the position (and the velocity, when given) to a measurement whose fusion has
+        failed its gate for too long (EKF2 resetHorizontalPositionTo / resetVerticalPositionTo /
+        resetVelocityTo): the states jump to it, their covariance rows and columns are cleared
+        and the diagonal set to the measurement's variance; the output predictor jumps by the
+        same step (EKF2 applies the reset delta to its output buffer)."""
+        core, out, P = self.core, self.out, self.P
+        dp = tuple(pos_ned_m[i] - core.pos_ned_m[i] for i in range(3))
+        dv = (0.0, 0.0, 0.0) if vel_ned_m_s is None else tuple(
+            vel_ned_m_s[i] - core.vel_ned_m_s[i] for i in range(3))
+        idx = [0, 1, 2] + ([3, 4, 5] if vel_ned_m_s is not None else [])
+        var = list(pos_var_m2) + [vel_var_m2_s2] * 3
+        for k, i in enumerate(idx):
+            P[i, :] = 0.0
+            P[:, i] = 0.0
+            P[i, i] = var[k]
+        self.core = core._replace(pos_ned_m=tuple(pos_ned_m),
+                                  vel_ned_m_s=tuple(core.vel_ned_m_s[i] + dv[i] for i in range(3)))
+        self.out = out._replace(
+            pos_ned_m=tuple(out.pos_ned_m[i] + dp[i] for i in range(3)),
+            vel_ned_m_s=tuple(out.vel_ned_m_s[i] + dv[i] for i in range(3)))
+        c = self._corr                 # the output's past states did not jump: count it in
+        self._corr = (*c[:3], *(c[3 + i] + dv[i] for i in range(3)),
+                      *(c[6 + i] + dp[i] for i in range(3)))
+        self._last_aid_t = self.core_t
+        self._last_hgt_t = self.core_t
+        self._pos_resets += 1

@@ -50,6 +50,11 @@ class EstimatorParams:
     mag_gate: float = 3.0
     mocap_gate: float = 5.0
     noaid_timeout_s: float = 5.0
+    # After this long without a fused position (each one rejected by its gate), reset the
+    # position to the measurement: EKF2 gps_control.cpp (reset_timeout_max, 7 s) and
+    # ev_pos_control.cpp updateEvPosFusion (no_aid_timeout_max, 1 s).
+    gps_reset_timeout_s: float = 7.0
+    mocap_reset_timeout_s: float = 1.0
     tau_vel_s: float = 0.25
     tau_pos_s: float = 0.25
     # initial 1-sigma uncertainty
