@@ -67,7 +67,8 @@ class SensedSimulator(Simulator):
         status = ExitStatus.OK
         for _ in range(n):
             p = self.plant
-            self.sensing.tick(self.t_s, p.x, p.omega, p.specific_force_frd(self.exo))
+            self.sensing.tick(self.t_s, p.x, p.omega, p.specific_force_frd(self.exo),
+                              p.rate_frd())
             self.t_s += dt
             status = super().step(u, 1, dt, armed)
             if status is not ExitStatus.OK:

@@ -11,6 +11,8 @@ from sitl.dynamics import NO_EXO, Rotors, State, make_derivative, rest_state
 from sitl.integrators import STEPPERS, Integrator
 from sitl.motors import motor_half_and_full_step
 
+ZERO3 = (0.0, 0.0, 0.0)
+
 
 class ExitStatus(Enum):
     """Why a run ended (``OK`` = it ran to its end)."""
@@ -54,7 +56,10 @@ class Plant:
         self._cos_crash_tilt = math.cos(math.radians(self.limits.crash_tilt_deg))
         self.landed = self.x[4] >= 0.0
         self.status = ExitStatus.OK
-        self.contact_accel_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        # What the ground did over the last step, for the IMU: the mean acceleration it applied
+        # (NED) and the mean rate of the rotation it imposed (FRD). Zero in flight.
+        self.contact_accel_ned: tuple[float, float, float] = ZERO3
+        self.contact_rate_frd: tuple[float, float, float] = ZERO3
 
     def step(self, cmd: Rotors, w: tuple[float, ...], dt: float) -> ExitStatus:
         """Advance ``dt`` [s] with rotor speed commands ``cmd`` [rad/s] and exogenous ``w``."""
@@ -78,19 +83,30 @@ class Plant:
             az = self._deriv(x, w1, w, du)[5]
             v0 = self.x
             if az >= 0.0:                         # pushed into the ground: rest on it
+                # Set level with the yaw kept and the rates stopped: what the gyro integrates
+                # over this step is the rotation from the last step's attitude to level.
+                self.contact_rate_frd = _rotation_rate(v0[6], v0[8], v0[10], x[10], dt)
                 x = (x[0], 0.0, x[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, x[10], 0.0)
                 # The ground stopped the vehicle within this step: the mean acceleration it
                 # applied beyond carrying the weight (what an accelerometer integrates).
                 self.contact_accel_ned = (-v0[1] / dt, -v0[3] / dt, -v0[5] / dt)
             else:                                 # lifting off
+                self.contact_rate_frd = ZERO3
                 self.contact_accel_ned = (0.0, 0.0, -max(x[5], 0.0) / dt)
                 x = (*x[:4], 0.0, min(x[5], 0.0), *x[6:])
             self.landed = az >= 0.0
         else:
             self.landed = False
-            self.contact_accel_ned = (0.0, 0.0, 0.0)
+            self.contact_accel_ned = ZERO3
+            self.contact_rate_frd = ZERO3
         self.x = x
         return self.status
+
+    def rate_frd(self) -> tuple[float, float, float]:
+        """What an ideal gyro reads now [rad/s], FRD: the body rates, plus the rotation the
+        ground imposed over the last step (it sets the vehicle level on contact)."""
+        x, c = self.x, self.contact_rate_frd
+        return (x[7] + c[0], x[9] + c[1], x[11] + c[2])
 
     def specific_force_frd(self, w: tuple[float, ...] = NO_EXO) -> tuple[float, float, float]:
         """What an ideal accelerometer reads now: R^T (a - g z_NED) [m/s^2], FRD."""
@@ -119,3 +135,15 @@ class Plant:
                 (sf * st * cp - cf * sp) * fx + (sf * st * sp + cf * cp) * fy + sf * ct * fz,
                 (cf * st * cp + sf * sp) * fx + (cf * st * sp - sf * cp) * fy + cf * ct * fz
                 - thrust / m)
+
+
+def _rotation_rate(roll: float, pitch: float, yaw0: float, yaw1: float,
+                   dt: float) -> tuple[float, float, float]:
+    """Mean body rate [rad/s] of the rotation from ZYX (roll, pitch, yaw0) to (0, 0, yaw1) in
+    ``dt`` [s]: log(q0^-1 q1) / dt."""
+    from flightcore.estimator.nav import qconj, qmul, quat_to_rotvec
+    from flightcore.frames import euler_to_quat
+
+    v = quat_to_rotvec(qmul(qconj(euler_to_quat(roll, pitch, yaw0)),
+                            euler_to_quat(0.0, 0.0, yaw1)))
+    return (v[0] / dt, v[1] / dt, v[2] / dt)

@@ -125,9 +125,10 @@ class Sensing:
         self._rows: list[tuple[float, ...]] = []
 
     def tick(self, t: float, x: State, omega: tuple[float, ...],
-             sf: tuple[float, float, float]) -> None:
+             sf: tuple[float, float, float],
+             rate_frd: tuple[float, float, float] | None = None) -> None:
         """Sample the sensors at ``t`` and feed the estimator (measurements before the IMU)."""
-        imu, delivered = self.rig.tick(t, x, omega, sf)
+        imu, delivered = self.rig.tick(t, x, omega, sf, rate_frd)
         est = self.estimator
         for m in delivered:
             est.measure(m)

@@ -93,13 +93,16 @@ class SensorRig:
         self.last_mocap: MocapPose | None = None
 
     def tick(self, t: float, x: State, omega: tuple[float, ...],
-             sf: tuple[float, float, float]) -> tuple[ImuSample | None, list[Measurement]]:
+             sf: tuple[float, float, float], rate_frd: tuple[float, float, float] | None = None,
+             ) -> tuple[ImuSample | None, list[Measurement]]:
         """Sample what is due at ``t`` from the true state; return the IMU sample (or None when
-        the IMU is slower than the plant and not due) and the measurements delivered now."""
+        the IMU is slower than the plant and not due) and the measurements delivered now.
+        ``rate_frd``: what the gyro reads (default the state's body rates)."""
         s = self.suite
         imu = None
         if self._k % self.imu_every == 0:
-            imu, self.imu_state = models.imu_sample(s.imu, self.imu_state, t, (x[7], x[9], x[11]),
+            w = (x[7], x[9], x[11]) if rate_frd is None else rate_frd
+            imu, self.imu_state = models.imu_sample(s.imu, self.imu_state, t, w,
                                                sf, omega, self.hover_speed, self._imu_z.next())
             self.last_imu = imu
         self._k += 1

@@ -124,3 +124,39 @@ def test_ideal_vehicle_streams_the_sensor_messages_too() -> None:
     assert st.flags & POS_ABS
     assert msg(sim, mav.MAVLINK_MSG_ID_GPS_RAW_INT).fix_type == mav.GPS_FIX_TYPE_3D_FIX
     assert math.isnan(msg(sim, mav.MAVLINK_MSG_ID_ODOMETRY).pose_covariance[0])
+
+
+def test_gps_loss_failsafe_ends_landed_and_disarmed(gps_loss) -> None:
+    # The Descend fallback lands on the accelerometer and the baro: the land detector
+    # (MulticopterLandDetector) then auto-disarms (COM_DISARM_LAND), without a ground crash.
+    sim, _ = gps_loss
+    assert sim.run_until(lambda v: not v.armed, 60.0)
+    assert sim.vehicle.stats["plant_ground-crash"] == 0
+    assert sim.vehicle.sim.plant.x[4] == 0.0
+
+
+def _land(suite: str) -> Lockstep:
+    setup = VehicleSetup(load_controller("default"), load_vehicle(), sensors=load_suite(suite))
+    sim = Lockstep(setup)
+    assert sim.command(ARM, 1) == 0
+    assert sim.command(TAKEOFF, *[NAN] * 7) == 0
+    sim.run(15.0)
+    assert sim.command(mav.MAV_CMD_NAV_LAND, *[NAN] * 7) == 0
+    sim.run_until(lambda v: not v.armed, 20.0)
+    return sim
+
+
+@pytest.mark.parametrize("suite", [
+    "mocap",
+    pytest.param("gps", marks=pytest.mark.xfail(
+        strict=True, reason="the vehicle bounces on touchdown on the GPS estimate (open)")),
+])
+def test_land_ends_landed_and_disarmed_on_the_truth(suite: str) -> None:
+    # The accelerometer reads the ground stopping the vehicle (Plant.contact_accel_ned), so the
+    # estimate stops with it instead of descending through the ground.
+    sim = _land(suite)
+    v = sim.vehicle
+    assert not v.armed and v.stats["plant_ground-crash"] == 0
+    x = v.sim.plant.x
+    assert x[4] == 0.0
+    assert math.dist(v.est.pos_ned_m, (x[0], x[2], x[4])) < 0.05
