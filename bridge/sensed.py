@@ -18,7 +18,7 @@ from bridge.simulator import Rotors, Simulator, SimulatorPort, is_crash
 from bridge.topics import SensorTelemetry, VehicleSetup
 from flightcore.params import VehicleParams
 from flightcore.stages import Estimate
-from sitl.plant import ExitStatus
+from sitl.plant import ExitStatus, Plant
 from sitl.sensing import Sensing
 from sitl.sensors.params import HomeParams, SensorSuite
 
@@ -67,8 +67,10 @@ class SensedSimulator(Simulator):
         status = ExitStatus.OK
         for _ in range(n):
             p = self.plant
-            self.sensing.tick(self.t_s, p.x, p.omega, p.specific_force_frd(self.exo),
-                              p.rate_frd())
+            if isinstance(p, Plant):              # the IMU reads the ground contact too
+                self.sensing.tick(self.t_s, p.x, p.omega, p.accel_frd(self.exo), p.rate_frd())
+            else:                                 # the compiled plant does not model it yet
+                self.sensing.tick(self.t_s, p.x, p.omega, p.specific_force_frd(self.exo))
             self.t_s += dt
             status = super().step(u, 1, dt, armed)
             if status is not ExitStatus.OK:

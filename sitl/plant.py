@@ -102,6 +102,24 @@ class Plant:
         self.x = x
         return self.status
 
+    def accel_frd(self, w: tuple[float, ...] = NO_EXO) -> tuple[float, float, float]:
+        """What an accelerometer integrating over the last step reads [m/s^2], FRD: the
+        specific force plus the ground's push when it stopped the vehicle on that step
+        (``contact_accel_ned`` rotated into the body; zero in flight and at rest)."""
+        f = self.specific_force_frd(w)
+        a = self.contact_accel_ned
+        if a == ZERO3:
+            return f
+        x = self.x
+        cf, sf = math.cos(x[6]), math.sin(x[6])
+        ct, st = math.cos(x[8]), math.sin(x[8])
+        cp, sp = math.cos(x[10]), math.sin(x[10])
+        return (f[0] + ct * cp * a[0] + ct * sp * a[1] - st * a[2],
+                f[1] + (sf * st * cp - cf * sp) * a[0] + (sf * st * sp + cf * cp) * a[1]
+                + sf * ct * a[2],
+                f[2] + (cf * st * cp + sf * sp) * a[0] + (cf * st * sp - sf * cp) * a[1]
+                + cf * ct * a[2])
+
     def rate_frd(self) -> tuple[float, float, float]:
         """What an ideal gyro reads now [rad/s], FRD: the body rates, plus the rotation the
         ground imposed over the last step (it sets the vehicle level on contact)."""
@@ -112,10 +130,8 @@ class Plant:
         """What an ideal accelerometer reads now: R^T (a - g z_NED) [m/s^2], FRD."""
         x = self.x
         P = self.params
-        if self.landed:        # the ground carries the weight (and stopped the vehicle)
-            a = self.contact_accel_ned             # level on the ground: R = Rz(yaw)
-            cp, sp = math.cos(x[10]), math.sin(x[10])
-            return (cp * a[0] + sp * a[1], -sp * a[0] + cp * a[1], a[2] - P.gravity_m_s2)
+        if self.landed:                            # the ground carries the weight
+            return (0.0, 0.0, -P.gravity_m_s2)
         b, m, c = P.thrust_coeff_n_s2, P.mass_kg, P.linear_drag_n_s_m
         o = self.omega
         thrust = b * (w[9] * o[0] ** 2 + w[10] * o[1] ** 2 + w[11] * o[2] ** 2
@@ -124,9 +140,6 @@ class Plant:
         fx = (-c * (x[1] - w[6]) + w[0]) / m
         fy = (-c * (x[3] - w[7]) + w[1]) / m
         fz = (-c * (x[5] - w[8]) + w[2]) / m
-        a = self.contact_accel_ned                 # the ground's push on the last step
-        if a != (0.0, 0.0, 0.0):
-            fx, fy, fz = fx + a[0], fy + a[1], fz + a[2]
         cf, sf = math.cos(x[6]), math.sin(x[6])
         ct, st = math.cos(x[8]), math.sin(x[8])
         cp, sp = math.cos(x[10]), math.sin(x[10])
