@@ -18,7 +18,14 @@ from pymavlink.dialects.v20 import common as mav
 from bridge import failsafe, land_detector
 from bridge.failsafe import Action, FailsafeFlags, FailsafeMemory, FailsafeParams, NavState
 from bridge.land_detector import LandInput, LandState
-from bridge.modes import FlightMode, LandedState, Refusal, check_transition
+from bridge.modes import (
+    PREVENTS_ARMING,
+    FlightMode,
+    LandedState,
+    Refusal,
+    can_run,
+    check_transition,
+)
 from bridge.params import ParamStore
 from bridge.safety import Cached, SafetyMonitor
 from bridge.topics import Outbox, VehicleStatus
@@ -105,17 +112,21 @@ class Commander:
     def check_mode(self, mode: FlightMode, *, offboard_live: bool, mission_valid: bool
                    ) -> Refusal | None:
         """None when ``mode`` may be entered now, else why not (announced)."""
-        refusal = check_transition(mode, armed=self.armed,
-                                   in_air=self.landed is not LandedState.ON_GROUND,
-                                   offboard_live=offboard_live, mission_valid=mission_valid)
+        refusal = check_transition(mode, armed=self.armed, offboard_live=offboard_live,
+                                   mission_valid=mission_valid, home_valid=self.ready)
         if refusal is not None:
             self.out.statustext(mav.MAV_SEVERITY_WARNING,
                                 f"{refusal.value}: {mode.px4_name} rejected")
         return refusal
 
     # ------------------------------------------------------------------ arming
-    def arm(self, force: bool = False, *, offboard_live: bool = False) -> str | None:
-        """Arm; None when armed (or already), else the reason."""
+    def arm(self, force: bool = False, *, offboard_live: bool = False,
+            mission_valid: bool = False) -> str | None:
+        """Arm; None when armed (or already), else the reason.
+
+        As PX4's arming checks: not in a mode that prevents arming (LAND, RTL), and only when
+        the selected mode can run (a mode may be selected disarmed without its requirements).
+        """
         if self.armed:
             return None
         if not self.ready:
@@ -124,12 +135,15 @@ class Commander:
         if self.fs_action is Action.TERMINATE:
             self.out.statustext(mav.MAV_SEVERITY_CRITICAL, "Arming denied: flight terminated")
             return "terminated"
-        if not force and self.mode in (FlightMode.LAND, FlightMode.RTL):
+        if not force and self.mode in PREVENTS_ARMING:
             self.out.statustext(mav.MAV_SEVERITY_WARNING,
                                 f"Arming denied: not in {self.mode.px4_name}")
             return "mode"
-        if not force and self.mode is FlightMode.OFFBOARD and not offboard_live:
-            return "no offboard"
+        refusal = can_run(self.mode, offboard_live=offboard_live, mission_valid=mission_valid,
+                          home_valid=self.ready)
+        if not force and refusal is not None:
+            self.out.statustext(mav.MAV_SEVERITY_WARNING, f"Arming denied: {refusal.value}")
+            return "mode not available"
         self.armed = True
         t = self.clock()
         self.took_off = self.landed is not LandedState.ON_GROUND

@@ -86,7 +86,8 @@ def arm_disarm(v: Core, cmd: Command) -> int:
         return DENIED
     force = p2 is not None and round(p2) == FORCE_MAGIC
     cmdr = v.commander
-    err = cmdr.arm(force, offboard_live=v.offboard_live()) if p1 == 1.0 else cmdr.disarm(force)
+    err = cmdr.arm(force, offboard_live=v.offboard_live(), mission_valid=v.mission.valid) \
+        if p1 == 1.0 else cmdr.disarm(force)
     return ACCEPTED if err is None else TEMPORARILY_REJECTED
 
 

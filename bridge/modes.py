@@ -198,19 +198,38 @@ class Refusal(Enum):
 
     NO_OFFBOARD_STREAM = "Offboard: no setpoint stream"
     NO_MISSION = "Mission: no valid mission"
+    NO_HOME = "RTL: no home position"
     NOT_FLYABLE = "Mode not available"
-    LANDED = "Not in air"
 
 
-def check_transition(target: FlightMode, *, armed: bool, in_air: bool, offboard_live: bool,
-                     mission_valid: bool) -> Refusal | None:
-    """None when switching to ``target`` is allowed now, else why not (PX4 rules)."""
-    if target is FlightMode.TERMINATION:                 # only the failsafe terminates
-        return Refusal.NOT_FLYABLE
-    if target is FlightMode.OFFBOARD and not offboard_live:
+def can_run(mode: FlightMode, *, offboard_live: bool, mission_valid: bool, home_valid: bool
+            ) -> Refusal | None:
+    """None when ``mode``'s requirements hold, else the one that does not (PX4
+    mode_util::getModeRequirements: OFFBOARD needs the offboard signal, MISSION a valid
+    mission, RTL a home position; position and attitude are always valid here)."""
+    if mode is FlightMode.OFFBOARD and not offboard_live:
         return Refusal.NO_OFFBOARD_STREAM
-    if target is FlightMode.MISSION and not mission_valid:
+    if mode is FlightMode.MISSION and not mission_valid:
         return Refusal.NO_MISSION
-    if target in (FlightMode.RTL, FlightMode.LAND) and not (armed and in_air):
-        return Refusal.LANDED
+    if mode is FlightMode.RTL and not home_valid:
+        return Refusal.NO_HOME
     return None
+
+
+PREVENTS_ARMING = frozenset({FlightMode.LAND, FlightMode.RTL})   # mode_req_prevent_arming
+
+
+def check_transition(target: FlightMode, *, armed: bool, offboard_live: bool,
+                     mission_valid: bool, home_valid: bool) -> Refusal | None:
+    """None when a user may switch to ``target`` now, else why not.
+
+    PX4 UserModeIntention::change: always allowed while disarmed (arming then checks that the
+    mode can run); armed, only when the mode can run; LAND is always allowed (Commander's
+    DO_SET_MODE forces it, the emergency mode). Only the failsafe terminates.
+    """
+    if target is FlightMode.TERMINATION:
+        return Refusal.NOT_FLYABLE
+    if not armed or target is FlightMode.LAND:
+        return None
+    return can_run(target, offboard_live=offboard_live, mission_valid=mission_valid,
+                   home_valid=home_valid)

@@ -171,3 +171,29 @@ def test_yaw_rate_only_attitude_target_is_not_a_setpoint(px4: Client) -> None:
                                            rates=(0.0, 0.0, 0.5)), 1.0)
     assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED
     assert px4.heartbeat(lambda m: m.custom_mode == LOITER) is not None
+
+
+# ---------------------------------------------------------------- item 1: modes while disarmed
+@pytest.mark.parametrize("name", ["AUTO.RTL", "AUTO.LAND", "AUTO.MISSION", "OFFBOARD"])
+def test_any_mode_is_selectable_while_disarmed(px4: Client, name: str) -> None:
+    """UserModeIntention::change (commander): "Always allow mode change while disarmed" —
+    the HEARTBEAT shows the mode; arming then refuses what cannot run or prevents arming
+    (mode_util::getModeRequirements: RTL/LAND mode_req_prevent_arming, MISSION needs a
+    mission, OFFBOARD the setpoint signal)."""
+    mode = px4_custom_mode(name)
+    assert px4.set_mode(mode) == mav.MAV_RESULT_ACCEPTED
+    assert px4.heartbeat(lambda m: m.custom_mode == mode) is not None
+    assert px4.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == \
+        mav.MAV_RESULT_TEMPORARILY_REJECTED
+    assert px4.set_mode(LOITER) == mav.MAV_RESULT_ACCEPTED
+    assert px4.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+
+
+def test_armed_mode_change_needs_the_mode_to_run(px4: Client) -> None:
+    """UserModeIntention::change while armed: only when HealthAndArmingChecks::canRun —
+    MISSION without a mission is TEMPORARILY_REJECTED; LAND is always allowed (Commander's
+    DO_SET_MODE forces it)."""
+    assert px4.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    assert px4.set_mode(px4_custom_mode("AUTO.MISSION")) == \
+        mav.MAV_RESULT_TEMPORARILY_REJECTED
+    assert px4.set_mode(px4_custom_mode("AUTO.LAND")) == mav.MAV_RESULT_ACCEPTED

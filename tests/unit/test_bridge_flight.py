@@ -47,9 +47,18 @@ def test_offboard_square_corners() -> None:
     assert sim.vehicle.mode is FlightMode.OFFBOARD
 
 
-def test_offboard_refused_without_stream() -> None:
+def test_offboard_without_stream_selectable_disarmed_refused_armed() -> None:
+    """PX4: OFFBOARD may be selected disarmed (UserModeIntention::change), arming in it
+    needs the setpoint stream, and armed the switch needs it (mode_req_offboard_signal)."""
     sim = Lockstep()
-    assert sim.command(SET_MODE, 1, 6, 0) == 1      # TEMPORARILY_REJECTED
+    assert sim.command(SET_MODE, 1, 6, 0) == 0      # ACCEPTED disarmed
+    assert sim.vehicle.mode is FlightMode.OFFBOARD
+    assert sim.command(ARM, 1) == 1                 # no stream: arming refused
+    sim.run(1.0)
+    assert sim.vehicle.mode is FlightMode.OFFBOARD  # disarmed: no failsafe switch
+    assert sim.command(SET_MODE, 1, 4, 3) == 0
+    assert sim.command(ARM, 1) == 0
+    assert sim.command(SET_MODE, 1, 6, 0) == 1      # armed, no stream: TEMPORARILY_REJECTED
     assert sim.vehicle.mode is FlightMode.HOLD
 
 

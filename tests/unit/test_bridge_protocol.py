@@ -116,10 +116,19 @@ def test_takeoff_nan_uses_mis_takeoff_alt_and_finite_p7_is_amsl(sim: Lockstep) -
     assert abs(v.est.pos_ned_m[2] + 3.0) < 0.1
 
 
-def test_rtl_and_land_refused_on_ground(sim: Lockstep) -> None:
-    assert sim.command(20) == TEMP_REJECTED
-    assert sim.command(21) == TEMP_REJECTED
-    assert sim.command(176, 1, 4, 4) == TEMP_REJECTED       # no mission
+def test_modes_selectable_while_disarmed_but_not_armable(sim: Lockstep) -> None:
+    """PX4 UserModeIntention::change: always allowed disarmed; arming then checks the mode
+    (LAND/RTL prevent arming, MISSION needs a mission)."""
+    assert sim.command(20) == ACCEPTED
+    assert sim.vehicle.mode is FlightMode.RTL
+    assert sim.command(400, 1) == TEMP_REJECTED
+    assert sim.command(21) == ACCEPTED
+    assert sim.vehicle.mode is FlightMode.LAND
+    assert sim.command(176, 1, 4, 4) == ACCEPTED            # no mission: selectable ...
+    assert sim.command(400, 1) == TEMP_REJECTED             # ... but not armable
+    assert sim.command(176, 1, 4, 3) == ACCEPTED
+    assert sim.command(400, 1) == ACCEPTED                  # armed in HOLD
+    assert sim.command(176, 1, 4, 4) == TEMP_REJECTED       # armed: MISSION cannot run
     assert sim.vehicle.mode is FlightMode.HOLD
 
 
