@@ -34,12 +34,31 @@ def _for_us(v: Core, msg: Any, *, component: bool = True) -> bool:
     return True
 
 
+BROADCAST_COMMANDS = frozenset({mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                                mav.MAV_CMD_REQUEST_PROTOCOL_VERSION})
+
+
+def command_target_ok(v: Core, command: int, target_system: int, target_component: int
+                      ) -> bool:
+    """PX4 MavlinkReceiver::evaluate_target_ok: our system id exactly (0 only for the
+    broadcast requests, which ignore the component), component ours or 0."""
+    if command in BROADCAST_COMMANDS:
+        return target_system in (0, v.setup.sysid)
+    return target_system == v.setup.sysid and target_component in (0, v.setup.compid)
+
+
 def on_command(v: Core, msg: Any, link: int) -> None:
-    if not _for_us(v, msg):
-        v.stats["not_for_us"] += 1
-        return
+    """COMMAND_LONG / COMMAND_INT (handle_message_command_both): a command not for us is
+    answered MAV_RESULT_FAILED (no forwarding here), else executed and ACK'd."""
     cmd = commands.from_long(msg, link) if msg.get_type() == "COMMAND_LONG" \
         else commands.from_int(msg, link)
+    if not command_target_ok(v, cmd.command, int(msg.target_system),
+                             int(msg.target_component)):
+        v.stats["not_for_us"] += 1
+        v.outbox.send(mav.MAVLink_command_ack_message(
+            cmd.command, mav.MAV_RESULT_FAILED, 0, 0, msg.get_srcSystem(),
+            msg.get_srcComponent()), link)
+        return
     v.stats["rx_command"] += 1
     try:
         result = commands.execute(v, cmd)

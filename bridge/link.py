@@ -1,7 +1,9 @@
 """One MAVLink 2 UDP link: a bound socket, pymavlink framing and peer learning.
 
 Like PX4 SITL the link binds its own port and sends to a default remote until somebody talks
-to it; from then on it answers whoever sent the last datagram.
+to it; the first sender becomes its partner and keeps it (PX4 MavlinkReceiver::run,
+``set_client_source_initialized``): a second client on the same link is heard, but the
+telemetry stays with the partner.
 """
 
 from __future__ import annotations
@@ -78,6 +80,7 @@ class Link:
         self.bind_addr: Addr = self.sock.getsockname()[:2]
         self.peer: Addr = remote
         self.default_remote: Addr = remote
+        self.partner_set = False            # the first sender is the partner from then on
         self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.streams = StreamTable(kind)
@@ -175,9 +178,11 @@ class Link:
             self.tokens -= max(0, len(msgs) - 1)    # the limit counts messages, not datagrams
             if not msgs:
                 continue
-            if any(m.get_type() != "BAD_DATA" for m in msgs):
+            if not self.partner_set and any(m.get_type() != "BAD_DATA" for m in msgs):
                 self.peer = (addr[0], addr[1])     # rejected (e.g. unsigned) traffic does not
-                                                   # redirect the link
+                self.partner_set = True            # pick the partner
+            elif (addr[0], addr[1]) != self.peer:
+                self.stats["rx_not_partner"] += 1
             for m in msgs:
                 m.fc_arrival = arrival
             out.extend(msgs)

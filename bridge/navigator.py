@@ -40,6 +40,7 @@ from flightcore.stages import Estimate, PositionTarget
 
 LAND_START_M = 2.0              # RTL: final landing phase starts this high above home [m]
 TAKEOFF_DONE_M = 0.15           # takeoff complete within this of the target altitude [m]
+MAX_TAKEOFF_CLIMB_M = 1000.0    # a takeoff altitude further above is refused as bad input [m]
 
 
 class Phase(Enum):
@@ -134,22 +135,39 @@ class Navigator:
     # ------------------------------------------------------------------ commands
     def takeoff(self, alt_amsl: float | None, lat: float | None, lon: float | None,
                 yaw: float | None) -> str | None:
-        """NAV_TAKEOFF: climb to ``alt_amsl`` (MIS_TAKEOFF_ALT above home when None)."""
+        """NAV_TAKEOFF to ``alt_amsl`` as PX4's Takeoff::set_takeoff_position (navigator).
+
+        The altitude is at least MIS_TAKEOFF_ALT above the current one (a lower or missing
+        one is raised to it, announced "Using minimum takeoff altitude"), and never below
+        the current altitude (no descent). None when started, else why not.
+        """
         origin = self.setup.home
-        home = self.status().home_ned_m
-        home_alt = origin.alt_m - home[2]
-        rel = self.param("MIS_TAKEOFF_ALT") if alt_amsl is None else alt_amsl - home_alt
-        if not 0.5 <= rel <= 500.0:
-            return "altitude"
         est = self.estimate()
         p = est.pos_ned_m
-        goal = (p[0], p[1], home[2] - rel)
+        here_amsl = origin.alt_m - p[2]
+        min_amsl = here_amsl + self.param("MIS_TAKEOFF_ALT")
+        if alt_amsl is None:
+            target = min_amsl
+            self.out.statustext(mav.MAV_SEVERITY_INFO, f"Using minimum takeoff altitude: "
+                                f"{self.param('MIS_TAKEOFF_ALT'):.2f} m")
+        else:
+            if alt_amsl - here_amsl > MAX_TAKEOFF_CLIMB_M:
+                return "altitude"
+            target = alt_amsl
+            if target < min_amsl - 0.1:
+                self.out.statustext(mav.MAV_SEVERITY_CRITICAL, f"Using minimum takeoff "
+                                    f"altitude: {self.param('MIS_TAKEOFF_ALT'):.2f} m")
+            target = max(target, min_amsl)
+        if target < here_amsl:
+            target = here_amsl
+            self.out.statustext(mav.MAV_SEVERITY_CRITICAL, "Already higher than takeoff altitude")
+        goal = (p[0], p[1], origin.alt_m - target)
         if lat is not None and lon is not None:
             n, e, _ = to_ned(origin, lat, lon, origin.alt_m)
             if math.hypot(n - p[0], e - p[1]) < 50.0:
                 goal = (n, e, goal[2])
         self.switch_mode(FlightMode.TAKEOFF, None)
-        self.takeoff_alt_rel_m = rel
+        self.takeoff_alt_rel_m = self.status().home_ned_m[2] - goal[2]
         self.segment = line(p, goal, self.clock(), speed_xy=1.0,
                             speed_up=self.param("MPC_TKO_SPEED"),
                             speed_down=self.param("MPC_Z_V_AUTO_DN"), acc_m_s2=2.0,

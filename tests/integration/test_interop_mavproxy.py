@@ -193,3 +193,28 @@ def test_mavproxy_arms_takes_off_lands_disarms(session: tuple[SitlVehicle, MavPr
         mp.expect(r"\bDISARMED\b", 10.0, m)
     except AssertionError as exc:
         _fail_with_vehicle(vehicle, exc)
+
+
+def test_mavproxy_takeoff_10_takes_off(session: tuple[SitlVehicle, MavProxy]) -> None:
+    """MAVProxy's ``takeoff 10`` sends NAV_TAKEOFF with param7 = 10, which PX4 reads as AMSL:
+    Takeoff::set_takeoff_position raises it to the minimum (MIS_TAKEOFF_ALT above the
+    vehicle) and takes off, where it used to be DENIED."""
+    vehicle, mp = session
+    try:
+        _wait_armable(mp)
+        m = mp.send("arm throttle")
+        mp.expect(r"\bARMED\b", 10.0, m)
+        m = mp.send("takeoff 10")
+        mp.expect(r"NAV_TAKEOFF: ACCEPTED", 10.0, m)
+        mp.expect(r"Mode TAKEOFF", 10.0, m)
+        mp.expect(r"Using minimum takeoff altitude", 10.0, m)
+        m = mp.mark()
+        mp.expect(r"Mode LOITER", 30.0, m)
+        m = mp.send("status GLOBAL_POSITION_INT")
+        alt = mp.expect(r"GLOBAL_POSITION_INT \{.*relative_alt : (-?\d+)", 5.0, m)
+        assert abs(int(alt[1]) - 3000) < 300, alt[0]   # MIS_TAKEOFF_ALT (3.0 m, set above)
+        m = mp.send("long DO_SET_MODE 1 4 6")        # AUTO.LAND
+        mp.expect(r"DO_SET_MODE: ACCEPTED", 10.0, m)
+        mp.expect(r"\bDISARMED\b", 40.0, m)
+    except AssertionError as exc:
+        _fail_with_vehicle(vehicle, exc)

@@ -6,6 +6,7 @@ API link, doing what MAVROS / the PX4 ROS 2 offboard example / DroneKit-style sc
 
 from __future__ import annotations
 
+import contextlib
 import math
 import struct
 import time
@@ -32,6 +33,30 @@ SLOWED = (mav.MAVLINK_MSG_ID_ATTITUDE, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
 
 class Client(Sitl):
     """The vehicle plus a pymavlink client with the few flows the tests need."""
+
+    texts: list[str]
+
+    def recv(self, name: str, timeout: float = 5.0, cond: Any = None) -> Any:
+        """The next ``name`` message (matching ``cond``); every STATUSTEXT read on the way is
+        kept in ``texts``."""
+        if not hasattr(self, "texts"):
+            self.texts = []
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m = self.conn.recv_match(blocking=True, timeout=0.2)
+            if m is None:
+                continue
+            if m.get_type() == "STATUSTEXT":
+                self.texts.append(m.text)
+            if m.get_type() == name and (cond is None or cond(m)):
+                return m
+        return None
+
+    def said(self, fragment: str, timeout: float = 5.0) -> bool:
+        """A STATUSTEXT containing ``fragment`` arrived (or arrives within ``timeout``)."""
+        if any(fragment in t for t in getattr(self, "texts", [])):
+            return True
+        return self.recv("STATUSTEXT", timeout, lambda m: fragment in m.text) is not None
 
     def initialised(self, timeout: float = STARTUP_S) -> None:
         """Wait until the vehicle is initialised (HOME_POSITION is announced then), then slow
@@ -197,3 +222,79 @@ def test_armed_mode_change_needs_the_mode_to_run(px4: Client) -> None:
     assert px4.set_mode(px4_custom_mode("AUTO.MISSION")) == \
         mav.MAV_RESULT_TEMPORARILY_REJECTED
     assert px4.set_mode(px4_custom_mode("AUTO.LAND")) == mav.MAV_RESULT_ACCEPTED
+
+
+# ---------------------------------------------------------------- item 7: takeoff, targets, link
+def test_takeoff_to_a_low_amsl_altitude_takes_off_to_the_minimum(px4: Client) -> None:
+    """Takeoff::set_takeoff_position (navigator): param7 is AMSL; an altitude below the
+    minimum (MIS_TAKEOFF_ALT above the vehicle) is raised to it and announced — MAVProxy's
+    ``takeoff 10`` is ACCEPTED and climbs (Commander: NAV_TAKEOFF is a mode change)."""
+    tko = px4.param("MIS_TAKEOFF_ALT")
+    assert tko is not None
+    assert px4.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    assert px4.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 10.0) == \
+        mav.MAV_RESULT_ACCEPTED
+    assert px4.said("minimum takeoff altitude")
+    assert px4.heartbeat(lambda m: m.custom_mode == LOITER, 30.0) is not None
+    assert abs(px4.altitude() - tko) < 0.2
+
+
+def test_takeoff_below_the_current_altitude_does_not_descend(px4: Client) -> None:
+    """Takeoff::set_takeoff_position: "If the suggestion is lower than our current alt, let's
+    not go down" — in the air, a takeoff to 1 m above home is accepted and the vehicle does not
+    descend."""
+    px4.climb()
+    home = px4.recv("HOME_POSITION", 5.0)
+    assert home is not None
+    alt0 = px4.altitude()
+    assert px4.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN,
+                       home.altitude * 1e-3 + 1.0) == mav.MAV_RESULT_ACCEPTED
+    time.sleep(2.0)
+    assert px4.altitude() > alt0 - 0.2
+
+
+@pytest.mark.parametrize(("target_system", "target_component"), [(0, 0), (9, 1), (SYSID, 50)])
+def test_commands_not_for_us_are_acked_failed(px4: Client, target_system: int,
+                                              target_component: int) -> None:
+    """MavlinkReceiver::evaluate_target_ok + handle_message_command_both: a command for
+    another system or component, or broadcast to system 0, is answered FAILED, not run."""
+    px4.conn.mav.command_long_send(target_system, target_component,
+                                   mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    ack = px4.recv("COMMAND_ACK", 5.0,
+                   lambda m: m.command == mav.MAV_CMD_COMPONENT_ARM_DISARM)
+    assert ack is not None and ack.result == mav.MAV_RESULT_FAILED
+    assert px4.heartbeat(lambda m: not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED) \
+        is not None
+
+
+def test_capability_request_may_be_broadcast(px4: Client) -> None:
+    """evaluate_target_ok: MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES to system 0 is served."""
+    px4.conn.mav.command_long_send(0, 0, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0,
+                                   1, 0, 0, 0, 0, 0, 0)
+    assert px4.recv("AUTOPILOT_VERSION", 5.0) is not None
+
+
+def test_a_second_client_does_not_take_the_link_partner(px4: Client) -> None:
+    """MavlinkReceiver::run (UDP): the first sender becomes the partner
+    (set_client_source_initialized) and keeps the telemetry; a second client on the same port
+    is heard but not streamed to."""
+    import socket
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    other.bind(("127.0.0.1", 0))
+    other.settimeout(0.2)
+    try:
+        gcs = mav.MAVLink(None, srcSystem=254, srcComponent=191)
+        hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                                           mav.MAV_STATE_ACTIVE, 3)
+        for _ in range(3):
+            other.sendto(bytes(hb.pack(gcs)), ("127.0.0.1", px4.api_port))
+            time.sleep(0.1)
+        got = 0
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            with contextlib.suppress(TimeoutError):
+                got += len(other.recv(65535))
+        assert got == 0
+        assert px4.latest("HEARTBEAT", 3.0) is not None      # the partner still streams
+    finally:
+        other.close()

@@ -50,12 +50,19 @@ def test_ack_addressed_from_vehicle_to_sender(sim: Lockstep) -> None:
     assert link == 1
 
 
-def test_commands_to_other_systems_are_ignored(sim: Lockstep) -> None:
+def test_commands_to_other_targets_fail_as_px4(sim: Lockstep) -> None:
+    """MavlinkReceiver::evaluate_target_ok: another system, another component or a
+    broadcast (0) is ACK'd FAILED and not executed; only the capability request may be
+    broadcast."""
+    FAILED = mav.MAV_RESULT_FAILED
     sim.send(mav.MAVLink_command_long_message(9, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
     sim.send(mav.MAVLink_command_long_message(1, 50, 400, 0, 1, 0, 0, 0, 0, 0, 0))
-    assert not sim.messages("COMMAND_ACK")
     sim.send(mav.MAVLink_command_long_message(0, 0, 400, 0, 1, 0, 0, 0, 0, 0, 0))
-    assert sim.acks(400) == [ACCEPTED]
+    assert sim.acks(400) == [FAILED, FAILED, FAILED] and not sim.vehicle.armed
+    sim.send(mav.MAVLink_command_long_message(0, 0, 520, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert sim.acks(520) == [ACCEPTED]
+    sim.send(mav.MAVLink_command_long_message(1, 0, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert sim.acks(400)[-1] == ACCEPTED
 
 
 def test_unsupported_command(sim: Lockstep) -> None:
