@@ -95,7 +95,7 @@ def on_position_target(v: Core, msg: Any, link: int) -> None:
     if not _for_us(v, msg):
         v.stats["not_for_us"] += 1
         return
-    v.offboard.accept(decode_position_target(msg, v.rx_t_s, v.est.euler_rad[2]),
+    v.offboard.accept(decode_position_target(msg, v.rx_t_s, v.est.euler_rad),
                       "position_target")
 
 
@@ -107,7 +107,7 @@ def on_global_target(v: Core, msg: Any, link: int) -> None:
     if isinstance(local, Reject):
         v.offboard.accept(local, "global_target")
         return
-    v.offboard.accept(decode_position_target(local, v.rx_t_s, v.est.euler_rad[2]),
+    v.offboard.accept(decode_position_target(local, v.rx_t_s, v.est.euler_rad),
                       "global_target")
 
 

@@ -1,10 +1,11 @@
 """Offboard setpoints with PX4 semantics: type_mask decoding, frames, extrapolation, loss.
 
 SET_POSITION_TARGET_LOCAL_NED type_mask bits (set = ignore): 0-2 position x/y/z, 3-5 velocity,
-6-8 acceleration, 9 force (unsupported), 10 yaw, 11 yaw rate. Frames: MAV_FRAME_LOCAL_NED (1)
-and MAV_FRAME_BODY_NED (8: position as LOCAL_NED, velocity/acceleration rotated by the current
-yaw, per the MAVLink frame definition). Between setpoints the last one is extrapolated with its
-velocity and acceleration (PX4 holds it), so a 50 Hz stream tracks like the offline loop.
+6-8 acceleration, 9 force (refused with an acceleration), 10 yaw, 11 yaw rate. Frames:
+MAV_FRAME_LOCAL_NED (1) and MAV_FRAME_BODY_NED (8: no position, velocity/acceleration rotated
+from the body by the current attitude), as PX4's mavlink receiver. Between setpoints the last
+one is extrapolated with its velocity and acceleration (PX4 holds it), so a 50 Hz stream tracks
+like the offline loop.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from typing import NamedTuple
 from pymavlink.dialects.v20 import common as mav
 
 from bridge.topics import OffboardStatus
-from flightcore.frames import Quat, Vec3
+from flightcore.frames import Quat, Vec3, euler_to_dcm
 from flightcore.stages import AttitudeTarget, Estimate, PositionTarget
 
 FRAME_LOCAL_NED = mav.MAV_FRAME_LOCAL_NED
@@ -173,21 +174,29 @@ def _finite(*xs: float) -> bool:
     return all(math.isfinite(x) for x in xs)
 
 
-def decode_position_target(msg: object, t_s: float, yaw_now: float
+def decode_position_target(msg: object, t_s: float, euler_rad: Vec3
                            ) -> PositionSetpoint | Reject:
-    """Decode SET_POSITION_TARGET_LOCAL_NED fields into a LOCAL_NED setpoint (or why not)."""
+    """Decode SET_POSITION_TARGET_LOCAL_NED as PX4's
+    MavlinkReceiver::handle_message_set_position_target_local_ned, into LOCAL_NED.
+
+    LOCAL_NED: each field not ignored is used. BODY_NED: positions are not used; velocity
+    (acceleration) only when all three of its fields are, rotated from the body to NED by the
+    current attitude ``euler_rad``. FORCE_SET is refused only with an acceleration used;
+    nothing used (a yaw-only target included) is EMPTY. Non-finite or out-of-range used fields
+    are refused (bad input).
+    """
     m = msg
     mask = int(m.type_mask)                                    # type: ignore[attr-defined]
     frame = int(m.coordinate_frame)                            # type: ignore[attr-defined]
     if frame not in SUPPORTED_FRAMES:
         return Reject.FRAME
-    if mask & FORCE_SET:
-        return Reject.FORCE
     vals = (m.x, m.y, m.z, m.vx, m.vy, m.vz, m.afx, m.afy, m.afz)   # type: ignore[attr-defined]
     groups = (POS_IGNORE, VEL_IGNORE, ACC_IGNORE)
     used: list[list[float | None]] = [[None] * 3 for _ in range(3)]
-    any_used = False
+    body = frame == FRAME_BODY_NED
     for g, bits in enumerate(groups):
+        if body and (g == 0 or mask & (bits[0] | bits[1] | bits[2])):
+            continue                          # BODY_NED: no position; vectors all or nothing
         for i, bit in enumerate(bits):
             if mask & bit:
                 continue
@@ -198,7 +207,10 @@ def decode_position_target(msg: object, t_s: float, yaw_now: float
             if abs(v) > limit:
                 return Reject.OUT_OF_RANGE
             used[g][i] = v
-            any_used = True
+    if any(a is not None for a in used[2]) and mask & FORCE_SET:
+        return Reject.FORCE
+    if all(x is None for grp in used for x in grp):
+        return Reject.EMPTY
     yaw = None if mask & YAW_IGNORE else float(m.yaw)          # type: ignore[attr-defined]
     rate = None if mask & YAW_RATE_IGNORE else float(m.yaw_rate)  # type: ignore[attr-defined]
     for x, lim in ((yaw, 4 * math.pi), (rate, MAX_RATE_RAD_S)):
@@ -208,15 +220,13 @@ def decode_position_target(msg: object, t_s: float, yaw_now: float
             return Reject.NON_FINITE
         if abs(x) > lim:
             return Reject.OUT_OF_RANGE
-    if not any_used and yaw is None and rate is None:
-        return Reject.EMPTY
-    if frame == FRAME_BODY_NED:
-        c, s = math.cos(yaw_now), math.sin(yaw_now)
+    if body:
+        R = euler_to_dcm(*euler_rad)
         for g in (1, 2):
-            vx, vy = used[g][0], used[g][1]
-            if vx is not None or vy is not None:
-                bx, by = vx or 0.0, vy or 0.0
-                used[g][0], used[g][1] = c * bx - s * by, s * bx + c * by
+            if used[g][0] is not None:
+                bx, by, bz = (used[g][0] or 0.0), (used[g][1] or 0.0), (used[g][2] or 0.0)
+                used[g] = [R[0] * bx + R[1] * by + R[2] * bz, R[3] * bx + R[4] * by + R[5] * bz,
+                           R[6] * bx + R[7] * by + R[8] * bz]
     axes = tuple(Axis(used[0][i], used[1][i], used[2][i]) for i in range(3))
     return PositionSetpoint(axes, yaw, rate, mask, t_s,          # type: ignore[arg-type]
                             sender_ms=int(getattr(m, "time_boot_ms", 0)))

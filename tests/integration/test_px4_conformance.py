@@ -298,3 +298,55 @@ def test_a_second_client_does_not_take_the_link_partner(px4: Client) -> None:
         assert px4.latest("HEARTBEAT", 3.0) is not None      # the partner still streams
     finally:
         other.close()
+
+
+# ------------------------------------------------- item 2 + 8: SET_POSITION_TARGET_LOCAL_NED
+def _position_target(px4: Client, mask: int, pos: tuple[float, float, float] = (0, 0, -2.5),
+                     vel: tuple[float, float, float] = (0, 0, 0),
+                     acc: tuple[float, float, float] = (0, 0, 0),
+                     frame: int = mav.MAV_FRAME_LOCAL_NED) -> None:
+    px4.conn.mav.set_position_target_local_ned_send(0, SYSID, 1, frame, mask, *pos, *vel, *acc,
+                                                    0.0, 0.0)
+
+
+def test_force_bit_without_acceleration_is_a_position_setpoint(px4: Client) -> None:
+    """MavlinkReceiver::handle_message_set_position_target_local_ned refuses FORCE_SET only
+    with an acceleration used: a 0x0FF8 position stream keeps OFFBOARD (used to be dropped)."""
+    px4.climb()
+    px4.stream(lambda: _position_target(px4, 0x0FF8), 1.0, hz=20.0)
+    assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_ACCEPTED
+    px4.stream(lambda: _position_target(px4, 0x0FF8), 2.0, hz=20.0)
+    assert px4.heartbeat(lambda m: m.custom_mode == OFFBOARD) is not None
+
+
+def test_force_bit_with_acceleration_is_refused(px4: Client) -> None:
+    """handle_message_set_position_target_local_ned: "force not supported" when FORCE_SET
+    comes with an acceleration: such a stream is no offboard signal."""
+    px4.climb()
+    mask = 0x0C00 | mav.POSITION_TARGET_TYPEMASK_FORCE_SET
+    px4.stream(lambda: _position_target(px4, mask), 1.0, hz=20.0)
+    assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+def test_body_ned_velocity_is_rotated_and_position_ignored(px4: Client) -> None:
+    """handle_message_set_position_target_local_ned, MAV_FRAME_BODY_NED: the velocity is
+    rotated from the body by the attitude, the position fields are not used — a body-forward
+    1 m/s flies along the heading (yaw 0: north) however far the x field points."""
+    px4.climb()
+    vel_only = 0x0DC7 | mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    send = lambda: _position_target(px4, vel_only, pos=(-50.0, 0, 0), vel=(1.0, 0, 0),  # noqa: E731
+                                    frame=mav.MAV_FRAME_BODY_NED)
+    px4.stream(send, 1.0, hz=20.0)
+    assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_ACCEPTED
+    px4.stream(send, 2.0, hz=20.0)
+    m = px4.latest("LOCAL_POSITION_NED")
+    assert m is not None and m.vx > 0.7 and abs(m.vy) < 0.3
+
+
+def test_body_ned_position_only_is_not_a_setpoint(px4: Client) -> None:
+    """handle_message_set_position_target_local_ned, BODY_NED: positions are NaN, so a
+    position-only target uses nothing ("SET_POSITION_TARGET_LOCAL_NED invalid")."""
+    px4.climb()
+    px4.stream(lambda: _position_target(px4, 0x0DF8, frame=mav.MAV_FRAME_BODY_NED), 1.0,
+               hz=20.0)
+    assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED

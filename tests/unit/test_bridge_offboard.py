@@ -17,6 +17,7 @@ NAN, INF = math.nan, math.inf
 POS_YAW = 0x09F8           # MAVSDK position + yaw
 VEL = 0x0DC7               # velocity only, no yaw
 POS_VEL_ACC = 0x0C00       # position + velocity + acceleration, yaw ignored, yaw rate ignored
+LEVEL = (0.0, 0.0, 0.0)
 EST = Estimate((1.0, 2.0, -3.0), (0.5, 0.0, 0.0), (0.0, 0.0, math.pi / 2), (0.0, 0.0, 0.0))
 
 
@@ -27,12 +28,12 @@ def _msg(mask: int, frame: int = 1, pos=(1.0, 2.0, -3.0), vel=(0.0, 0.0, 0.0),
 
 
 def test_decode_masks() -> None:
-    sp = decode_position_target(_msg(POS_YAW, yaw=0.3), 0.0, 0.0)
+    sp = decode_position_target(_msg(POS_YAW, yaw=0.3), 0.0, LEVEL)
     assert not isinstance(sp, Reject)
     t = sp.target(0.5, EST, 1.0, 1.0)
     assert t.pos_ned_m == (1.0, 2.0, -3.0) and t.yaw_rad == 0.3
     assert t.vel_ned_m_s == (0.0, 0.0, 0.0)
-    sp = decode_position_target(_msg(VEL, vel=(1.0, -1.0, 0.5)), 0.0, 0.0)
+    sp = decode_position_target(_msg(VEL, vel=(1.0, -1.0, 0.5)), 0.0, LEVEL)
     t = sp.target(0.0, EST, 1.0, 1.0)
     assert t.pos_ned_m == EST.pos_ned_m            # velocity-only: no position error
     assert t.vel_ned_m_s == (1.0, -1.0, 0.5)
@@ -41,7 +42,7 @@ def test_decode_masks() -> None:
 
 def test_extrapolation_with_velocity_and_acceleration() -> None:
     sp = decode_position_target(_msg(POS_VEL_ACC, pos=(0.0, 0.0, -2.0), vel=(1.0, 0.0, 0.0),
-                                     acc=(0.0, 2.0, 0.0)), 10.0, 0.0)
+                                     acc=(0.0, 2.0, 0.0)), 10.0, LEVEL)
     t = sp.target(10.5, EST, 0.0, 1.0)
     assert t.pos_ned_m == pytest.approx((0.5, 0.25, -2.0))
     assert t.vel_ned_m_s == pytest.approx((1.0, 1.0, 0.0))
@@ -50,7 +51,8 @@ def test_extrapolation_with_velocity_and_acceleration() -> None:
 
 
 def test_body_ned_rotates_velocity_by_yaw() -> None:
-    sp = decode_position_target(_msg(VEL, frame=8, vel=(1.0, 0.0, 0.0)), 0.0, math.pi / 2)
+    sp = decode_position_target(_msg(VEL, frame=8, vel=(1.0, 0.0, 0.0)), 0.0,
+                                (0.0, 0.0, math.pi / 2))
     t = sp.target(0.0, EST, 0.0, 1.0)
     assert t.vel_ned_m_s == pytest.approx((0.0, 1.0, 0.0), abs=1e-12)
 
@@ -63,16 +65,17 @@ def test_body_ned_rotates_velocity_by_yaw() -> None:
     (_msg(POS_YAW, yaw=NAN), Reject.NON_FINITE),
     (_msg(POS_YAW, frame=7), Reject.FRAME),
     (_msg(POS_YAW, frame=0), Reject.FRAME),
-    (_msg(POS_YAW | 0x200), Reject.FORCE),
+    (_msg(POS_VEL_ACC | 0x200), Reject.FORCE),          # force with an acceleration
     (_msg(0x0DFF), Reject.EMPTY),
+    (_msg(0x01FF), Reject.EMPTY),                       # yaw only: nothing to fly (PX4)
 ])
 def test_bad_setpoints_rejected(msg, why) -> None:
-    assert decode_position_target(msg, 0.0, 0.0) is why
+    assert decode_position_target(msg, 0.0, LEVEL) is why
 
 
 def test_ignored_fields_may_be_nan() -> None:
     sp = decode_position_target(_msg(POS_YAW, vel=(NAN, NAN, NAN), acc=(INF, 0, 0), rate=NAN),
-                                0.0, 0.0)
+                                0.0, LEVEL)
     assert not isinstance(sp, Reject)
 
 
@@ -164,7 +167,7 @@ def test_jerk_from_sender_time_or_arrival_and_bunching() -> None:
     def sp(t_s: float, ms: int, ax: float):
         m = _msg(POS_VEL_ACC, acc=(ax, 0.0, 0.0))
         m.time_boot_ms = ms
-        out = decode_position_target(m, t_s, 0.0)
+        out = decode_position_target(m, t_s, LEVEL)
         assert not isinstance(out, Reject)
         return out
     a = sp(1.0, 1000, 0.0)
