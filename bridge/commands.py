@@ -173,6 +173,8 @@ def to_geo_point(v: Core) -> tuple[float, float, float]:
 
 
 def request_message(v: Core, cmd: Command) -> int:
+    """MavlinkReceiver::handle_request_message_command: any message with a stream is sent once
+    (before the ACK), anything else is DENIED."""
     msgid = cmd.p(1)
     if msgid is None or msgid != int(msgid) or int(msgid) not in BUILDERS:
         return DENIED
@@ -197,12 +199,26 @@ def get_home(v: Core, cmd: Command) -> int:
 
 
 def set_message_interval(v: Core, cmd: Command) -> int:
+    """PX4 MavlinkReceiver::set_message_interval: interval < 0 stops the stream, 0 restores the
+    link mode's default, else the interval [us]; HEARTBEAT or a message without a stream is
+    FAILED. Non-finite values or an interval over 100 s are refused as bad input (DENIED)."""
     msgid, interval = cmd.p(1), cmd.p(2)
-    if msgid is None or interval is None or msgid != int(msgid) or int(msgid) not in BUILDERS:
+    if msgid is None or interval is None or not 0 <= msgid < 1 << 24 or interval > 1e8:
         return DENIED
-    if interval != -1 and not 0 <= interval <= 1e8:
+    mid = round(msgid)
+    if mid == mav.MAVLINK_MSG_ID_HEARTBEAT or mid not in BUILDERS:
+        return FAILED
+    v.outbox.request_stream(cmd.link, mid, -1.0 if interval < 0 else interval)
+    return ACCEPTED
+
+
+def get_message_interval(v: Core, cmd: Command) -> int:
+    """MAV_CMD_GET_MESSAGE_INTERVAL: MESSAGE_INTERVAL with the link's interval [us] (0 when
+    not streamed), then the ACK (MavlinkReceiver::get_message_interval)."""
+    msgid = cmd.p(1)
+    if msgid is None or not 0 <= msgid < 1 << 24:
         return DENIED
-    v.outbox.request_stream(cmd.link, int(msgid), interval)
+    v.outbox.query_stream(cmd.link, round(msgid))
     return ACCEPTED
 
 
@@ -249,6 +265,7 @@ HANDLERS: dict[int, Callable[[Core, Command], int]] = {
     mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: request_autopilot_version,
     mav.MAV_CMD_GET_HOME_POSITION: get_home,
     mav.MAV_CMD_SET_MESSAGE_INTERVAL: set_message_interval,
+    mav.MAV_CMD_GET_MESSAGE_INTERVAL: get_message_interval,
     mav.MAV_CMD_DO_CHANGE_SPEED: change_speed,
     mav.MAV_CMD_INJECT_FAILURE: inject_failure,
 }

@@ -10,7 +10,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
-from bridge.streams import BUILDERS
+from bridge.streams import BUILDERS, LinkKind, StreamTable
 from bridge.vehicle import Out, StreamAction, Vehicle, VehicleSetup
 
 
@@ -30,6 +30,7 @@ class Lockstep:
         self.parser = mav.MAVLink(None, srcSystem=setup.sysid, srcComponent=setup.compid)
         self.parser.robust_parsing = True
         self.received: list[tuple[int | None, Any]] = []
+        self.streams = [StreamTable(LinkKind.GCS), StreamTable(LinkKind.API)]
 
     def send(self, msg: Any, link: int = 1) -> None:
         """Deliver ``msg`` as if it arrived on ``link`` (0 GCS, 1 API)."""
@@ -68,8 +69,13 @@ class Lockstep:
         v = self.vehicle
         for item in v.outbox:
             if isinstance(item, StreamAction):
-                if item.interval_us is None:
+                table = self.streams[item.link]
+                if item.query:
+                    self.received.append((item.link, table.interval_msg(item.msgid)))
+                elif item.interval_us is None:
                     self.received.append((item.link, BUILDERS[item.msgid](v.snapshot)))
+                else:
+                    table.set_interval(item.msgid, item.interval_us)
                 continue
             assert isinstance(item, Out)
             self.received.append((item.link, item.msg))

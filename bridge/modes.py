@@ -106,13 +106,18 @@ MANUAL_INPUT_ENABLED = mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
 SAFETY_ARMED = mav.MAV_MODE_FLAG_SAFETY_ARMED
 
 
-def base_mode(main: int, armed: bool) -> int:
-    """HEARTBEAT.base_mode of a PX4 main mode, armed or not."""
+def base_mode(main: int, armed: bool, attitude_controlled: bool = True) -> int:
+    """HEARTBEAT.base_mode as PX4's HEARTBEAT stream builds it from vehicle_control_mode
+    (mode_util::getVehicleControlMode): AUTO modes auto|guided|stabilize, OFFBOARD stabilize
+    only when the attitude is controlled (not for body rates), manual modes manual input
+    (+ stabilize but in ACRO)."""
     flags = CUSTOM_MODE_ENABLED
-    if main in (MainMode.AUTO, MainMode.OFFBOARD):
+    if main == MainMode.AUTO:
         flags |= AUTO_ENABLED | GUIDED_ENABLED | STABILIZE_ENABLED
-    elif main == MainMode.POSCTL:
-        flags |= MANUAL_INPUT_ENABLED | STABILIZE_ENABLED | GUIDED_ENABLED
+    elif main == MainMode.OFFBOARD:
+        flags |= STABILIZE_ENABLED if attitude_controlled else 0
+    elif main == MainMode.ACRO:
+        flags |= MANUAL_INPUT_ENABLED
     else:
         flags |= MANUAL_INPUT_ENABLED | STABILIZE_ENABLED
     return flags | (SAFETY_ARMED if armed else 0)
@@ -148,9 +153,9 @@ class FlightMode(Enum):
         """The name QGroundControl/MAVProxy show (``AUTO.LOITER`` ...)."""
         return px4_mode_name(self.custom_mode)
 
-    def base_mode(self, armed: bool) -> int:
+    def base_mode(self, armed: bool, attitude_controlled: bool = True) -> int:
         """HEARTBEAT.base_mode for this mode, armed or not."""
-        return base_mode(self.main, armed)
+        return base_mode(self.main, armed, attitude_controlled)
 
 
 _BY_MAIN_SUB = {(m.main, m.sub): m for m in FlightMode}

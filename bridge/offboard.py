@@ -445,6 +445,12 @@ class OffboardInput:
         self.fresh = True
         self.stats[f"rx_{kind}"] += 1
 
+    def attitude_controlled(self) -> bool:
+        """The attitude is controlled (all but a body-rate-only setpoint; PX4
+        vehicle_control_mode.flag_control_attitude_enabled in OFFBOARD)."""
+        sp = self.sp
+        return not (isinstance(sp, AttitudeSetpoint) and sp.q_ned_frd is None)
+
     def live(self, now_s: float, timeout_s: float) -> bool:
         return self.sp is not None and now_s - self.sp_t <= timeout_s
 

@@ -546,7 +546,9 @@ class Runner:
 
     def _stream_action(self, act: StreamAction) -> None:
         link = self.links[act.link]
-        if act.interval_us is None:
+        if act.query:
+            self._send(link, link.streams.interval_msg(act.msgid))
+        elif act.interval_us is None:
             self._send(link, BUILDERS[act.msgid](self.vehicle.snapshot))
         else:
             link.streams.set_interval(act.msgid, act.interval_us)

@@ -18,6 +18,7 @@ from bridge import sensor_streams
 from bridge.failsafe import BatteryWarning
 from bridge.geo import to_geo
 from bridge.modes import FlightMode
+from bridge.telemetry import MORE_BUILDERS
 from bridge.topics import Snapshot
 
 # MAV_SYS_STATUS_SENSOR bits
@@ -28,10 +29,17 @@ AHRS, PREARM, GEOFENCE = 0x200000, 0x10000000, 0x100000
 SENSORS = GYRO | ACCEL | MAG | BARO | GPS | RATE_CTRL | ATT_STAB | YAW_POS | Z_CTRL | XY_CTRL \
     | MOTORS | AHRS | PREARM
 
-# MAV_PROTOCOL_CAPABILITY
-CAPABILITIES = (1 | 2 | 4 | 8 | 16 | 64 | 128 | 256 | 8192)  # MISSION_FLOAT/INT, PARAM_FLOAT,
-# COMMAND_INT, PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED/GLOBAL,
-# MAVLINK2
+# MAV_PROTOCOL_CAPABILITY as PX4's Mavlink::send_autopilot_capabilities, but FTP and
+# SET_ACTUATOR_TARGET (not served here), plus what this vehicle does and says it does:
+# PARAM_ENCODE_BYTEWISE and SET_POSITION_TARGET_GLOBAL_INT
+CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255      # 1.15.0 official
 
 BATTERY = mav.MAV_SYS_STATUS_SENSOR_BATTERY
@@ -46,44 +54,59 @@ class LinkKind(Enum):
     API = "api"           # PX4 "onboard" mode
 
 
-# msgid -> rate [Hz] (GCS, API)
+# msgid -> rate [Hz] on (GCS "normal", API "onboard") links: PX4's
+# Mavlink::configure_streams_to_default (mavlink_main.cpp) for the streams built here; 0 = only
+# on request. HEARTBEAT (1 Hz) and MISSION_CURRENT (1 Hz, mavlink_mission) are always sent;
+# GPS_RAW_INT "unlimited" on onboard is the GPS rate (10 Hz); ODOMETRY is onboard-only.
+M = mav
 DEFAULT_RATES: dict[int, tuple[float, float]] = {
-    mav.MAVLINK_MSG_ID_HEARTBEAT: (1.0, 1.0),
-    mav.MAVLINK_MSG_ID_SYS_STATUS: (1.0, 5.0),
-    mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: (1.0, 5.0),
-    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: (1.0, 30.0),
-    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: (5.0, 50.0),
-    mav.MAVLINK_MSG_ID_ATTITUDE: (15.0, 100.0),
-    mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: (10.0, 50.0),
-    mav.MAVLINK_MSG_ID_HOME_POSITION: (0.5, 0.5),
-    mav.MAVLINK_MSG_ID_GPS_RAW_INT: (5.0, 10.0),
-    mav.MAVLINK_MSG_ID_BATTERY_STATUS: (0.5, 0.5),
-    mav.MAVLINK_MSG_ID_ALTITUDE: (1.0, 10.0),
-    mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: (1.5, 10.0),
-    mav.MAVLINK_MSG_ID_ATTITUDE_TARGET: (2.0, 10.0),
-    mav.MAVLINK_MSG_ID_MISSION_CURRENT: (1.0, 1.0),
-    mav.MAVLINK_MSG_ID_ODOMETRY: (0.0, 30.0),      # us timestamps: precise tracking measurements
-    mav.MAVLINK_MSG_ID_HIGHRES_IMU: (0.0, 50.0),
-    mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS: (0.5, 1.0),
-    mav.MAVLINK_MSG_ID_SCALED_IMU: (0.0, 0.0),     # on request (PX4 streams it on USB only)
-    mav.MAVLINK_MSG_ID_SCALED_PRESSURE: (0.0, 0.0),
+    M.MAVLINK_MSG_ID_HEARTBEAT: (1.0, 1.0),
+    M.MAVLINK_MSG_ID_SYS_STATUS: (1.0, 5.0),
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: (1.0, 5.0),
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: (1.0, 30.0),
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: (5.0, 50.0),
+    M.MAVLINK_MSG_ID_ATTITUDE: (15.0, 100.0),
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: (0.0, 50.0),
+    M.MAVLINK_MSG_ID_HOME_POSITION: (0.5, 0.5),
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: (1.0, 10.0),
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: (0.5, 0.5),
+    M.MAVLINK_MSG_ID_ALTITUDE: (1.0, 10.0),
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: (1.5, 10.0),
+    M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: (1.0, 10.0),
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: (2.0, 10.0),
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: (1.0, 1.0),
+    M.MAVLINK_MSG_ID_ODOMETRY: (0.0, 30.0),
+    M.MAVLINK_MSG_ID_HIGHRES_IMU: (0.0, 50.0),
+    M.MAVLINK_MSG_ID_SCALED_IMU: (0.0, 0.0),        # on request (PX4 streams it on USB only)
+    M.MAVLINK_MSG_ID_SCALED_PRESSURE: (0.0, 0.0),
+    M.MAVLINK_MSG_ID_VFR_HUD: (4.0, 10.0),
+    M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: (1.0, 10.0),
+    M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: (0.5, 1.0),
+    M.MAVLINK_MSG_ID_VIBRATION: (0.1, 0.5),
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: (1.0, 10.0),
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: (0.1, 1.0),
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: (0.0, 1.0),
+    M.MAVLINK_MSG_ID_WIND_COV: (0.5, 10.0),
 }
 
 
 def _system_status(s: Snapshot) -> int:
     """MAV_STATE as PX4's HEARTBEAT stream sets it: ACTIVE armed, CRITICAL armed in a failsafe,
-    FLIGHT_TERMINATION after termination, STANDBY disarmed."""
+    FLIGHT_TERMINATION after termination, STANDBY disarmed (UNINIT while initialising)."""
     if s.mode is FlightMode.TERMINATION:
         return mav.MAV_STATE_FLIGHT_TERMINATION
     if not s.armed:
-        return mav.MAV_STATE_STANDBY
+        return mav.MAV_STATE_STANDBY if s.ready else mav.MAV_STATE_UNINIT
     return mav.MAV_STATE_CRITICAL if s.failsafe else mav.MAV_STATE_ACTIVE
 
 
 def _heartbeat(s: Snapshot) -> Any:
+    """HEARTBEAT as PX4's HEARTBEAT stream: base_mode from the control mode
+    (mode_util::getVehicleControlMode), MAV_STATE from ``_system_status``."""
     return mav.MAVLink_heartbeat_message(
-        mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, s.mode.base_mode(s.armed),
-        s.mode.custom_mode, _system_status(s), 3)
+        mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4,
+        s.mode.base_mode(s.armed, s.attitude_controlled), s.mode.custom_mode,
+        _system_status(s), 3)
 
 
 def _sys_status(s: Snapshot) -> Any:
@@ -274,6 +297,7 @@ BUILDERS: dict[int, Callable[[Snapshot], Any]] = {
     mav.MAVLINK_MSG_ID_SCALED_IMU: sensor_streams.scaled_imu,
     mav.MAVLINK_MSG_ID_SCALED_PRESSURE: sensor_streams.scaled_pressure,
     mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS: sensor_streams.estimator_status,
+    **MORE_BUILDERS,
 }
 
 
@@ -317,6 +341,12 @@ class StreamTable:
                     nt = t_s + period
                 self.next_t[mid] = nt
         return out
+
+    def interval_msg(self, msgid: int) -> Any:
+        """MESSAGE_INTERVAL for ``msgid``: its interval [us], 0 when not streamed."""
+        period = self.period.get(msgid)
+        us = round(period * 1e6) if period is not None else 0
+        return mav.MAVLink_message_interval_message(msgid, us)
 
     def next_due(self) -> float:
         return min(self.next_t.values(), default=math.inf)

@@ -61,12 +61,13 @@ class Out(NamedTuple):
 
 
 class StreamAction(NamedTuple):
-    """Ask the stream scheduler of ``link`` to send ``msgid`` once (interval None) or to set
-    its interval [us] (0 = default, -1 = off)."""
+    """Ask the stream scheduler of ``link`` to send ``msgid`` once (interval None), to set its
+    interval [us] (0 = default, -1 = off), or (``query``) to report it in MESSAGE_INTERVAL."""
 
     link: int
     msgid: int
     interval_us: float | None = None
+    query: bool = False
 
 
 STATUSTEXT_CHUNK_BYTES = 50     # the text field of one STATUSTEXT
@@ -101,6 +102,10 @@ class Outbox(list[Out | StreamAction]):
         """A REQUEST_MESSAGE (interval None) or SET_MESSAGE_INTERVAL for ``link``."""
         self.append(StreamAction(link, msgid, interval_us))
 
+    def query_stream(self, link: int, msgid: int) -> None:
+        """A GET_MESSAGE_INTERVAL for ``link`` (answered with MESSAGE_INTERVAL)."""
+        self.append(StreamAction(link, msgid, None, query=True))
+
 
 class Command(NamedTuple):
     """A command normalised from COMMAND_LONG or COMMAND_INT (x/y already degrees)."""
@@ -133,6 +138,7 @@ class VehicleStatus:
     landed: LandedState
     ready: bool                        # the controller is designed: armable
     home_ned_m: tuple[float, float, float]
+    failsafe: bool = False             # a failsafe action is active
 
     @property
     def on_ground(self) -> bool:
@@ -191,3 +197,6 @@ class Snapshot(NamedTuple):
     failsafe: bool = False             # a failsafe action flies (HEARTBEAT MAV_STATE_CRITICAL)
     fence_enabled: bool = False
     fence_breached: bool = False
+    rotor_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    rotor_max_rad_s: float = 1.0
+    attitude_controlled: bool = True   # OFFBOARD with more than body rates (base_mode)

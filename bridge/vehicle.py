@@ -343,7 +343,9 @@ class Vehicle:
                         len(m.items), m.done, self.setup.sysid, self.setup.compid,
                         self.sim.telemetry(), self.sim.battery_report(),
                         cmdr.safety.warning, cmdr.in_failsafe, cmdr.safety.fence_enabled,
-                        cmdr.safety.breach.breached)
+                        cmdr.safety.breach.breached, self.control.u,
+                        self.setup.airframe.omega_max_rad_s,
+                        self.offboard.attitude_controlled())
 
 
 def _sync_designer(cascade: Cascade, config: ControllerConfig,

@@ -350,3 +350,97 @@ def test_body_ned_position_only_is_not_a_setpoint(px4: Client) -> None:
     px4.stream(lambda: _position_target(px4, 0x0DF8, frame=mav.MAV_FRAME_BODY_NED), 1.0,
                hz=20.0)
     assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+# ---------------------------------------------------------------- item 3: streams
+REQUESTABLE = ("VFR_HUD", "HIGHRES_IMU", "SYSTEM_TIME", "SCALED_IMU", "SERVO_OUTPUT_RAW",
+               "ACTUATOR_OUTPUT_STATUS", "NAV_CONTROLLER_OUTPUT", "ESTIMATOR_STATUS",
+               "VIBRATION", "GPS_GLOBAL_ORIGIN", "POSITION_TARGET_GLOBAL_INT", "WIND_COV")
+
+
+def _msgid(name: str) -> int:
+    return int(getattr(mav, f"MAVLINK_MSG_ID_{name}"))
+
+
+def test_every_stream_arrives_on_request_message(px4: Client) -> None:
+    """MavlinkReceiver::handle_request_message_command: a message with a stream is sent once
+    and ACCEPTED; one without is DENIED."""
+    for name in REQUESTABLE:
+        px4.conn.mav.command_long_send(SYSID, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, _msgid(name),
+                                       0, 0, 0, 0, 0, 0)
+        assert px4.recv(name, 5.0) is not None, name
+    time.sleep(0.5)
+    while px4.conn.recv_match(blocking=False) is not None:     # earlier ACKs
+        pass
+    assert px4.command(mav.MAV_CMD_REQUEST_MESSAGE, 9999) == mav.MAV_RESULT_DENIED
+
+
+def test_every_stream_can_be_set_streaming(px4: Client) -> None:
+    """MavlinkReceiver::set_message_interval: any stream at a requested interval; -1 stops
+    it, HEARTBEAT and unknown ids are FAILED; GET_MESSAGE_INTERVAL reports it."""
+    for name in REQUESTABLE:
+        assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, _msgid(name), 1e5) == \
+            mav.MAV_RESULT_ACCEPTED, name
+    for name in REQUESTABLE:
+        assert px4.recv(name, 5.0) is not None, name
+    px4.conn.mav.command_long_send(SYSID, 1, mav.MAV_CMD_GET_MESSAGE_INTERVAL, 0,
+                                   _msgid("VFR_HUD"), 0, 0, 0, 0, 0, 0)
+    m = px4.recv("MESSAGE_INTERVAL", 5.0, lambda m: m.message_id == _msgid("VFR_HUD"))
+    assert m is not None and m.interval_us == 100000
+    assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, _msgid("HEARTBEAT"), 1e5) == \
+        mav.MAV_RESULT_FAILED
+    assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1e5) == mav.MAV_RESULT_FAILED
+
+
+def _rate(px4: Client, name: str, seconds: float) -> float:
+    while px4.conn.recv_match(blocking=False) is not None:
+        pass
+    n = 0
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        m = px4.conn.recv_match(type=name, blocking=True, timeout=0.2)
+        n += m is not None
+    return n / seconds
+
+
+def test_onboard_link_streams_px4_onboard_set(px4: Client) -> None:
+    """Mavlink::configure_streams_to_default, MAVLINK_MODE_ONBOARD (the API link): HIGHRES_IMU
+    50 Hz, VFR_HUD 10 Hz, SYSTEM_TIME 1 Hz ... (rates loose: a loaded machine). Interval 0
+    restores the mode's default (set_message_interval)."""
+    assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, _msgid("HIGHRES_IMU"), 0) == \
+        mav.MAV_RESULT_ACCEPTED
+    assert 20.0 < _rate(px4, "HIGHRES_IMU", 2.0) < 60.0
+    assert 4.0 < _rate(px4, "VFR_HUD", 2.0) < 12.0
+    assert px4.recv("SYSTEM_TIME", 3.0) is not None
+
+
+def test_normal_link_streams_px4_normal_set(tmp_path: Path) -> None:
+    """Mavlink::configure_streams_to_default, MAVLINK_MODE_NORMAL (the GCS link): VFR_HUD
+    4 Hz, ATTITUDE 15 Hz, no HIGHRES_IMU and no ATTITUDE_QUATERNION by default."""
+    from pymavlink import mavutil
+    c = Client(tmp_path)
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{c.gcs_local}", source_system=255,
+                                     source_component=190, dialect="common")
+    try:
+        assert gcs.wait_heartbeat(timeout=10) is not None
+        seen: dict[str, int] = {}
+        end = time.monotonic() + 4.0
+        while time.monotonic() < end:
+            m = gcs.recv_match(blocking=True, timeout=0.2)
+            if m is not None:
+                seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
+        assert 8 <= seen.get("VFR_HUD", 0) <= 20, seen
+        assert 30 <= seen.get("ATTITUDE", 0) <= 70, seen
+        assert "HIGHRES_IMU" not in seen and "ATTITUDE_QUATERNION" not in seen, seen
+    finally:
+        gcs.close()
+        c.close()
+
+
+def test_highres_imu_reads_the_plant(px4: Client) -> None:
+    """HIGHRES_IMU (streams/HIGHRES_IMU.hpp) from the simulator's IMU sample: at rest the
+    accelerometer reads -g on z (FRD), the gyros 0, the barometer ISA pressure at 488 m."""
+    m = px4.recv("HIGHRES_IMU", 5.0)
+    assert m is not None
+    assert abs(m.zacc + 9.81) < 0.1 and abs(m.xgyro) < 1e-3
+    assert 950.0 < m.abs_pressure < 960.0

@@ -5,6 +5,8 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+import pytest
+
 from bridge.lockstep import Lockstep
 from bridge.streams import BUILDERS, LinkKind, StreamTable
 from bridge.tlog import TlogWriter
@@ -75,3 +77,34 @@ def test_tlog_on_a_full_disk_reports_once_and_never_raises() -> None:
     assert w.failed == "No space left on device"
     assert err.getvalue().count("write failed") == 1 and "flight continues" in err.getvalue()
     assert w.dropped == w.records and w.stats()["bytes"] == 0
+
+
+def test_every_builder_packs_at_rest_and_in_flight() -> None:
+    """Each stream builds a message that packs (field ranges), at rest and hovering."""
+    from pymavlink.dialects.v20 import common as mav
+
+    from bridge.lockstep import Lockstep
+    from bridge.streams import BUILDERS
+    sim = Lockstep()
+    gcs = mav.MAVLink(None)
+    for phase in ("rest", "air"):
+        if phase == "air":
+            sim.command(400, 1)
+            sim.command(22, *[float("nan")] * 7)
+            sim.run(5.0)
+        for msgid, build in BUILDERS.items():
+            msg = build(sim.vehicle.snapshot)
+            assert msg.get_msgId() == msgid
+            msg.pack(gcs)
+
+
+def test_imu_messages_read_the_plant() -> None:
+    """HIGHRES_IMU at rest: the accelerometer reads -g on z (FRD), gyros 0, ISA pressure."""
+    from bridge.lockstep import Lockstep
+    from bridge.sensor_streams import highres_imu
+    sim = Lockstep()
+    sim.run(0.5)
+    m = highres_imu(sim.vehicle.snapshot)
+    assert m.zacc == pytest.approx(-9.80665, abs=0.05) and abs(m.xacc) < 0.05
+    assert abs(m.xgyro) < 1e-6
+    assert 950.0 < m.abs_pressure < 960.0                 # 488 m AMSL
