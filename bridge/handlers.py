@@ -153,7 +153,7 @@ def on_ftp(v: Core, msg: Any, link: int) -> None:
 
 def _mission(name: str) -> Callable[[Core, Any, int], None]:
     def handler(v: Core, msg: Any, link: int) -> None:
-        if not _for_us(v, msg):
+        if not v.mission.for_us(msg):
             v.stats["not_for_us"] += 1
             return
         getattr(v.mission, name)(msg, link)

@@ -1,66 +1,50 @@
-"""Mission protocol (upload, download, clear, set-current) and the stored mission.
+"""Mission protocol (upload, download, clear, set-current) for the mission, fence and rally plans,
+as PX4's MavlinkMissionManager (mavlink_mission.cpp).
 
-Upload: MISSION_COUNT -> vehicle requests each item with MISSION_REQUEST_INT (re-requested after
-``ITEM_TIMEOUT_S``, ``RETRIES`` times) -> MISSION_ITEM_INT -> MISSION_ACK. Download:
-MISSION_REQUEST_LIST -> MISSION_COUNT -> items on request. Only mission_type 0 (the mission)
-is flown; mission_type 2 (the geofence) is stored for bridge.geofence; rally plans are answered
-as empty / unsupported.
+Upload: MISSION_COUNT -> MISSION_REQUEST_INT for each item, re-requested every
+``RETRY_TIMEOUT_S`` until ``PROTOCOL_TIMEOUT_S`` without an answer ("Operation timeout") ->
+MISSION_ITEM(_INT) -> MISSION_ACK. An item out of sequence is ignored; a repeated
+MISSION_COUNT before the first item re-requests it, after it is refused "Busy". Download:
+MISSION_REQUEST_LIST -> MISSION_COUNT -> items on request. Fence and rally plans are stored and
+served, not enforced. The executor of the mission is ``bridge.navigator``.
 """
 
 from __future__ import annotations
 
-import math
 from collections import Counter
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import common as mav
 
+from bridge.mission_items import (
+    DO_CHANGE_SPEED,
+    GLOBAL_FRAMES,
+    NAV_LAND,
+    NAV_RTL,
+    NAV_TAKEOFF,
+    MissionItem,
+    item_from_msg,
+)
 from bridge.topics import Outbox
 
-ITEM_TIMEOUT_S = 0.25
-RETRIES = 5
+__all__ = ["DO_CHANGE_SPEED", "NAV_LAND", "NAV_RTL", "NAV_TAKEOFF", "MissionItem",
+           "MissionProtocol", "item_from_msg"]
+
+RETRY_TIMEOUT_S = 0.25             # MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT
+PROTOCOL_TIMEOUT_S = 5.0           # MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT
 MAX_ITEMS = 500
+MISSION = mav.MAV_MISSION_TYPE_MISSION
+TYPES = (mav.MAV_MISSION_TYPE_MISSION, mav.MAV_MISSION_TYPE_FENCE, mav.MAV_MISSION_TYPE_RALLY)
+MISSION_PLANNER = 190              # MAV_COMP_ID_MISSIONPLANNER
 
 # MAV_MISSION_RESULT
 ACCEPTED = mav.MAV_MISSION_ACCEPTED
 ERROR = mav.MAV_MISSION_ERROR
-UNSUPPORTED_FRAME = mav.MAV_MISSION_UNSUPPORTED_FRAME
-UNSUPPORTED = mav.MAV_MISSION_UNSUPPORTED
 NO_SPACE = mav.MAV_MISSION_NO_SPACE
-INVALID = mav.MAV_MISSION_INVALID
 INVALID_SEQUENCE = mav.MAV_MISSION_INVALID_SEQUENCE
-OPERATION_CANCELLED = mav.MAV_MISSION_OPERATION_CANCELLED
-MISSION_TYPE_MISSION = mav.MAV_MISSION_TYPE_MISSION
 MISSION_TYPE_ALL = mav.MAV_MISSION_TYPE_ALL
-MISSION_TYPE_FENCE = mav.MAV_MISSION_TYPE_FENCE
-FENCE_COMMANDS = frozenset({
-    mav.MAV_CMD_NAV_FENCE_RETURN_POINT, mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
-    mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
-    mav.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION})
-GLOBAL_FRAMES = frozenset({mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                           mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 
-NAV_WAYPOINT = mav.MAV_CMD_NAV_WAYPOINT
-NAV_LOITER_UNLIM = mav.MAV_CMD_NAV_LOITER_UNLIM
-NAV_LOITER_TIME = mav.MAV_CMD_NAV_LOITER_TIME
-NAV_RTL = mav.MAV_CMD_NAV_RETURN_TO_LAUNCH
-NAV_LAND = mav.MAV_CMD_NAV_LAND
-NAV_TAKEOFF = mav.MAV_CMD_NAV_TAKEOFF
-DO_CHANGE_SPEED = mav.MAV_CMD_DO_CHANGE_SPEED
-NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RTL, NAV_LAND,
-                          NAV_TAKEOFF})
-SUPPORTED_COMMANDS = NAV_COMMANDS | {
-    DO_CHANGE_SPEED, mav.MAV_CMD_DO_SET_CAM_TRIGG_DIST, mav.MAV_CMD_IMAGE_START_CAPTURE,
-    mav.MAV_CMD_VIDEO_START_CAPTURE, mav.MAV_CMD_VIDEO_STOP_CAPTURE,
-    mav.MAV_CMD_SET_CAMERA_MODE, mav.MAV_CMD_DO_MOUNT_CONTROL, mav.MAV_CMD_DO_SET_ROI_LOCATION,
-    mav.MAV_CMD_DO_SET_ROI_NONE, mav.MAV_CMD_DO_LAND_START, mav.MAV_CMD_DO_SET_ROI,
-    mav.MAV_CMD_CONDITION_DELAY, mav.MAV_CMD_SET_GUIDED_SUBMODE_STANDARD}
-FRAMES = frozenset({mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_MISSION,
-                    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_INT,
-                    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
-
-# MISSION_STATE
 STATE_NO_MISSION = mav.MISSION_STATE_NO_MISSION
 STATE_NOT_STARTED = mav.MISSION_STATE_NOT_STARTED
 STATE_ACTIVE = mav.MISSION_STATE_ACTIVE
@@ -68,92 +52,14 @@ STATE_PAUSED = mav.MISSION_STATE_PAUSED
 STATE_COMPLETE = mav.MISSION_STATE_COMPLETE
 
 
-class MissionItem(NamedTuple):
-    """One stored item, in MISSION_ITEM_INT units (x/y degE7 for global frames)."""
-
-    seq: int
-    frame: int
-    command: int
-    autocontinue: int
-    params: tuple[float, float, float, float]
-    x: int
-    y: int
-    z: float
-
-    @property
-    def is_nav(self) -> bool:
-        return self.command in NAV_COMMANDS
-
-    @property
-    def lat_deg(self) -> float:
-        return self.x * 1e-7
-
-    @property
-    def lon_deg(self) -> float:
-        return self.y * 1e-7
-
-
 class Upload(NamedTuple):
-    n_items: int               # (not "count": that would shadow tuple.count)
+    mission_type: int
+    n_items: int
     items: tuple[MissionItem, ...]
     peer: tuple[int, int]
     link: int
+    last_recv_t: float
     last_request_t: float
-    retries: int
-    mission_type: int = MISSION_TYPE_MISSION
-
-
-def item_from_msg(msg: Any, seq: int) -> MissionItem | int:
-    """A MissionItem from MISSION_ITEM_INT / MISSION_ITEM, or a MAV_MISSION_RESULT error."""
-    ps = (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4))
-    frame, command = int(msg.frame), int(msg.command)
-    if int(getattr(msg, "mission_type", 0)) == MISSION_TYPE_FENCE:
-        return _fence_item(msg, seq, ps)
-    if frame not in FRAMES:
-        return UNSUPPORTED_FRAME
-    if command not in SUPPORTED_COMMANDS:
-        return UNSUPPORTED
-    z = float(msg.z)
-    if msg.get_type() == "MISSION_ITEM_INT":
-        x, y = int(msg.x), int(msg.y)
-    else:
-        fx, fy = float(msg.x), float(msg.y)
-        if not (math.isfinite(fx) and math.isfinite(fy)):
-            return INVALID
-        scale = 1e7 if frame in (0, 3, 5, 6) else 1e4
-        x, y = round(fx * scale), round(fy * scale)
-    if command in NAV_COMMANDS and command != NAV_RTL:
-        if not math.isfinite(z) or abs(z) > 1e5:
-            return INVALID
-        if frame in (0, 3, 5, 6) and command != NAV_TAKEOFF and not (
-                abs(x) <= 900_000_000 and abs(y) <= 1_800_000_000 and (x or y)):
-            return INVALID
-    if command == NAV_LOITER_TIME and not (math.isfinite(ps[0]) and 0 <= ps[0] <= 3600):
-        return INVALID
-    return MissionItem(seq, frame, command, int(msg.autocontinue), ps, x, y, z)
-
-
-def _fence_item(msg: Any, seq: int, ps: tuple[float, float, float, float]
-                ) -> MissionItem | int:
-    """A geofence vertex/circle (global frames only, as PX4's mission_fence_point)."""
-    frame, command = int(msg.frame), int(msg.command)
-    if frame not in GLOBAL_FRAMES:
-        return UNSUPPORTED_FRAME
-    if command not in FENCE_COMMANDS:
-        return UNSUPPORTED
-    if msg.get_type() == "MISSION_ITEM_INT":
-        x, y = int(msg.x), int(msg.y)
-    elif math.isfinite(msg.x) and math.isfinite(msg.y):
-        x, y = round(float(msg.x) * 1e7), round(float(msg.y) * 1e7)
-    else:
-        return INVALID
-    if not (abs(x) <= 900_000_000 and abs(y) <= 1_800_000_000):
-        return INVALID
-    return MissionItem(seq, frame, command, int(msg.autocontinue), ps, x, y, float(msg.z))
-
-
-def _accept_all(items: tuple[MissionItem, ...]) -> int:
-    return ACCEPTED
 
 
 def _never() -> bool:
@@ -164,47 +70,55 @@ def _nothing() -> None:
     return None
 
 
-class _Sink:
-    """What the mission protocol needs from the vehicle: an outbox, counters and a clock."""
+def _accept_all(items: tuple[MissionItem, ...]) -> int:
+    return ACCEPTED
 
-    def __init__(self, outbox: Outbox, stats: Counter[str], clock: Callable[[], float]) -> None:
-        self.outbox = outbox
-        self.stats = stats
-        self.clock = clock
 
-    @property
-    def t(self) -> float:
-        return self.clock()
-
-    def send(self, msg: Any, link: int | None) -> None:
-        self.outbox.send(msg, link)
-
-    def statustext(self, severity: int, text: str) -> None:
-        self.outbox.statustext(severity, text)
+def _mtype(msg: Any) -> int:
+    return int(getattr(msg, "mission_type", MISSION))
 
 
 class MissionProtocol:
-    """Mission storage and transfer for one vehicle (the executor is ``bridge.navigator``).
+    """Plans and their transfer for one vehicle.
 
     ``active()`` tells whether the vehicle flies the mission now (MISSION_CURRENT state);
     ``on_change()`` is called when the mission or its current item changes.
     """
 
-    def __init__(self, outbox: Outbox, stats: Counter[str], clock: Callable[[], float]) -> None:
-        self.v = _Sink(outbox, stats, clock)
+    def __init__(self, outbox: Outbox, stats: Counter[str], clock: Callable[[], float],
+                 ids: tuple[int, int] = (1, 1)) -> None:
+        self.out = outbox
+        self.stats = stats
+        self.clock = clock
+        self.sysid, self.compid = ids
         self.active: Callable[[], bool] = _never
         self.on_change: Callable[[], None] = _nothing
-        self.items: tuple[MissionItem, ...] = ()
-        self.fence: tuple[MissionItem, ...] = ()     # mission_type FENCE (bridge.geofence)
+        # a new geofence plan is checked and taken by its user (bridge.safety): the result
         self.on_fence: Callable[[tuple[MissionItem, ...]], int] = _accept_all
+        self.plans: dict[int, tuple[MissionItem, ...]] = dict.fromkeys(TYPES, ())
         self.current = 0
         self.done = False
         self.reached: int = -1
         self.upload: Upload | None = None
+        self.last_done: tuple[int, int] | None = None     # (type, count) of the last upload
+
+    @property
+    def items(self) -> tuple[MissionItem, ...]:
+        return self.plans[MISSION]
+
+    @property
+    def fence(self) -> tuple[MissionItem, ...]:
+        return self.plans[mav.MAV_MISSION_TYPE_FENCE]
 
     @property
     def valid(self) -> bool:
         return any(it.is_nav for it in self.items)
+
+    def for_us(self, msg: Any) -> bool:
+        """PX4 CHECK_SYSID_COMPID_MISSION: our system; our component, the mission planner's
+        or all."""
+        return int(msg.target_system) == self.sysid and int(msg.target_component) in (
+            self.compid, MISSION_PLANNER, 0)
 
     def state(self) -> int:
         if not self.items:
@@ -220,148 +134,166 @@ class MissionProtocol:
     def set_current(self, seq: int) -> None:
         self.current = seq
         self.done = False
-        self.v.send(self.current_msg(), None)
+        self.out.send(self.current_msg(), None)
         self.on_change()
 
     def reach(self, seq: int) -> None:
         self.reached = seq
-        self.v.send(mav.MAVLink_mission_item_reached_message(seq), None)
+        self.out.send(mav.MAVLink_mission_item_reached_message(seq), None)
 
     def advance(self) -> bool:
         """Go to the next item; False when the mission is over."""
         if self.current + 1 >= len(self.items):
             self.done = True
-            self.v.send(self.current_msg(), None)
+            self.out.send(self.current_msg(), None)
             return False
         self.current += 1
-        self.v.send(self.current_msg(), None)
+        self.out.send(self.current_msg(), None)
         return True
 
+    def jump(self, seq: int) -> None:
+        """DO_JUMP: continue at item ``seq``."""
+        self.current = seq
+        self.out.send(self.current_msg(), None)
+
     # ---------------------------------------------------------------- protocol
-    def _ack(self, msg: Any, link: int, result: int, mission_type: int = 0) -> None:
-        self.v.send(mav.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                    result, mission_type), link)
+    def _ack(self, peer: tuple[int, int], link: int, result: int, mission_type: int) -> None:
+        self.out.send(mav.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type),
+                      link)
 
     def _request(self, up: Upload) -> None:
-        seq = len(up.items)
-        self.v.send(mav.MAVLink_mission_request_int_message(up.peer[0], up.peer[1], seq,
-                                                            up.mission_type), up.link)
+        self.out.send(mav.MAVLink_mission_request_int_message(
+            up.peer[0], up.peer[1], len(up.items), up.mission_type), up.link)
 
-    def _list(self, mission_type: int) -> tuple[MissionItem, ...]:
-        return self.fence if mission_type == MISSION_TYPE_FENCE else self.items
+    @staticmethod
+    def _peer(msg: Any) -> tuple[int, int]:
+        return (msg.get_srcSystem(), msg.get_srcComponent())
 
     def on_count(self, msg: Any, link: int) -> None:
-        mtype = int(getattr(msg, "mission_type", 0))
-        if mtype not in (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE):
-            self._ack(msg, link, ACCEPTED if msg.count == 0 else UNSUPPORTED, mtype)
+        """handle_mission_count: start an upload (0 clears), or re-request item 0 when the
+        count comes again before it; a count in the middle of an upload is refused."""
+        mtype, count, peer = _mtype(msg), int(msg.count), self._peer(msg)
+        up = self.upload
+        if up is not None:
+            if not up.items:
+                self.upload = up._replace(last_recv_t=self.clock())
+                self._request(self.upload)
+                return
+            self.out.statustext(mav.MAV_SEVERITY_CRITICAL, "WPM: REJ. CMD: Busy")
+            self._ack(peer, link, ERROR, mtype)
             return
-        count = int(msg.count)
+        if mtype not in TYPES:
+            self._ack(peer, link, mav.MAV_MISSION_INVALID, mtype)
+            return
         if count > MAX_ITEMS:
-            self.v.stats["bad_input"] += 1
-            self._ack(msg, link, NO_SPACE, mtype)
+            self.stats["bad_input"] += 1
+            self._ack(peer, link, NO_SPACE, mtype)
             return
         if count == 0:
-            self._ack(msg, link, self._store_type((), mtype), mtype)
+            self._ack(peer, link, self._store(mtype, ()), mtype)
             return
-        up = Upload(count, (), (msg.get_srcSystem(), msg.get_srcComponent()), link, self.v.t, 0,
-                    mtype)
-        self.upload = up
-        self._request(up)
-
-    def on_item(self, msg: Any, link: int) -> None:
-        up = self.upload
-        if up is None or int(getattr(msg, "mission_type", 0)) != up.mission_type:
-            self.v.stats["mission_unexpected_item"] += 1
-            return
-        seq = int(msg.seq)
-        if seq != len(up.items):
-            if seq < len(up.items):              # a duplicate: ask again for the one we need
-                self._request(up)
-                return
-            self.v.stats["bad_input"] += 1
-            self.upload = None
-            self._ack(msg, link, INVALID_SEQUENCE, up.mission_type)
-            return
-        item = item_from_msg(msg, seq)
-        if isinstance(item, int):
-            self.v.stats["bad_input"] += 1
-            self.v.stats["mission_item_refused"] += 1
-            self.upload = None
-            self._ack(msg, link, item, up.mission_type)
-            return
-        items = (*up.items, item)
-        if len(items) == up.n_items:
-            self.upload = None
-            result = self._store_type(items, up.mission_type)
-            self._ack(msg, link, result, up.mission_type)
-            if result == ACCEPTED and up.mission_type == MISSION_TYPE_MISSION:
-                self.v.statustext(6, f"Mission uploaded: {len(items)} items")
-            return
-        self.upload = up._replace(items=items, last_request_t=self.v.t, retries=0)
+        t = self.clock()
+        self.upload = Upload(mtype, count, (), peer, link, t, t)
         self._request(self.upload)
 
-    def _store_type(self, items: tuple[MissionItem, ...], mission_type: int) -> int:
-        """Store an uploaded plan of ``mission_type``; the MAV_MISSION_RESULT to answer."""
-        if mission_type != MISSION_TYPE_FENCE:
-            self._store(items)
-            return ACCEPTED
-        result = self.on_fence(items)
-        if result == ACCEPTED:
-            self.fence = items
-        return result
+    def on_item(self, msg: Any, link: int) -> None:
+        """handle_mission_item_both: the expected item is stored and the next requested;
+        others are ignored (or, after the upload, the last one ACK'd again)."""
+        up, seq, mtype, peer = self.upload, int(msg.seq), _mtype(msg), self._peer(msg)
+        if up is None:
+            if self.last_done is not None and self.last_done == (mtype, seq + 1):
+                self._ack(peer, link, ACCEPTED, mtype)         # our ACK was lost
+            else:
+                self.stats["mission_unexpected_item"] += 1
+                self.out.statustext(mav.MAV_SEVERITY_CRITICAL, "IGN MISSION_ITEM: No transfer")
+                self._ack(peer, link, ERROR, mtype)
+            return
+        if mtype != up.mission_type:
+            self._ack(peer, link, ERROR, mtype)
+            return
+        if seq != len(up.items):
+            self.stats["mission_item_out_of_sequence"] += 1
+            return
+        item = item_from_msg(msg, seq, mtype)
+        if isinstance(item, int):
+            self.stats["bad_input"] += 1
+            self.stats["mission_item_refused"] += 1
+            self.upload = None
+            self.out.statustext(mav.MAV_SEVERITY_CRITICAL, "IGN MISSION_ITEM: Invalid item")
+            self._ack(peer, link, item, mtype)
+            return
+        items = (*up.items, item)
+        t = self.clock()
+        if len(items) == up.n_items:
+            self.upload = None
+            self.last_done = (mtype, up.n_items)
+            result = self._store(mtype, items)
+            self._ack(peer, link, result, mtype)
+            if mtype == MISSION:
+                self.out.statustext(mav.MAV_SEVERITY_INFO, f"Mission uploaded: {len(items)} items")
+            return
+        self.upload = up._replace(items=items, last_recv_t=t, last_request_t=t)
+        self._request(self.upload)
 
-    def _store(self, items: tuple[MissionItem, ...]) -> None:
-        self.items = items
+    def _store(self, mtype: int, items: tuple[MissionItem, ...]) -> int:
+        """Store an uploaded plan; the MAV_MISSION_RESULT to answer (a fence its user may
+        refuse)."""
+        if mtype == mav.MAV_MISSION_TYPE_FENCE:
+            result = self.on_fence(items)
+            if result != ACCEPTED:
+                return result
+        self.plans[mtype] = items
+        if mtype != MISSION:
+            return ACCEPTED
         self.current = 0
         self.done = False
         self.reached = -1
-        self.v.send(self.current_msg(), None)
+        self.out.send(self.current_msg(), None)
         self.on_change()
+        return ACCEPTED
 
     def on_request_list(self, msg: Any, link: int) -> None:
-        mtype = int(getattr(msg, "mission_type", 0))
-        count = len(self._list(mtype)) if mtype in (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE) \
-            else 0
-        self.v.send(mav.MAVLink_mission_count_message(msg.get_srcSystem(),
-                                                      msg.get_srcComponent(), count, mtype),
-                    link)
+        mtype = _mtype(msg)
+        count = len(self.plans.get(mtype, ()))
+        self.out.send(mav.MAVLink_mission_count_message(msg.get_srcSystem(),
+                                                        msg.get_srcComponent(), count, mtype),
+                      link)
 
     def on_request(self, msg: Any, link: int) -> None:
-        seq = int(msg.seq)
-        mtype = int(getattr(msg, "mission_type", 0))
-        plan = self._list(mtype)
-        if mtype not in (MISSION_TYPE_MISSION, MISSION_TYPE_FENCE) or not 0 <= seq < len(plan):
-            self.v.stats["bad_input"] += 1
-            self._ack(msg, link, INVALID_SEQUENCE, mtype)
+        seq, mtype = int(msg.seq), _mtype(msg)
+        plan = self.plans.get(mtype, ())
+        if not 0 <= seq < len(plan):
+            self.stats["bad_input"] += 1
+            self._ack(self._peer(msg), link, INVALID_SEQUENCE, mtype)
             return
         it = plan[seq]
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        current = int(seq == self.current and mtype == MISSION_TYPE_MISSION)
+        src = self._peer(msg)
+        current = int(mtype == MISSION and seq == self.current)
         if msg.get_type() == "MISSION_REQUEST":
-            scale = 1e-7 if it.frame in (0, 3, 5, 6) else 1e-4
+            scale = 1e-7 if it.frame in GLOBAL_FRAMES else 1.0
             out = mav.MAVLink_mission_item_message(
-                src[0], src[1], seq, it.frame, it.command, current,
-                it.autocontinue, *it.params, it.x * scale, it.y * scale, it.z, mtype)
+                src[0], src[1], seq, it.frame, it.command, current, it.autocontinue,
+                *it.params, it.x * scale, it.y * scale, it.z, mtype)
         else:
             out = mav.MAVLink_mission_item_int_message(
-                src[0], src[1], seq, it.frame, it.command, current,
-                it.autocontinue, *it.params, it.x, it.y, it.z, mtype)
-        self.v.send(out, link)
+                src[0], src[1], seq, it.frame, it.command, current, it.autocontinue,
+                *it.params, it.x, it.y, it.z, mtype)
+        self.out.send(out, link)
 
     def on_clear_all(self, msg: Any, link: int) -> None:
-        mtype = int(getattr(msg, "mission_type", 0))
-        if mtype in (MISSION_TYPE_MISSION, MISSION_TYPE_ALL):
-            self.upload = None
-            self._store(())
-        if mtype in (MISSION_TYPE_FENCE, MISSION_TYPE_ALL):
-            self.upload = None
-            self._store_type((), MISSION_TYPE_FENCE)
-        self._ack(msg, link, ACCEPTED, mtype)
+        mtype = _mtype(msg)
+        if self.upload is not None:
+            self.out.statustext(mav.MAV_SEVERITY_CRITICAL, "WPM: IGN CLEAR CMD: Busy")
+            return
+        for t in TYPES:
+            if mtype in (t, MISSION_TYPE_ALL):
+                self._store(t, ())
+        self._ack(self._peer(msg), link, ACCEPTED, mtype)
 
     def on_set_current(self, msg: Any, link: int) -> None:
         seq = int(msg.seq)
         if not 0 <= seq < len(self.items):
-            self.v.stats["bad_input"] += 1
+            self.stats["bad_input"] += 1
             return
         self.set_current(seq)
 
@@ -369,15 +301,16 @@ class MissionProtocol:
         pass                                     # end of a download; nothing to do
 
     def tick(self, t: float) -> None:
-        """Re-request a missing upload item; give up after RETRIES."""
+        """Re-request the awaited item every RETRY_TIMEOUT_S; give up after
+        PROTOCOL_TIMEOUT_S without an answer (MavlinkMissionManager::send)."""
         up = self.upload
-        if up is None or t - up.last_request_t < ITEM_TIMEOUT_S:
+        if up is None:
             return
-        if up.retries >= RETRIES:
+        if t - up.last_recv_t > PROTOCOL_TIMEOUT_S:
             self.upload = None
-            self.v.send(mav.MAVLink_mission_ack_message(up.peer[0], up.peer[1],
-                                                        OPERATION_CANCELLED, up.mission_type),
-                        up.link)
+            self.stats["mission_timeout"] += 1
+            self.out.statustext(mav.MAV_SEVERITY_CRITICAL, "Operation timeout")
             return
-        self.upload = up._replace(last_request_t=t, retries=up.retries + 1)
-        self._request(self.upload)
+        if t - up.last_request_t >= RETRY_TIMEOUT_S:
+            self.upload = up._replace(last_request_t=t)
+            self._request(self.upload)

@@ -25,13 +25,17 @@ from pymavlink.dialects.v20 import common as mav
 
 from bridge.geo import to_ned
 from bridge.guidance import Segment, line
-from bridge.mission import (
+from bridge.mission import MissionProtocol
+from bridge.mission_items import (
+    AMSL_FRAMES,
     DO_CHANGE_SPEED,
-    NAV_LAND,
+    DO_JUMP,
+    LAND_COMMANDS,
+    NAV_DELAY,
     NAV_RTL,
-    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+    TAKEOFF_COMMANDS,
     MissionItem,
-    MissionProtocol,
 )
 from bridge.modes import FlightMode
 from bridge.params import ParamStore
@@ -92,6 +96,7 @@ class Navigator:
         self.held_yaw = 0.0
         self.takeoff_alt_rel_m = 2.5
         self.hold_until: float | None = None
+        self.jumps: dict[int, int] = {}         # DO_JUMP item -> jumps done
 
     def param(self, name: str) -> float:
         return self.params.get(name)
@@ -119,8 +124,23 @@ class Navigator:
         elif self.mode is FlightMode.MISSION:
             self.mission_restart()
 
+    def _jump(self, it: MissionItem) -> bool:
+        """DO_JUMP as PX4's mission: to item param1 while fewer than param2 jumps were done
+        (param2 < 0: always). True when it jumped."""
+        target, repeat = it.params[0], it.params[1]
+        if not (math.isfinite(target) and math.isfinite(repeat)):
+            return False
+        done = self.jumps.get(it.seq, 0)
+        if not 0 <= int(target) < len(self.mission.items) or (0 <= repeat <= done):
+            return False
+        self.jumps[it.seq] = done + 1
+        self.mission.jump(int(target))
+        return True
+
     def mission_restart(self) -> None:
         """Forget the active segment (new mission, new current item)."""
+        if self.mission.current == 0:
+            self.jumps.clear()
         if self.mode is FlightMode.MISSION:
             self.segment = None
             self.phase = Phase.NONE
@@ -264,10 +284,9 @@ class Navigator:
         """Local NED of an item's position (lat/lon 0 = here)."""
         origin = self.setup.home
         home_alt = origin.alt_m - home_ned[2]
-        if it.frame == mav.MAV_FRAME_LOCAL_NED:
-            return (it.x * 1e-4, it.y * 1e-4, it.z)
-        alt = it.z if it.frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT) \
-            else home_alt + it.z
+        if it.command == NAV_DELAY:                     # MAV_FRAME_MISSION: here
+            return est.pos_ned_m
+        alt = it.z if it.frame in AMSL_FRAMES else home_alt + it.z
         if it.x == 0 and it.y == 0:
             p = est.pos_ned_m
             return (p[0], p[1], origin.alt_m - alt)
@@ -284,13 +303,15 @@ class Navigator:
             if self.hold is None:
                 self.hold = _hold_here(est)
             return self.hold
-        for _ in range(len(m.items)):                 # skip DO items
+        for _ in range(2 * len(m.items) + 1):         # DO items take effect, then the next
             it = m.items[m.current]
             if it.is_nav:
                 break
             if it.command == DO_CHANGE_SPEED and math.isfinite(it.params[1]) \
                     and 0.0 < it.params[1] <= 20.0:
                 self.params.set(self.params.index["MPC_XY_CRUISE"], it.params[1])
+            if it.command == DO_JUMP and self._jump(it):
+                continue
             if not m.advance():
                 return self._mission(status, est, t)
         else:
@@ -306,16 +327,16 @@ class Navigator:
         assert start is not None
         goal = self.item_ned(it, est, home)
         if self.segment is None:
-            if status.on_ground and it.command != NAV_TAKEOFF:
+            if status.on_ground and it.command not in TAKEOFF_COMMANDS:
                 alt = max(self.param("MIS_TAKEOFF_ALT"), home[2] - goal[2])
                 self.segment = Segment(start, (start[0], start[1], home[2] - alt),
                                        self.param("MPC_TKO_SPEED"), 2.0, t, est.euler_rad[2])
                 self.phase = Phase.CLIMB
-            elif it.command == NAV_TAKEOFF:
+            elif it.command in TAKEOFF_COMMANDS:
                 self.segment = Segment(start, (start[0], start[1], goal[2]),
                                        self.param("MPC_TKO_SPEED"), 2.0, t, est.euler_rad[2])
                 self.phase = Phase.NONE
-            elif it.command == NAV_LAND:
+            elif it.command in LAND_COMMANDS:
                 self.segment = self._line(start, (goal[0], goal[1], start[2]), t,
                                           est.euler_rad[2])
                 self.phase = Phase.RETURN
@@ -329,7 +350,7 @@ class Navigator:
             self.segment = None
             self.phase = Phase.NONE
             return self._mission(status, est, t)
-        if it.command == NAV_LAND:
+        if it.command in LAND_COMMANDS:
             if self.phase is Phase.RETURN:
                 e = seg.end
                 self.segment = Segment(e, (e[0], e[1], home[2] + 0.5),
@@ -342,11 +363,14 @@ class Navigator:
                 return None
             return seg.sample(t)
         radius = it.params[1] if math.isfinite(it.params[1]) and it.params[1] > 0.0 \
-            else self.param("NAV_ACC_RAD")
+            and it.command != NAV_DELAY else self.param("NAV_ACC_RAD")
         if math.dist(est.pos_ned_m, seg.end) > radius:
             return seg.sample(t)
-        hold_s = it.params[0] if math.isfinite(it.params[0]) and it.command != NAV_TAKEOFF \
-            else 0.0
+        if it.command == NAV_DELAY:
+            hold_s = _delay_s(it)
+        else:
+            hold_s = it.params[0] if math.isfinite(it.params[0]) \
+                and it.command not in TAKEOFF_COMMANDS else 0.0
         if self.hold_until is None:
             self.hold_until = t + max(0.0, hold_s)
         if t < self.hold_until:
@@ -362,12 +386,18 @@ class Navigator:
         return hold
 
 
+def _delay_s(it: MissionItem) -> float:
+    """NAV_DELAY: param1 seconds (-1: until the time of day param2-4, not supported: 0)."""
+    d = it.params[0]
+    return d if math.isfinite(d) and d >= 0.0 else 0.0
+
+
 def _hold_here(est: Estimate) -> PositionTarget:
     return PositionTarget(est.pos_ned_m, (0.0, 0.0, 0.0), yaw_rad=est.euler_rad[2])
 
 
 def _item_yaw(it: MissionItem, est: Estimate) -> float | None:
     yaw = it.params[3]
-    if math.isfinite(yaw) and abs(yaw) <= 360.0 and it.command == mav.MAV_CMD_NAV_WAYPOINT:
+    if math.isfinite(yaw) and abs(yaw) <= 360.0 and it.command == NAV_WAYPOINT:
         return math.radians(yaw)
     return est.euler_rad[2]

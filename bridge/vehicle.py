@@ -100,7 +100,7 @@ class Vehicle:
                                      designer or _sync_designer, (setup.sysid, setup.compid))
         self.commander = Commander(store, out, stats, clock=clock, estimate=self._estimate)
         self.commander.ready = cascade is not None
-        self.mission = MissionProtocol(out, stats, clock)
+        self.mission = MissionProtocol(out, stats, clock, (setup.sysid, setup.compid))
         self.navigator = Navigator(setup, store, self.mission, out,
                                    status=self.commander.status, estimate=self._estimate,
                                    clock=clock)

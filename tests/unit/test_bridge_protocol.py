@@ -302,12 +302,19 @@ def test_mission_upload_rejects_bad_items(sim: Lockstep) -> None:
 
 
 def test_mission_upload_re_requests_missing_item(sim: Lockstep) -> None:
+    """MavlinkMissionManager::send: re-request every 250 ms until 5 s without an answer, then
+    "Operation timeout" (no ACK)."""
     sim.send(mav.MAVLink_mission_count_message(1, 1, 2, 0))
     sim.run(0.3)
     reqs = sim.messages("MISSION_REQUEST_INT")
     assert len(reqs) >= 2 and all(r.seq == 0 for r in reqs)
-    sim.run(2.0)
-    assert sim.messages("MISSION_ACK")[-1].type == 15                 # cancelled after retries
+    sim.run(4.0)
+    assert sim.vehicle.mission.upload is not None                    # still asking at 4.3 s
+    assert len(sim.messages("MISSION_REQUEST_INT")) >= 15
+    sim.run(1.5)
+    assert sim.vehicle.mission.upload is None
+    assert any("Operation timeout" in m.text for m in sim.messages("STATUSTEXT"))
+    assert not sim.messages("MISSION_ACK")
 
 
 def test_mission_flight_reaches_items_and_finishes(sim: Lockstep) -> None:
@@ -357,10 +364,77 @@ def test_mission_upload_with_float_items_mavproxy_style(sim: Lockstep) -> None:
     assert abs(items[1].lat_deg - 47.3979) < 1e-5 and abs(items[1].lon_deg - 8.5457) < 1e-5
 
 
-def test_mission_duplicate_item_is_re_requested(sim: Lockstep) -> None:
+def test_mission_duplicate_item_is_ignored(sim: Lockstep) -> None:
+    """handle_mission_item_both: an item out of sequence is ignored (the retry timer asks
+    again); the last item repeated after the ACK is ACK'd again."""
     sim.send(mav.MAVLink_mission_count_message(1, 1, 2, 0))
     sim.send(_item(0, 1, 0, 3))
     sim.send(_item(0, 1, 0, 3))                       # a retransmission
-    assert [r.seq for r in sim.messages("MISSION_REQUEST_INT")] == [0, 1, 1]
+    assert [r.seq for r in sim.messages("MISSION_REQUEST_INT")] == [0, 1]
     sim.send(_item(1, 2, 0, 3))
     assert sim.messages("MISSION_ACK")[-1].type == 0
+    sim.send(_item(1, 2, 0, 3))                       # our ACK was lost
+    assert [m.type for m in sim.messages("MISSION_ACK")] == [0, 0]
+
+
+def test_second_count_mid_upload(sim: Lockstep) -> None:
+    """handle_mission_count in GETLIST: before the first item, a repeated count re-requests
+    item 0; after it, "Busy" and MAV_MISSION_ERROR, the upload going on."""
+    sim.send(mav.MAVLink_mission_count_message(1, 1, 2, 0))
+    sim.send(mav.MAVLink_mission_count_message(1, 1, 2, 0))
+    assert [r.seq for r in sim.messages("MISSION_REQUEST_INT")] == [0, 0]
+    sim.send(_item(0, 1, 0, 3))
+    sim.send(mav.MAVLink_mission_count_message(1, 1, 5, 0))
+    assert sim.messages("MISSION_ACK")[-1].type == mav.MAV_MISSION_ERROR
+    sim.send(_item(1, 2, 0, 3))
+    assert sim.messages("MISSION_ACK")[-1].type == 0 and len(sim.vehicle.mission.items) == 2
+
+
+def _mission_item(seq: int, command: int, *params: float) -> mav.MAVLink_mission_item_int_message:
+    ps = list(params) + [0.0] * (4 - len(params))
+    return mav.MAVLink_mission_item_int_message(1, 1, seq, mav.MAV_FRAME_MISSION, command, 0, 1,
+                                                *ps, 0, 0, 0.0, 0)
+
+
+def test_mission_with_delay_jump_camera_and_gimbal_items_uploads_and_flies(sim: Lockstep
+                                                                          ) -> None:
+    """parse_mavlink_mission_item accepts NAV_DELAY, DO_JUMP, camera and gimbal items (and
+    many more); the mission flies them: the DO_JUMP repeats items 1-2 once more."""
+    items = [_item(0, 0, 0, 3, command=22), _item(1, 4, 0, 3),
+             _mission_item(2, mav.MAV_CMD_NAV_DELAY, 1.0),
+             _mission_item(3, mav.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 1),
+             _mission_item(4, mav.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -45, 0),
+             _mission_item(5, mav.MAV_CMD_DO_JUMP, 1, 1),
+             _item(6, 0, 4, 3)]
+    assert _upload(sim, items) == 0
+    sim.command(400, 1)
+    assert sim.command(176, 1, 4, 4) == ACCEPTED
+    assert sim.run_until(lambda v: v.mission.done, 60.0)
+    reached = [m.seq for m in sim.messages("MISSION_ITEM_REACHED")]
+    assert reached == [0, 1, 2, 1, 2, 6]
+    assert math.dist(sim.vehicle.est.pos_ned_m, (0.0, 4.0, -3.0)) < 0.5
+
+
+def test_local_frame_and_fence_items_in_a_mission_are_refused(sim: Lockstep) -> None:
+    """parse_mavlink_mission_item: MAV_FRAME_LOCAL_NED is UNSUPPORTED_FRAME; a fence vertex in
+    a mission is an ERROR (hardening against wrong clients)."""
+    assert _upload(sim, [_item(0, 1, 1, 3, frame=mav.MAV_FRAME_LOCAL_NED)]) == \
+        mav.MAV_MISSION_UNSUPPORTED_FRAME
+    assert _upload(sim, [_item(0, 1, 1, 3, command=5001)]) == mav.MAV_MISSION_ERROR
+
+
+def test_fence_and_rally_plans_are_stored_and_served(sim: Lockstep) -> None:
+    """Fence and rally plans upload, download and clear (MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    / _RALLY), separately from the mission."""
+    fence = mav.MAV_MISSION_TYPE_FENCE
+    sim.send(mav.MAVLink_mission_count_message(1, 1, 1, fence))
+    it = _item(0, 10, 0, 0, command=mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION)
+    it.mission_type = fence
+    sim.send(it)
+    assert sim.messages("MISSION_ACK")[-1].type == 0
+    assert sim.vehicle.mission.items == ()
+    sim.send(mav.MAVLink_mission_request_list_message(1, 1, fence))
+    assert sim.messages("MISSION_COUNT")[-1].count == 1
+    sim.send(mav.MAVLink_mission_clear_all_message(1, 1, mav.MAV_MISSION_TYPE_ALL))
+    sim.send(mav.MAVLink_mission_request_list_message(1, 1, fence))
+    assert sim.messages("MISSION_COUNT")[-1].count == 0
