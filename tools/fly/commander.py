@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from flightcore.errors import FlightcoreError
 from tools.fly import px4
@@ -248,6 +248,9 @@ class Commander:
         alt = self.opts.takeoff_alt_m
         target_d = self.ground[2] - alt
         with self.phases.run(Phase.TAKEOFF, f"taking off to {alt:g} m"):
+            # PX4 takes off at least MIS_TAKEOFF_ALT above the vehicle (navigator takeoff):
+            # set it, as MAVSDK's set_takeoff_altitude does, then take off to it
+            self._set_takeoff_alt(alt)
             link.command(Cmd.NAV_TAKEOFF, math.nan, 0, 0, math.nan, math.nan, math.nan,
                          self._home_amsl_m() + alt)
             t_cmd = time.monotonic()
@@ -268,6 +271,16 @@ class Commander:
                 if now > deadline:
                     raise LinkError(f"takeoff did not reach {alt:g} m in time")
                 time.sleep(0.05)
+
+    def _set_takeoff_alt(self, alt: float) -> None:
+        """PARAM_SET MIS_TAKEOFF_ALT = ``alt`` [m], confirmed by its PARAM_VALUE (2 s)."""
+        link = self.link
+        name = b"MIS_TAKEOFF_ALT"
+        for _ in range(3):
+            link.send("param_set_send", *link.target, name, alt, 9)    # MAV_PARAM_TYPE_REAL32
+            if link.wait_for(lambda: _param_is(link.tel.get("PARAM_VALUE"), "MIS_TAKEOFF_ALT",
+                                               alt), 0.7):
+                return
 
     def hold_source(self, pos: Vec3, yaw: float) -> Callable[[float], Setpoint]:
         sp = Setpoint(pos, yaw_rad=yaw)
@@ -421,3 +434,7 @@ class Commander:
                 self._say("fly: link back")
                 return
         raise LinkLostError(f"no telemetry for {timeout_s:g} s more")
+
+
+def _param_is(msg: Any, name: str, value: float) -> bool:
+    return msg is not None and msg.param_id == name and abs(msg.param_value - value) < 1e-3

@@ -95,9 +95,12 @@ def upload(cmdr: Commander, items: list[Item], timeout_s: float = 1.5, retries: 
         if not 0 <= seq < len(items):
             continue
         it = items[seq]
-        link.send("mission_item_int_send", sysid, compid, seq,
-                  px4.FRAME_GLOBAL_RELATIVE_ALT_INT, int(it.command), 0, 1, *it.params,
-                  it.lat_e7, it.lon_e7, it.alt_m, 0)
+        # PX4 (parse_mavlink_mission_item) takes items without a position only in
+        # MAV_FRAME_MISSION
+        frame = px4.FRAME_MISSION if it.command == Cmd.DO_CHANGE_SPEED \
+            else px4.FRAME_GLOBAL_RELATIVE_ALT_INT
+        link.send("mission_item_int_send", sysid, compid, seq, frame, int(it.command), 0, 1,
+                  *it.params, it.lat_e7, it.lon_e7, it.alt_m, 0)
 
 
 def _georef(cmdr: Commander) -> GeoRef:
