@@ -8,6 +8,8 @@ in the real-time runner) and are answered when the design is done.
 
 from __future__ import annotations
 
+import struct
+import zlib
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -22,6 +24,7 @@ from flightcore.config import ControllerConfig
 from flightcore.errors import ConfigError
 
 READ_ONLY = frozenset({"MAV_SYS_ID"})
+HASH_PARAM = "_HASH_CHECK"
 Designer = Callable[[Cascade, ControllerConfig, Callable[[Exception | None], None]], None]
 
 
@@ -78,7 +81,8 @@ def value_msg(v: Parameters, i: int) -> Any:
 
 
 def _for_us(v: Parameters, msg: Any) -> bool:
-    return msg.target_system in (0, v.sysid) and msg.target_component in (0, v.compid)
+    """Our system id and our component or all (MavlinkParametersManager::handle_message)."""
+    return msg.target_system == v.sysid and msg.target_component in (0, v.compid)
 
 
 def on_request_list(v: Parameters, msg: Any, link: int) -> None:
@@ -88,25 +92,59 @@ def on_request_list(v: Parameters, msg: Any, link: int) -> None:
         v.send(value_msg(v, i), link)
 
 
+def hash_check(store: ParamStore) -> int:
+    """CRC-32 of every parameter's name and value (PX4 param_hash_check, for GCS caches)."""
+    crc = 0
+    for d, value in zip(store.defs, store.values, strict=True):
+        crc = zlib.crc32(d.name.encode(), crc)
+        crc = zlib.crc32(struct.pack("<f", encode_value(d.ptype, value)), crc)
+    return crc
+
+
+def hash_msg(v: Parameters) -> Any:
+    """PARAM_VALUE "_HASH_CHECK" (UINT32, index -1 = 65535 on the wire) as PX4 answers it."""
+    wire = struct.unpack("<f", struct.pack("<I", hash_check(v.params)))[0]
+    return mav.MAVLink_param_value_message(HASH_PARAM.encode(), wire, mav.MAV_PARAM_TYPE_UINT32,
+                                           len(v.params), 0xFFFF)
+
+
 def on_request_read(v: Parameters, msg: Any, link: int) -> None:
+    """MavlinkParametersManager PARAM_REQUEST_READ: by name (index < 0; "_HASH_CHECK" gives
+    the hash) or by index; an unknown name gets no answer, an unknown index a STATUSTEXT."""
     if not _for_us(v, msg):
         return
-    i = v.params.lookup(_name(msg.param_id), int(msg.param_index))
+    name, index = _name(msg.param_id), int(msg.param_index)
+    if index < 0 and name == HASH_PARAM:
+        v.send(hash_msg(v), link)
+        return
+    i = v.params.lookup(name, index)
     if i is None:
         v.stats["param_unknown"] += 1
+        if index >= 0:
+            v.statustext(mav.MAV_SEVERITY_INFO, f"[pm] unknown param ID: {index}")
         return
     v.send(value_msg(v, i), link)
 
 
 def on_set(v: Parameters, msg: Any, link: int) -> None:
+    """MavlinkParametersManager PARAM_SET: an unknown name or a type that is not the
+    parameter's is announced ("[pm] ...") and not answered; "_HASH_CHECK" is ignored."""
     if not _for_us(v, msg):
         return
     name = _name(msg.param_id)
+    if name == HASH_PARAM:
+        return
     i = v.params.index.get(name)
     if i is None:
         v.stats["param_unknown"] += 1
+        v.statustext(mav.MAV_SEVERITY_INFO, f"[pm] unknown param: {name}")
         return
     d = v.params.defs[i]
+    if int(msg.param_type) != int(d.ptype):
+        v.stats["bad_input"] += 1
+        v.stats["param_type_mismatch"] += 1
+        v.statustext(mav.MAV_SEVERITY_INFO, f"[pm] param types mismatch param: {name}")
+        return
     value = decode_value(d.ptype, float(msg.param_value))
     if value is None or not d.minimum <= value <= d.maximum or name in READ_ONLY:
         v.stats["bad_input"] += 1

@@ -542,7 +542,10 @@ class Runner:
                 continue
             targets = self.links if item.link is None else [self.links[item.link]]
             for link in targets:
-                self._send(link, item.msg)
+                try:
+                    self._send(link, item.msg)
+                except (ValueError, OverflowError, TypeError, struct.error):
+                    self.errors += 1              # a value a field cannot carry: not fatal
 
     def _stream_action(self, act: StreamAction) -> None:
         link = self.links[act.link]

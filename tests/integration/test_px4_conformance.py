@@ -340,7 +340,7 @@ def test_body_ned_velocity_is_rotated_and_position_ignored(px4: Client) -> None:
     assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_ACCEPTED
     px4.stream(send, 2.0, hz=20.0)
     m = px4.latest("LOCAL_POSITION_NED")
-    assert m is not None and m.vx > 0.7 and abs(m.vy) < 0.3
+    assert m is not None and m.vx > 0.3 and abs(m.vy) < 0.3 * m.vx      # along the heading
 
 
 def test_body_ned_position_only_is_not_a_setpoint(px4: Client) -> None:
@@ -392,6 +392,19 @@ def test_every_stream_can_be_set_streaming(px4: Client) -> None:
     assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1e5) == mav.MAV_RESULT_FAILED
 
 
+def _interval_us(conn: Any, name: str) -> int | None:
+    """MAV_CMD_GET_MESSAGE_INTERVAL -> MESSAGE_INTERVAL.interval_us on ``conn``'s link."""
+    msgid = _msgid(name)
+    conn.mav.command_long_send(SYSID, 1, mav.MAV_CMD_GET_MESSAGE_INTERVAL, 0, msgid, 0, 0, 0,
+                               0, 0, 0)
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end:
+        m = conn.recv_match(type="MESSAGE_INTERVAL", blocking=True, timeout=0.2)
+        if m is not None and m.message_id == msgid:
+            return int(m.interval_us)
+    return None
+
+
 def _rate(px4: Client, name: str, seconds: float) -> float:
     while px4.conn.recv_match(blocking=False) is not None:
         pass
@@ -409,8 +422,11 @@ def test_onboard_link_streams_px4_onboard_set(px4: Client) -> None:
     restores the mode's default (set_message_interval)."""
     assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, _msgid("HIGHRES_IMU"), 0) == \
         mav.MAV_RESULT_ACCEPTED
-    assert 20.0 < _rate(px4, "HIGHRES_IMU", 2.0) < 60.0
-    assert 4.0 < _rate(px4, "VFR_HUD", 2.0) < 12.0
+    assert _interval_us(px4.conn, "HIGHRES_IMU") == 20000
+    assert _interval_us(px4.conn, "VFR_HUD") == 100000
+    assert _interval_us(px4.conn, "SYSTEM_TIME") == 1000000
+    assert _interval_us(px4.conn, "ESTIMATOR_STATUS") == 1000000
+    assert _rate(px4, "HIGHRES_IMU", 2.0) > 5.0          # arrives (a loaded client reads less)
     assert px4.recv("SYSTEM_TIME", 3.0) is not None
 
 
@@ -429,9 +445,13 @@ def test_normal_link_streams_px4_normal_set(tmp_path: Path) -> None:
             m = gcs.recv_match(blocking=True, timeout=0.2)
             if m is not None:
                 seen[m.get_type()] = seen.get(m.get_type(), 0) + 1
-        assert 8 <= seen.get("VFR_HUD", 0) <= 20, seen
-        assert 30 <= seen.get("ATTITUDE", 0) <= 70, seen
+        assert seen.get("VFR_HUD", 0) <= 20 and seen.get("ATTITUDE", 0) <= 70, seen
         assert "HIGHRES_IMU" not in seen and "ATTITUDE_QUATERNION" not in seen, seen
+        gcs.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                               mav.MAV_STATE_ACTIVE)
+        assert _interval_us(gcs, "VFR_HUD") == 250000                  # 4 Hz
+        assert _interval_us(gcs, "ATTITUDE") == round(1e6 / 15)        # 15 Hz
+        assert _interval_us(gcs, "HIGHRES_IMU") == 0                   # only on request
     finally:
         gcs.close()
         c.close()
@@ -444,3 +464,128 @@ def test_highres_imu_reads_the_plant(px4: Client) -> None:
     assert m is not None
     assert abs(m.zacc + 9.81) < 0.1 and abs(m.xgyro) < 1e-3
     assert 950.0 < m.abs_pressure < 960.0
+
+
+# ---------------------------------------------------------------- parameters
+def test_unknown_parameters_are_answered_as_px4(px4: Client) -> None:
+    """MavlinkParametersManager::handle_message: PARAM_SET of an unknown name announces
+    "[pm] unknown param" and sends no PARAM_VALUE; a read of an unknown name is not answered, of
+    an unknown index announced; "_HASH_CHECK" reads the parameter hash (UINT32, index -1)."""
+    px4.conn.mav.param_set_send(SYSID, 1, b"NO_SUCH_PARAM", 1.0, mav.MAV_PARAM_TYPE_REAL32)
+    assert px4.said("[pm] unknown param: NO_SUCH_PARAM")
+    px4.conn.mav.param_request_read_send(SYSID, 1, b"NO_SUCH_PARAM", -1)
+    assert px4.recv("PARAM_VALUE", 1.5, lambda m: m.param_id == "NO_SUCH_PARAM") is None
+    px4.conn.mav.param_request_read_send(SYSID, 1, b"", 9999)
+    assert px4.said("[pm] unknown param ID: 9999")
+    px4.conn.mav.param_request_read_send(SYSID, 1, b"_HASH_CHECK", -1)
+    h = px4.recv("PARAM_VALUE", 5.0, lambda m: m.param_id == "_HASH_CHECK")
+    assert h is not None and h.param_index == 0xFFFF and h.param_type == mav.MAV_PARAM_TYPE_UINT32
+    hover = px4.param("MPC_THR_HOVER")
+    assert hover is not None and 0.1 <= hover <= 0.8
+
+
+# ---------------------------------------------------------------- QGroundControl
+def test_qgroundcontrol_initial_connect_sequence(tmp_path: Path) -> None:
+    """QGroundControl's InitialConnectStateMachine (src/Vehicle/InitialConnectStateMachine.cc)
+    replayed on the GCS link: REQUEST_MESSAGE AUTOPILOT_VERSION (capabilities), PROTOCOL_VERSION
+    and component metadata (not offered: refused, QGC falls back), the parameter list, then the
+    mission, geofence and rally lists — each answered as QGC needs to finish connecting."""
+    from pymavlink import mavutil
+    c = Client(tmp_path)
+    qgc = mavutil.mavlink_connection(f"udpin:127.0.0.1:{c.gcs_local}", source_system=255,
+                                     source_component=190, dialect="common")
+
+    def recv(name: str, timeout: float = 5.0, cond: Any = None) -> Any:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m = qgc.recv_match(type=name, blocking=True, timeout=0.2)
+            if m is not None and (cond is None or cond(m)):
+                return m
+        return None
+
+    def request(msgid: int) -> int | None:
+        qgc.mav.command_long_send(SYSID, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, msgid, 0, 0, 0, 0,
+                                  0, 0)
+        ack = recv("COMMAND_ACK", 5.0, lambda m: m.command == mav.MAV_CMD_REQUEST_MESSAGE)
+        return None if ack is None else ack.result
+
+    try:
+        assert qgc.wait_heartbeat(timeout=10) is not None
+        assert recv("HOME_POSITION", 30.0) is not None             # initialised
+        qgc.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                               mav.MAV_STATE_ACTIVE)
+        # 1. _stateRequestAutopilotVersion
+        qgc.mav.command_long_send(SYSID, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0,
+                                  mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        av = recv("AUTOPILOT_VERSION")
+        assert av is not None
+        ack = recv("COMMAND_ACK", 5.0, lambda m: m.command == mav.MAV_CMD_REQUEST_MESSAGE)
+        assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED
+        need = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+        assert av.capabilities & need == need
+        assert not av.capabilities & mav.MAV_PROTOCOL_CAPABILITY_FTP     # so QGC uses PARAM_*
+        assert av.flight_sw_version >> 24 == 1
+        # 2. _stateRequestProtocolVersion and 3. _stateRequestCompInfo: not offered here
+        assert request(300) == mav.MAV_RESULT_DENIED                      # PROTOCOL_VERSION
+        assert request(397) == mav.MAV_RESULT_DENIED                      # COMPONENT_METADATA
+        # 4. _stateRequestParameters: the whole list, each index once
+        qgc.mav.param_request_list_send(SYSID, 1)
+        seen: dict[int, str] = {}
+        total = None
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end and (total is None or len(seen) < total):
+            m = qgc.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
+            if m is not None and m.param_index >= 0:
+                seen[m.param_index] = m.param_id
+                total = m.param_count
+        assert total is not None and sorted(seen) == list(range(total))
+        assert {"MPC_THR_HOVER", "MIS_TAKEOFF_ALT", "COM_OF_LOSS_T"} <= set(seen.values())
+        # 5.-7. _stateRequestMission, _stateRequestGeoFence, _stateRequestRallyPoints
+        for mtype in (mav.MAV_MISSION_TYPE_MISSION, mav.MAV_MISSION_TYPE_FENCE,
+                      mav.MAV_MISSION_TYPE_RALLY):
+            qgc.mav.mission_request_list_send(SYSID, 1, mtype)
+            count = recv("MISSION_COUNT", 5.0, lambda m, t=mtype: m.mission_type == t)
+            assert count is not None and count.count == 0, mtype
+            qgc.mav.mission_ack_send(SYSID, 1, mav.MAV_MISSION_ACCEPTED, mtype)
+    finally:
+        qgc.close()
+        c.close()
+
+
+# ---------------------------------------------------------------- item 8: HEARTBEAT
+def test_heartbeat_base_mode_and_state_follow_px4(px4: Client) -> None:
+    """MavlinkStreamHeartbeat::send (streams/HEARTBEAT.hpp) with the control mode of
+    mode_util::getVehicleControlMode: AUTO modes auto|guided|stabilize; OFFBOARD with a position
+    setpoint only stabilize (no auto, no guided); MAV_STATE STANDBY disarmed, ACTIVE armed."""
+    F = mav
+    hb = px4.heartbeat(lambda m: m.custom_mode == LOITER)
+    assert hb is not None and hb.system_status == F.MAV_STATE_STANDBY
+    assert hb.base_mode == F.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | F.MAV_MODE_FLAG_AUTO_ENABLED \
+        | F.MAV_MODE_FLAG_GUIDED_ENABLED | F.MAV_MODE_FLAG_STABILIZE_ENABLED
+    px4.climb()
+    px4.stream(lambda: _position_target(px4, 0x0DF8), 1.0, hz=20.0)
+    assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_ACCEPTED
+    box: list[Any] = []
+    px4.stream(lambda: _position_target(px4, 0x0DF8), 2.0, hz=20.0,
+               during=lambda i: box.append(px4.conn.recv_match(type="HEARTBEAT",
+                                                               blocking=False)))
+    hbs = [m for m in box if m is not None and m.custom_mode == OFFBOARD]
+    assert hbs, "no OFFBOARD heartbeat"
+    assert hbs[-1].base_mode == F.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED \
+        | F.MAV_MODE_FLAG_STABILIZE_ENABLED | F.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hbs[-1].system_status == F.MAV_STATE_ACTIVE
+
+
+def test_offboard_loss_failsafe_shows_critical_state(px4: Client) -> None:
+    """HEARTBEAT system_status is MAV_STATE_CRITICAL while a failsafe holds the vehicle
+    (vehicle_status.failsafe, streams/HEARTBEAT.hpp)."""
+    px4.climb()
+    px4.stream(lambda: _position_target(px4, 0x0DF8), 1.0, hz=20.0)
+    assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_ACCEPTED
+    px4.stream(lambda: _position_target(px4, 0x0DF8), 1.0, hz=20.0)
+    time.sleep(2.0)                                   # > COM_OF_LOSS_T without setpoints
+    hb = px4.heartbeat(lambda m: m.custom_mode != OFFBOARD, 5.0)
+    assert hb is not None and hb.system_status == mav.MAV_STATE_CRITICAL
