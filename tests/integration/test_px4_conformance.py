@@ -589,3 +589,103 @@ def test_offboard_loss_failsafe_shows_critical_state(px4: Client) -> None:
     time.sleep(2.0)                                   # > COM_OF_LOSS_T without setpoints
     hb = px4.heartbeat(lambda m: m.custom_mode != OFFBOARD, 5.0)
     assert hb is not None and hb.system_status == mav.MAV_STATE_CRITICAL
+
+
+# ---------------------------------------------------------------- item 6: missions
+def _upload_udp(px4: Client, items: list[Any], mtype: int = mav.MAV_MISSION_TYPE_MISSION
+                ) -> int | None:
+    """QGC-style upload: MISSION_COUNT, answer each MISSION_REQUEST_INT; the MISSION_ACK type."""
+    px4.conn.mav.mission_count_send(SYSID, 1, len(items), mtype)
+    end = time.monotonic() + 20.0
+    while time.monotonic() < end:
+        m = px4.conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_ACK"], blocking=True,
+                                timeout=0.2)
+        if m is None:
+            continue
+        if m.get_type() == "MISSION_ACK":
+            return int(m.type)
+        px4.conn.mav.send(items[m.seq])
+    return None
+
+
+def _wp(seq: int, n: float, e: float, alt: float, command: int = mav.MAV_CMD_NAV_WAYPOINT
+        ) -> Any:
+    lat = 47.397742 + n / 111319.49
+    lon = 8.545594 + e / (111319.49 * math.cos(math.radians(47.397742)))
+    return mav.MAVLink_mission_item_int_message(
+        SYSID, 1, seq, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command, 0, 1, 0.0, 0.5, 0.0, NAN,
+        round(lat * 1e7), round(lon * 1e7), alt, 0)
+
+
+def _do(seq: int, command: int, *params: float) -> Any:
+    ps = list(params) + [0.0] * (4 - len(params))
+    return mav.MAVLink_mission_item_int_message(SYSID, 1, seq, mav.MAV_FRAME_MISSION, command,
+                                                0, 1, *ps, 0, 0, 0.0, 0)
+
+
+def test_mission_with_delay_jump_camera_items_uploads_and_flies(px4: Client) -> None:
+    """MavlinkMissionManager::parse_mavlink_mission_item takes NAV_DELAY, DO_JUMP and camera /
+    gimbal items (MAV_FRAME_MISSION); the navigator flies them (the jump repeats once)."""
+    items = [_wp(0, 0, 0, 3, mav.MAV_CMD_NAV_TAKEOFF), _wp(1, 4, 0, 3),
+             _do(2, mav.MAV_CMD_NAV_DELAY, 1.0),
+             _do(3, mav.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 1),
+             _do(4, mav.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -45, 0),
+             _do(5, mav.MAV_CMD_DO_JUMP, 1, 1), _wp(6, 0, 4, 3)]
+    assert _upload_udp(px4, items) == mav.MAV_MISSION_ACCEPTED
+    assert px4.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    assert px4.command(mav.MAV_CMD_MISSION_START, 0, 0) == mav.MAV_RESULT_ACCEPTED
+    reached: list[int] = []
+    end = time.monotonic() + 90.0
+    while time.monotonic() < end and 6 not in reached:
+        m = px4.conn.recv_match(type="MISSION_ITEM_REACHED", blocking=True, timeout=0.5)
+        if m is not None:
+            reached.append(m.seq)
+    assert reached == [0, 1, 2, 1, 2, 6]
+
+
+def test_mission_upload_keeps_asking_for_seconds(px4: Client) -> None:
+    """MavlinkMissionManager::send: a missing item is re-requested every 250 ms until 5 s
+    pass without an answer (it used to give up after ~1.5 s)."""
+    px4.conn.mav.mission_count_send(SYSID, 1, 2, mav.MAV_MISSION_TYPE_MISSION)
+    times = []
+    end = time.monotonic() + 3.0
+    while time.monotonic() < end:
+        m = px4.conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_ACK"], blocking=True,
+                                timeout=0.2)
+        if m is not None:
+            assert m.get_type() == "MISSION_REQUEST_INT" and m.seq == 0
+            times.append(time.monotonic())
+    assert len(times) >= 6 and times[-1] - times[0] > 2.0
+    px4.conn.mav.send(_wp(0, 1, 0, 3))                      # still accepted after 3 s
+    assert px4.recv("MISSION_REQUEST_INT", 3.0, lambda m: m.seq == 1) is not None
+
+
+def test_second_count_mid_upload_is_refused_busy(px4: Client) -> None:
+    """handle_mission_count in GETLIST after the first item: "WPM: REJ. CMD: Busy" and
+    MAV_MISSION_ERROR, the running upload unharmed (it used to restart silently)."""
+    px4.conn.mav.mission_count_send(SYSID, 1, 2, mav.MAV_MISSION_TYPE_MISSION)
+    assert px4.recv("MISSION_REQUEST_INT", 5.0, lambda m: m.seq == 0) is not None
+    px4.conn.mav.send(_wp(0, 1, 0, 3))
+    assert px4.recv("MISSION_REQUEST_INT", 5.0, lambda m: m.seq == 1) is not None
+    px4.conn.mav.mission_count_send(SYSID, 1, 5, mav.MAV_MISSION_TYPE_MISSION)
+    ack = px4.recv("MISSION_ACK", 5.0)
+    assert ack is not None and ack.type == mav.MAV_MISSION_ERROR
+    assert px4.said("Busy")
+    px4.conn.mav.send(_wp(1, 2, 0, 3))
+    ack = px4.recv("MISSION_ACK", 5.0)
+    assert ack is not None and ack.type == mav.MAV_MISSION_ACCEPTED
+
+
+def test_fence_and_rally_plans_upload(px4: Client) -> None:
+    """MAV_PROTOCOL_CAPABILITY_MISSION_FENCE / _RALLY (Mavlink::send_autopilot_capabilities):
+    fence and rally plans upload and are listed back."""
+    fence = _wp(0, 20, 0, 0, mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION)
+    fence.mission_type = mav.MAV_MISSION_TYPE_FENCE
+    assert _upload_udp(px4, [fence], mav.MAV_MISSION_TYPE_FENCE) == mav.MAV_MISSION_ACCEPTED
+    rally = _wp(0, 5, 5, 10, mav.MAV_CMD_NAV_RALLY_POINT)
+    rally.mission_type = mav.MAV_MISSION_TYPE_RALLY
+    assert _upload_udp(px4, [rally], mav.MAV_MISSION_TYPE_RALLY) == mav.MAV_MISSION_ACCEPTED
+    for mtype in (mav.MAV_MISSION_TYPE_FENCE, mav.MAV_MISSION_TYPE_RALLY):
+        px4.conn.mav.mission_request_list_send(SYSID, 1, mtype)
+        m = px4.recv("MISSION_COUNT", 5.0, lambda m, t=mtype: m.mission_type == t)
+        assert m is not None and m.count == 1
