@@ -680,6 +680,7 @@ def test_fence_and_rally_plans_upload(px4: Client) -> None:
     """MAV_PROTOCOL_CAPABILITY_MISSION_FENCE / _RALLY (Mavlink::send_autopilot_capabilities):
     fence and rally plans upload and are listed back."""
     fence = _wp(0, 20, 0, 0, mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION)
+    fence.param1 = 50.0                                     # radius [m]
     fence.mission_type = mav.MAV_MISSION_TYPE_FENCE
     assert _upload_udp(px4, [fence], mav.MAV_MISSION_TYPE_FENCE) == mav.MAV_MISSION_ACCEPTED
     rally = _wp(0, 5, 5, 10, mav.MAV_CMD_NAV_RALLY_POINT)

@@ -429,6 +429,7 @@ def test_fence_and_rally_plans_are_stored_and_served(sim: Lockstep) -> None:
     fence = mav.MAV_MISSION_TYPE_FENCE
     sim.send(mav.MAVLink_mission_count_message(1, 1, 1, fence))
     it = _item(0, 10, 0, 0, command=mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION)
+    it.param1 = 20.0                                  # radius [m]
     it.mission_type = fence
     sim.send(it)
     assert sim.messages("MISSION_ACK")[-1].type == 0
