@@ -200,13 +200,14 @@ def get_home(v: Core, cmd: Command) -> int:
 
 def set_message_interval(v: Core, cmd: Command) -> int:
     """PX4 MavlinkReceiver::set_message_interval: interval < 0 stops the stream, 0 restores the
-    link mode's default, else the interval [us]; HEARTBEAT or a message without a stream is
-    FAILED. Non-finite values or an interval over 100 s are refused as bad input (DENIED)."""
+    link mode's default, else the interval [us]; a message without a stream is FAILED.
+    Unlike PX4 the HEARTBEAT rate may be set too (test clients watch every mode change).
+    Non-finite values or an interval over 100 s are refused as bad input (DENIED)."""
     msgid, interval = cmd.p(1), cmd.p(2)
     if msgid is None or interval is None or not 0 <= msgid < 1 << 24 or interval > 1e8:
         return DENIED
     mid = round(msgid)
-    if mid == mav.MAVLINK_MSG_ID_HEARTBEAT or mid not in BUILDERS:
+    if mid not in BUILDERS:
         return FAILED
     v.outbox.request_stream(cmd.link, mid, -1.0 if interval < 0 else interval)
     return ACCEPTED

@@ -377,7 +377,7 @@ def test_every_stream_arrives_on_request_message(px4: Client) -> None:
 
 def test_every_stream_can_be_set_streaming(px4: Client) -> None:
     """MavlinkReceiver::set_message_interval: any stream at a requested interval; -1 stops
-    it, HEARTBEAT and unknown ids are FAILED; GET_MESSAGE_INTERVAL reports it."""
+    it, unknown ids are FAILED; GET_MESSAGE_INTERVAL reports it."""
     for name in REQUESTABLE:
         assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, _msgid(name), 1e5) == \
             mav.MAV_RESULT_ACCEPTED, name
@@ -387,8 +387,6 @@ def test_every_stream_can_be_set_streaming(px4: Client) -> None:
                                    _msgid("VFR_HUD"), 0, 0, 0, 0, 0, 0)
     m = px4.recv("MESSAGE_INTERVAL", 5.0, lambda m: m.message_id == _msgid("VFR_HUD"))
     assert m is not None and m.interval_us == 100000
-    assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, _msgid("HEARTBEAT"), 1e5) == \
-        mav.MAV_RESULT_FAILED
     assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1e5) == mav.MAV_RESULT_FAILED
 
 

@@ -91,7 +91,6 @@ def test_set_message_interval(sim: Lockstep) -> None:
     assert sim.streams[1].period[30] == pytest.approx(0.02)
     assert sim.command(511, 30, -5) == ACCEPTED             # < 0: off (PX4)
     assert 30 not in sim.streams[1].period
-    assert sim.command(511, 0, 1000) == mav.MAV_RESULT_FAILED   # HEARTBEAT: PX4 refuses
     assert sim.command(511, 9999, 1000) == mav.MAV_RESULT_FAILED    # no such stream
     assert sim.command(511, NAN, 1000) == DENIED
 
