@@ -338,9 +338,12 @@ def test_body_ned_velocity_is_rotated_and_position_ignored(px4: Client) -> None:
                                     frame=mav.MAV_FRAME_BODY_NED)
     px4.stream(send, 1.0, hz=20.0)
     assert px4.set_mode(OFFBOARD) == mav.MAV_RESULT_ACCEPTED
-    px4.stream(send, 2.0, hz=20.0)
-    m = px4.latest("LOCAL_POSITION_NED")
-    assert m is not None and m.vx > 0.3 and abs(m.vy) < 0.3 * m.vx      # along the heading
+    a = px4.latest("LOCAL_POSITION_NED")
+    px4.stream(send, 3.0, hz=20.0)
+    b = px4.latest("LOCAL_POSITION_NED")
+    assert a is not None and b is not None
+    dn, de = b.x - a.x, b.y - a.y
+    assert dn > 1.0 and abs(de) < 0.3 * dn, (dn, de)          # forward along the heading
 
 
 def test_body_ned_position_only_is_not_a_setpoint(px4: Client) -> None:
