@@ -512,7 +512,7 @@ def test_qgroundcontrol_initial_connect_sequence(tmp_path: Path) -> None:
 
     try:
         assert qgc.wait_heartbeat(timeout=10) is not None
-        assert recv("HOME_POSITION", 30.0) is not None             # initialised
+        assert recv("HOME_POSITION", STARTUP_S) is not None             # initialised
         qgc.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
                                mav.MAV_STATE_ACTIVE)
         # 1. _stateRequestAutopilotVersion

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from bridge.modes import px4_custom_mode
-from tests.conftest import REPO, free_udp_port
+from tests.conftest import REPO, STARTUP_S, free_udp_port
 
 FLIGHTCORE = [sys.executable, "-m", "tools.cli"]
 NAN = math.nan
@@ -45,7 +45,8 @@ class Sitl:
                                      env={**os.environ, "PYTHONPATH": str(REPO)})
         assert self.proc.stdout is not None
         self.ready = self.proc.stdout.readline().strip()
-        self.first_hb = self.conn.wait_heartbeat(timeout=30)  # udpin can send only after this
+        # udpin can send only after this
+        self.first_hb = self.conn.wait_heartbeat(timeout=STARTUP_S)
         self.first_hb_s = time.monotonic() - self.t_start
 
     def recv(self, name: str, timeout: float = 5.0, cond=None):

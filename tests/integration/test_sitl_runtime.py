@@ -8,10 +8,11 @@ import socket
 import time
 from pathlib import Path
 
-import pytest
-
-from bridge.modes import px4_custom_mode
+from bridge.modes import MainMode, px4_custom_mode
+from tests.conftest import STARTUP_S
 from tests.integration.test_sitl_pymavlink import Sitl
+
+POSITION_ONLY = 0x09F8      # type_mask: position (+ yaw) used, the rest ignored
 
 
 def test_speed_runs_k_times_real_time(tmp_path: Path) -> None:
@@ -122,21 +123,28 @@ def test_a_handler_bug_does_not_stop_the_vehicle(monkeypatch) -> None:
         client.close()
 
 
-@pytest.mark.xfail(strict=False, reason="open bug (issue 11 note): in some whole-suite runs the "
-                   "offboard-loss failsafe fires (RTL) across a 1.5 s freeze; passes alone")
 def test_a_freeze_pauses_vehicle_time_instead_of_failing_offboard(tmp_path: Path) -> None:
     """A host freeze (cgroup throttling, VM steal) stops the vehicle and its client alike;
-    vehicle time pauses over it, so the offboard failsafe does not fire."""
+    vehicle time pauses over it, so the offboard failsafe does not fire.
+
+    The mode is read from HEARTBEATs received *while* the setpoint stream goes on: a client
+    that stops streaming to wait for a HEARTBEAT loses offboard after COM_OF_LOSS_T for real
+    (on a loaded machine draining the buffered telemetry alone can take that long)."""
+    from pymavlink import mavutil
+    mav = mavutil.mavlink
     s = Sitl(tmp_path)
+    hb = None
     try:
-        assert s.recv("HOME_POSITION", 20) is not None              # initialised
+        assert s.recv("HOME_POSITION", STARTUP_S) is not None              # initialised
 
         def sp() -> None:
-            s.conn.mav.set_position_target_local_ned_send(0, 7, 1, 1, 0x09F8, 0, 0, -1.5, 0, 0,
-                                                          0, 0, 0, 0, 0.0, 0.0)
+            s.conn.mav.set_position_target_local_ned_send(
+                0, 7, 1, mav.MAV_FRAME_LOCAL_NED, POSITION_ONLY, 0, 0, -1.5, 0, 0, 0, 0, 0, 0,
+                0.0, 0.0)
         sp()
-        assert s.command(176, 1, 6, 0) == 0
-        assert s.command(400, 1) == 0
+        assert s.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                         MainMode.OFFBOARD, 0) == mav.MAV_RESULT_ACCEPTED
+        assert s.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
         end = time.monotonic() + 3.0
         while time.monotonic() < end:
             sp()
@@ -144,18 +152,19 @@ def test_a_freeze_pauses_vehicle_time_instead_of_failing_offboard(tmp_path: Path
         s.proc.send_signal(signal.SIGSTOP)
         time.sleep(1.5)                                              # > COM_OF_LOSS_T
         s.proc.send_signal(signal.SIGCONT)
-        end = time.monotonic() + 2.0
-        while time.monotonic() < end:
+        resumed = time.monotonic()
+        while time.monotonic() < resumed + 3.0:
             sp()
             time.sleep(0.05)
-        while s.conn.recv_match(blocking=False) is not None:
-            pass
-        hb = s.recv("HEARTBEAT", 3)
+            while (m := s.conn.recv_match(blocking=False)) is not None:
+                if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 7 \
+                        and time.monotonic() > resumed + 1.5:        # > COM_OF_LOSS_T after
+                    hb = m
     finally:
         s.close()
     stats = json.loads(s.stats.read_text())
     why = {k: stats.get(k) for k in ("stalls", "stall_s", "deadline_misses", "jitter_max_us",
                                      "vehicle", "links")}   # (to tell a real loss on failure)
     assert hb is not None and hb.custom_mode == px4_custom_mode("OFFBOARD"), why
-    assert hb.base_mode & 128, why
+    assert hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED, why
     assert stats["stalls"] >= 1 and stats["vehicle"].get("offboard_loss", 0) == 0, why

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
+from tests.conftest import STARTUP_S
 from tests.integration.test_sitl_pymavlink import Sitl
 
 NAN = math.nan
@@ -34,7 +35,7 @@ def test_sensor_streams_and_takeoff_on_the_estimate(sensed: Sitl) -> None:
                                       NAN, NAN)
     p = sensed.recv("SCALED_PRESSURE", 10.0)
     assert p is not None and 940.0 < p.press_abs < 970.0             # hPa at 488 m
-    home = sensed.recv("HOME_POSITION", 20.0)                        # the design is done
+    home = sensed.recv("HOME_POSITION", STARTUP_S)                        # the design is done
     assert home is not None
     assert sensed.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=10) == 0
     assert sensed.command(mav.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7, timeout=10) == 0
