@@ -139,7 +139,7 @@ def add_flight_arguments(p: argparse.ArgumentParser, *, rate_help: str, prefix: 
                         "(default %(default)g m/s; peak 1.9x)")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="heartbeat wait (default %(default)g s)")
-    p.add_argument("--health-timeout", type=float, default=20.0, metavar="S",
+    p.add_argument("--health-timeout", type=float, default=60.0, metavar="S",
                    help="wait for healthy sensors and a position (default %(default)g s)")
     p.add_argument("--link-loss", type=float, default=2.0, metavar="S",
                    help="no telemetry this long = link lost: stop streaming, ask for HOLD and "

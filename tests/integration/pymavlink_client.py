@@ -29,6 +29,7 @@ import numpy as np
 
 from bridge.modes import px4_custom_mode
 from flightcore.trajectory import PaperHelix, Shifted, Trajectory
+from tests.conftest import STARTUP_S
 
 MAV_FRAME_LOCAL_NED = 1
 TYPE_MASK_PVA_YAW = 0x0800            # ignore yaw rate only; bit 9 (force) clear
@@ -248,7 +249,7 @@ def takeoff(client: PymavlinkClient, alt_m: float, timeout_s: float = 30.0) -> N
     """Arm and NAV_TAKEOFF to ``alt_m`` (through MIS_TAKEOFF_ALT, all params NaN); wait for HOLD."""
     client.set_param("MIS_TAKEOFF_ALT", alt_m)
     client.accept(CMD_SET_INTERVAL, LOCAL_POSITION_NED_ID, 10_000.0)      # 100 Hz
-    client.wait(lambda: client.prearm_ok, 20.0, "SYS_STATUS pre-arm checks healthy")
+    client.wait(lambda: client.prearm_ok, STARTUP_S, "SYS_STATUS pre-arm checks healthy")
     client.accept(CMD_ARM, 1.0)
     client.accept(CMD_TAKEOFF)
     client.wait(lambda: bool(client.positions) and abs(-client.last_position()[2] - alt_m) < 0.1

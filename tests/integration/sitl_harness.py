@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tests.conftest import STARTUP_S
+
 REPO = Path(__file__).resolve().parents[2]
 VENV_BIN = Path(sys.executable).parent
 READY_RE = re.compile(r"flightcore sitl: ready sysid=(\d+) gcs=(\S+)->(\S+) api=(\S+)->(\S+)")
@@ -148,7 +150,7 @@ class SitlVehicle:
             cmd += ["--log", str(self.tlog)]
         return cmd
 
-    def start(self, timeout_s: float = 20.0) -> SitlVehicle:
+    def start(self, timeout_s: float = STARTUP_S) -> SitlVehicle:
         """Spawn the vehicle and wait (at most ``timeout_s``) for its ready line."""
         if self.stats_json:
             self._tmpdir = tempfile.TemporaryDirectory(prefix="fc-sitl-")
@@ -235,7 +237,7 @@ class SitlVehicle:
 
 
 @contextlib.contextmanager
-def running_vehicle(timeout_s: float = 20.0, **kwargs: Any) -> Iterator[SitlVehicle]:
+def running_vehicle(timeout_s: float = STARTUP_S, **kwargs: Any) -> Iterator[SitlVehicle]:
     """``with running_vehicle(extra_args=[...]) as v:`` start, yield, always stop."""
     v = SitlVehicle(**kwargs)
     v.start(timeout_s)

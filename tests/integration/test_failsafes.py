@@ -16,6 +16,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
+from tests.conftest import STARTUP_S
 from tests.integration.sitl_harness import LOCALHOST, SitlVehicle, ned_offset_to_latlon
 
 mavlink = mavutil.mavlink
@@ -176,7 +177,7 @@ class Gcs:
         self.accept(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 200_000.0)     # 5 Hz HEARTBEAT
         self.wait(lambda: "SYS_STATUS" in self.last and self.last[
             "SYS_STATUS"].onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK,
-                  40.0, "pre-arm checks healthy")
+                  STARTUP_S, "pre-arm checks healthy")
 
     def takeoff(self, alt_m: float = 3.0) -> None:
         self.set_param("MIS_TAKEOFF_ALT", alt_m)

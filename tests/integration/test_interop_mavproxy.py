@@ -18,7 +18,7 @@ from collections.abc import Iterator
 import pytest
 
 from bridge.modes import px4_custom_mode
-from tests.conftest import require_tool
+from tests.conftest import STARTUP_S, require_tool
 from tests.integration.sitl_harness import LOCALHOST, REPO, SitlVehicle, mavproxy_path
 
 pytestmark = [pytest.mark.interop, pytest.mark.slow]
@@ -145,7 +145,7 @@ def test_mavproxy_fetches_parameters(session: tuple[SitlVehicle, MavProxy]) -> N
         _fail_with_vehicle(vehicle, exc)
 
 
-def _wait_armable(mp: MavProxy, timeout_s: float = 30.0) -> None:
+def _wait_armable(mp: MavProxy, timeout_s: float = STARTUP_S) -> None:
     """Poll ``status SYS_STATUS`` until the PREARM_CHECK health bit is set (as a pilot waits for
     the pre-arm checks; the vehicle refuses to arm while its controller is being designed)."""
     deadline = time.monotonic() + timeout_s

@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import require_tool
+from tests.conftest import STARTUP_S, require_tool
 from tests.integration.sitl_harness import (
     LOCALHOST,
     SitlVehicle,
@@ -124,7 +124,7 @@ async def _on_ground_disarmed(c: Client, timeout_s: float = 20.0) -> None:
 async def _arm_and_takeoff(c: Client) -> tuple[float, float, float]:
     """Arm, take off to TAKEOFF_ALT_M, wait for HOLD; the hover position NED [m]."""
     await _on_ground_disarmed(c)
-    await until(c.telemetry.subscribe_health, lambda h: h.is_armable, 15.0, "is_armable")
+    await until(c.telemetry.subscribe_health, lambda h: h.is_armable, STARTUP_S, "is_armable")
     await _cmd(c.action.set_takeoff_altitude(TAKEOFF_ALT_M), "set_takeoff_altitude")
     await _cmd(c.action.arm(), "arm")
     await until(c.telemetry.subscribe_armed, lambda a: a, 5.0, "armed")
@@ -152,7 +152,7 @@ def test_discover_health_and_identity(client: Client) -> None:
         assert await client.system.is_connected()
         assert await client.system.get_system_id() == client.vehicle.ports.sysid
         assert await client.system.autopilot_type() == Autopilot.PX4
-        await until(client.telemetry.subscribe_health_all_ok, lambda ok: ok, 20.0,
+        await until(client.telemetry.subscribe_health_all_ok, lambda ok: ok, STARTUP_S,
                     "health_all_ok")
         home = await until(client.telemetry.subscribe_home, lambda _: True, 5.0, "home")
         assert math.isclose(home.latitude_deg, 47.397742, abs_tol=1e-6)

@@ -45,7 +45,7 @@ class FlyOptions:
     mission: bool = False
     takeoff_alt_m: float = 2.5
     heartbeat_timeout_s: float = 10.0
-    health_timeout_s: float = 20.0
+    health_timeout_s: float = 60.0   # design + sensor start-up on a slow or busy machine
     link_loss_s: float = 2.0
     link_wait_s: float = 15.0      # after a loss: keep asking for HOLD/LAND this long
     settle_s: float = 1.0
