@@ -1,15 +1,17 @@
 """Control: the flightcore cascade on an estimate -> rotor speeds (PX4 mc_pos/att_control).
 
-Owns the cascade and whether the rotors idle. ``position`` takes the setpoint of the active
-owner (navigator or offboard input) at the position rate; ``rotors`` runs the attitude stage and
-mixer at the attitude rate. A compiled plant+cascade replaces this class and ``Simulator``
-together with objects of the same calls.
+Owns the cascade, whether the rotors idle, and after a rotor loss the three-rotor controller
+(``bridge.rotor_failure.ThreeRotorControl``, which then flies the same setpoints).
+``position`` takes the setpoint of the active owner (navigator or offboard input) at the
+position rate; ``rotors`` runs the attitude stage and mixer at the attitude rate. A compiled
+plant+cascade replaces this class and ``Simulator`` together with objects of the same calls.
 """
 
 from __future__ import annotations
 
 import math
 
+from bridge.rotor_failure import ThreeRotorControl
 from flightcore.cascade import Cascade
 from flightcore.config import ControllerConfig
 from flightcore.params import VehicleParams
@@ -42,7 +44,15 @@ class Control:
         self.idle_rotors: Rotors = (w_h, w_h, w_h, w_h)
         self.idle = True
         self.u: Rotors = STOPPED
+        self.recovery: ThreeRotorControl | None = None
 
+    def engage_recovery(self, failed: int, est: Estimate, t: float) -> ThreeRotorControl:
+        """Rotor ``failed`` is lost: fly on the other three from now on (until disarmed)."""
+        cas = self.cascade
+        tpm = cas.memory.thrust_per_mass if cas is not None else None
+        self.recovery = ThreeRotorControl(self.airframe, failed, est.pos_ned_m, tpm,
+                                          engaged_t_s=t)
+        return self.recovery
     def position(self, target: PositionTarget | AttitudeTarget | None, est: Estimate,
                  t: float, dt: float, armed: bool) -> bool:
         """One position-rate step on ``target`` (None = idle). True when the cascade ran."""
@@ -53,6 +63,10 @@ class Control:
                 cascade.reset()
             return False
         self.idle = False
+        if self.recovery is not None:       # attitude targets cannot be flown: hold
+            self.recovery.position(target if isinstance(target, PositionTarget) else None,
+                                   est, t, dt)
+            return True
         if isinstance(target, AttitudeTarget):
             cascade.set_attitude_target(target)
         else:   # the true time since the last step (fresh setpoints make steps uneven)
@@ -65,6 +79,8 @@ class Control:
             u = STOPPED
         elif self.idle or self.cascade is None:
             u = self.idle_rotors
+        elif self.recovery is not None:
+            u = self.recovery.rotors(est, self.u)
         else:
             u = self.cascade.attitude_step(est, t)
         self.u = u

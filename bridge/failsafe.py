@@ -155,6 +155,7 @@ class FailsafeFlags:
     geofence_breached: bool = False
     battery_warning: BatteryWarning = BatteryWarning.NONE
     attitude_failure: bool = False          # fd_critical_failure (FailureDetector roll/pitch)
+    motor_failure: bool = False             # fd_motor_failure (bridge.rotor_failure)
     manual_control_lost: bool = True        # no RC or joystick on this vehicle
     home_invalid: bool = False
     mission_missing: bool = False
@@ -203,6 +204,7 @@ class FailsafeParams:
     com_fail_act_t_s: float = 5.0  # COM_FAIL_ACT_T [s]: Hold this long before the action
     com_spoolup_time_s: float = 1.0  # COM_SPOOLUP_TIME [s]
     cbrk_flightterm: int = 121212  # CBRK_FLIGHTTERM: 121212 = termination disabled (warn only)
+    com_act_fail_act: int = 2     # COM_ACT_FAIL_ACT: 0 warn, 1 Hold, 2 Land, 3 RTL, 4 Terminate
 
     @classmethod
     def from_lookup(cls, get: Callable[[str], float]) -> FailsafeParams:
@@ -223,6 +225,7 @@ PARAM_NAMES: dict[str, str] = {
     "GF_ACTION": "gf_action", "COM_LOW_BAT_ACT": "com_low_bat_act",
     "COM_OBL_RC_ACT": "com_obl_rc_act", "COM_FAIL_ACT_T": "com_fail_act_t_s",
     "COM_SPOOLUP_TIME": "com_spoolup_time_s", "CBRK_FLIGHTTERM": "cbrk_flightterm",
+    "COM_ACT_FAIL_ACT": "com_act_fail_act",
 }
 CBRK_FLIGHTTERM_KEY = 121212
 
@@ -248,6 +251,7 @@ class Check(Enum):
     BATTERY_CRITICAL = "battery critical"
     BATTERY_EMERGENCY = "battery emergency"
     ATTITUDE_FAILURE = "attitude failure"
+    MOTOR_FAILURE = "motor failure"
     MODE_FALLBACK = "mode fallback"
 
 
@@ -342,6 +346,10 @@ def from_gf_act(value: int) -> ActionOptions:
     return table.get(value, ActionOptions(Action.WARN))
 
 
+_ACTUATOR_FAILURE = {  # Failsafe::fromActuatorFailureActParam (default: Warn)
+    1: ActionOptions(Action.HOLD), 2: ActionOptions(Action.LAND, Clear.ON_MODE_CHANGE_OR_DISARM),
+    3: ActionOptions(Action.RTL, Clear.ON_MODE_CHANGE_OR_DISARM),
+    4: ActionOptions(Action.TERMINATE, Clear.NEVER)}
 _BATTERY_CAUSE = {BatteryWarning.LOW: Cause.BATTERY_LOW,
                   BatteryWarning.CRITICAL: Cause.BATTERY_CRITICAL,
                   BatteryWarning.EMERGENCY: Cause.BATTERY_EMERGENCY}
@@ -464,6 +472,8 @@ def _checks(t_s: float, state: VehicleState, flags: FailsafeFlags, params: Fails
     else:
         fd = ActionOptions(Action.WARN)
     out.append((Check.ATTITUDE_FAILURE, flags.attitude_failure, fd))
+    out.append((Check.MOTOR_FAILURE, flags.motor_failure,
+                _ACTUATOR_FAILURE.get(params.com_act_fail_act, ActionOptions(Action.WARN))))
     fallback = check_mode_fallback(flags, mode, params)
     out.append((Check.MODE_FALLBACK, fallback is not Action.NONE,
                 ActionOptions(fallback, takeover=Takeover.ALWAYS, can_be_deferred=False)))
@@ -716,30 +726,3 @@ def announce(action: Action, delayed: Action, cause: Cause, delay_s: float) -> t
     else:
         event = f"{cause.value}: switching to {action.label}"
     return (Notice(crit, event), Notice(crit, "Failsafe activated"))
-
-
-# ---------------------------------------------------------------- battery warning
-@dataclass(frozen=True, slots=True)
-class BatteryThresholds:
-    """PX4 BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR (lib/battery, defaults)."""
-
-    low: float = 0.15
-    critical: float = 0.07
-    emergency: float = 0.05
-
-
-def battery_warning(remaining: float, thr: BatteryThresholds) -> BatteryWarning:
-    """``Battery::determineWarning``: the warning of a state of charge in [0, 1]."""
-    if not remaining >= thr.emergency:                  # NaN counts as empty
-        return BatteryWarning.EMERGENCY
-    if remaining < thr.critical:
-        return BatteryWarning.CRITICAL
-    if remaining < thr.low:
-        return BatteryWarning.LOW
-    return BatteryWarning.NONE
-
-
-def latch_battery_warning(previous: BatteryWarning, now: BatteryWarning, armed: bool
-                          ) -> BatteryWarning:
-    """``BatteryChecks::checkAndReport``: while armed the warning only gets worse."""
-    return max(previous, now) if armed else now

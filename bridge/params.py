@@ -131,6 +131,9 @@ FAILSAFE_PARAMS: tuple[ParamDef, ...] = (
              description="121212 = flight termination disabled (attitude failure only warns)"),
     ParamDef("SYS_FAILURE_EN", ParamType.INT32, 0, 0, 1,
              description="allow MAV_CMD_INJECT_FAILURE"),
+    ParamDef("COM_ACT_FAIL_ACT", ParamType.INT32, 2, 0, 4,
+             description="motor failure: 0 warn, 1 Hold, 2 Land, 3 Return, 4 Terminate"
+             " (PX4 default 0; here 2: on three rotors, land)"),
     ParamDef("LNDMC_TRIG_TIME", ParamType.REAL32, 1.0, 0.1, 10.0,
              description="land detector: each of its three stages holds a third of this [s]"),
     ParamDef("LNDMC_Z_VEL_MAX", ParamType.REAL32, 0.25, 0.0, 5.0,

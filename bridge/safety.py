@@ -17,13 +17,8 @@ from typing import Generic, TypeVar
 from pymavlink.dialects.v20 import common as mav
 
 from bridge import failure_detector, geofence
-from bridge.failsafe import (
-    BatteryThresholds,
-    BatteryWarning,
-    FailsafeFlags,
-    battery_warning,
-    latch_battery_warning,
-)
+from bridge.battery_checks import BatteryThresholds, battery_warning, latch_battery_warning
+from bridge.failsafe import BatteryWarning, FailsafeFlags
 from bridge.failure_detector import FailureDetectorParams, FailureStatus
 from bridge.geo import Geo
 from bridge.geofence import FenceRegion, GeofenceParams
@@ -107,10 +102,15 @@ class SafetyMonitor:
 
     def flags(self, t: float, est: Estimate, status: VehicleStatus, offboard: OffboardStatus,
               battery_remaining: float, mission_valid: bool,
-              position_valid: bool = True) -> FailsafeFlags:
+              position_valid: bool = True, motor_failed: int = 0,
+              axis_tilt_rad: float | None = None) -> FailsafeFlags:
         """The conditions now (call once per position step). ``position_valid`` is the
         estimator's horizontal position validity (EKF2 without aiding for EKF2_NOAID_TOUT:
-        local and global position invalid, the modes that need them fall back)."""
+        local and global position invalid, the modes that need them fall back).
+        ``motor_failed``: the rotor the vehicle's detector declared lost (fd_motor_failure).
+        ``axis_tilt_rad``: while the three-rotor controller flies, the tilt of the thrust axis
+        it controls; the attitude failure detector checks it against FD_FAIL_R/P instead of
+        the spinning body's roll/pitch (bridge.rotor_failure)."""
         p = self.param
         hb = self.gcs_heartbeat_t
         if hb is not None and not self.gcs_lost and t - hb > p("COM_DL_LOSS_T"):
@@ -118,6 +118,8 @@ class SafetyMonitor:
             self.out.statustext(mav.MAV_SEVERITY_CRITICAL, "Connection to ground station lost")
 
         roll, pitch, _ = est.euler_rad
+        if axis_tilt_rad is not None:
+            roll = pitch = axis_tilt_rad
         self.fd = failure_detector.update_attitude(self.fd, roll, pitch, t,
                                                    self._fd_params.get(), status.armed)
 
@@ -138,6 +140,7 @@ class SafetyMonitor:
         return FailsafeFlags(offboard_lost=not offboard.live, gcs_lost=self.gcs_lost,
                              geofence_breached=result.breached, battery_warning=warning,
                              attitude_failure=self.fd.attitude_failure,
+                             motor_failure=motor_failed != 0,
                              mission_missing=not mission_valid,
                              local_position_invalid=not position_valid,
                              global_position_invalid=not position_valid)

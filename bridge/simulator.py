@@ -13,6 +13,7 @@ from collections import Counter
 from typing import Protocol
 
 from bridge.topics import SensorTelemetry
+from flightcore.estimator.measurements import ImuSample
 from flightcore.params import VehicleParams
 from flightcore.stages import Estimate
 from sitl import battery as pack
@@ -20,6 +21,7 @@ from sitl.disturbances import RotorFailure, exogenous
 from sitl.dynamics import NO_EXO, rest_state
 from sitl.plant import ExitStatus, Plant
 from sitl.runner import estimate
+from sitl.sensors.imu_tap import ImuTap
 
 Rotors = tuple[float, float, float, float]
 BATTERY_STEP_S = 0.01            # the pack is advanced this often [s]
@@ -41,6 +43,9 @@ class SimulatorPort(Protocol):
         ...
 
     def set_rotor_failed(self, rotor: int, failed: bool) -> None:   # MAV_CMD_INJECT_FAILURE
+        ...
+
+    def imu_sample(self, t_s: float, rate_hz: float) -> ImuSample:   # the vehicle's IMU
         ...
 
     @property
@@ -82,6 +87,7 @@ class Simulator:
         self._drawn_s = 0.0                   # time since the last pack update [s]
         self.exo = NO_EXO                     # rotor effectiveness (injected motor failures)
         self.failed: frozenset[int] = frozenset()
+        self.imu = ImuTap()
         self.est = self._estimate()
 
     @property
@@ -101,6 +107,13 @@ class Simulator:
         self.failed = self.failed | {rotor} if failed else self.failed - {rotor}
         self.exo = exogenous(0.0, (), (0.0, 0.0, 0.0),
                              tuple(RotorFailure(r, 0.0) for r in sorted(self.failed)))
+
+    def imu_sample(self, t_s: float, rate_hz: float) -> ImuSample:
+        """The IMU model (noise, bias, bias walk) on the plant now, sampled at ``rate_hz``."""
+        p = self.plant
+        x = p.x
+        return self.imu.sample(t_s, rate_hz, (x[7], x[9], x[11]),
+                               p.specific_force_frd(self.exo), p.omega, self.params)
 
     def _estimate(self) -> Estimate:
         p = self.plant

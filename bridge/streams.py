@@ -123,6 +123,8 @@ def _sys_status(s: Snapshot) -> Any:
         health &= ~PREARM
     if s.fence_breached:
         health &= ~GEOFENCE
+    if s.motor_failed:                                # PX4 health_component motors_escs
+        health &= ~MOTORS
     health &= ~sensor_streams.unhealthy(s)            # no GPS fix / position invalid
     return mav.MAVLink_sys_status_message(present, present, health, 250, volts_mv, current,
                                           remaining, 0, 0, 0, 0, 0, 0)

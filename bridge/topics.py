@@ -26,6 +26,7 @@ from flightcore.estimator import BaroSample, EstimatorStatus, GpsFix, ImuSample,
 from flightcore.params import VehicleParams
 from flightcore.stages import AttitudeTarget, PositionTarget
 from sitl.battery import BatteryReport
+from sitl.disturbances import RotorFailure
 from sitl.sensors.params import SensorSuite
 
 ZURICH = Geo(47.397742, 8.545594, 488.0)
@@ -47,6 +48,7 @@ class VehicleSetup:
     plant: VehicleParams | None = None   # the simulated airframe if it differs from the model
     sensors: SensorSuite | None = None   # sensor models + estimator (None/ideal: true state)
     engine: str = "reference"            # plant + cascade: "fast" (compiled) or "reference"
+    rotor_failures: tuple[RotorFailure, ...] = ()   # a scenario's: t_s after the first liftoff
 
     @property
     def plant_params(self) -> VehicleParams:
@@ -200,3 +202,4 @@ class Snapshot(NamedTuple):
     rotor_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     rotor_max_rad_s: float = 1.0
     attitude_controlled: bool = True   # OFFBOARD with more than body rates (base_mode)
+    motor_failed: int = 0              # the rotor the vehicle detected lost (SYS_STATUS motors)

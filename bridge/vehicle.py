@@ -7,7 +7,9 @@
    -> setpoint of the mode (navigator, or offboard input in OFFBOARD) -> control.position
 2. control.rotors (attitude stage + mixer) on the estimate
 3. simulator.step for the period (plant at its rate; a crash disarms)
-4. mission transfer timers, then the Snapshot for the streams.
+4. in the air: the vehicle's IMU sample -> rotor-failure detector (on detection: the
+   three-rotor controller, ``bridge.rotor_failure``); a scenario's scheduled rotor failures
+5. mission transfer timers, then the Snapshot for the streams.
 
 Incoming MAVLink goes through ``Vehicle.handle`` to the receiver (``bridge.handlers``);
 everything the owners want sent lands in ``Vehicle.outbox``. Time is simulated time since
@@ -42,6 +44,7 @@ from bridge.params import (
     airframe_params,
     controller_params,
 )
+from bridge.rotor_failure import RotorFailureMonitor
 from bridge.sensed import make_simulator
 from bridge.simulator import SimulatorPort, is_crash
 from bridge.topics import ZURICH, Out, Outbox, Snapshot, StreamAction, VehicleSetup
@@ -105,6 +108,9 @@ class Vehicle:
                                    status=self.commander.status, estimate=self._estimate,
                                    clock=clock)
         self.offboard = OffboardInput(stats)
+        self.rotor_fd = RotorFailureMonitor(setup.airframe)
+        self.liftoff_t: float | None = None    # first liftoff (a scenario's failures count from)
+        self._scheduled = list(setup.rotor_failures)
         self.core = Core(setup, out, stats, clock, self.parameters, self.commander,
                          self.navigator, self.offboard, self.mission, self.sim, self.control)
         self._wire()
@@ -130,6 +136,8 @@ class Vehicle:
 
     def _on_disarmed(self) -> None:
         self.control.idle = True
+        self.control.recovery = None
+        self.rotor_fd.reset()
 
     def _clock(self) -> float:
         return self.k * self.dt
@@ -276,18 +284,48 @@ class Vehicle:
                                    f"Crash: {status.value}, vehicle reset")
             cmdr.force_disarm("crash")
         self.k += n
+        self._watch_rotors(u, n)
         self.mission.tick(self.t)
         self.snapshot = self._snapshot()      # state and time both at the end of the tick
+
+    def _watch_rotors(self, u: tuple[float, float, float, float], n: int) -> None:
+        """In the air: the IMU sample at the end of the tick and the rotor command of the tick
+        to the detector; on detection announce it and switch to the three-rotor controller.
+        Then the scenario's rotor failures that are due."""
+        cmdr = self.commander
+        t = self.t
+        in_air = cmdr.armed and cmdr.landed is not LandedState.ON_GROUND
+        if in_air and self.liftoff_t is None:
+            self.liftoff_t = t
+        if in_air and self.control.recovery is None:
+            imu = self.sim.imu_sample(t, 1.0 / (n * self.dt))
+            rotor = self.rotor_fd.update(imu, u, in_air)
+            if rotor:
+                self.outbox.statustext(mav.MAV_SEVERITY_CRITICAL,
+                                       f"Motor failure: Motor {rotor} thrust loss detected")
+            if rotor and self.setup.airframe.yaw_damping_nm_s_rad > 0.0:
+                self.control.engage_recovery(rotor, self.sim.est, t)   # (needs the damping)
+                self.outbox.statustext(mav.MAV_SEVERITY_CRITICAL,
+                                       "Three-rotor control: yaw given up, land now")
+        elif not in_air and self.control.recovery is None:
+            self.rotor_fd.reset()
+        if self._scheduled and self.liftoff_t is not None:
+            for f in [f for f in self._scheduled if t >= self.liftoff_t + f.t_s]:
+                self._scheduled.remove(f)
+                self.sim.set_rotor_failed(f.rotor, True)
+                self.outbox.statustext(mav.MAV_SEVERITY_WARNING, f"Scenario: motor {f.rotor} off")
 
     def _position_step(self, est: Estimate, t: float) -> None:
         cmdr = self.commander
         cmdr.detect_landing(self._land_input(est, t), self.navigator.landing)
         cmdr.auto_disarm(t)
         self.sim.set_battery_capacity(self.param("BAT1_CAPACITY"))
+        rec = self.control.recovery
         flags = cmdr.safety.flags(t, est, cmdr.status(),
                                   self.offboard.status(t, self.param("COM_OF_LOSS_T")),
                                   self.sim.battery, self.mission.valid,
-                                  self._position_valid())
+                                  self._position_valid(), self.rotor_fd.failed,
+                                  rec.fd_tilt_rad(est, t) if rec is not None else None)
         cmdr.failsafe(t, flags)
         target = self._mode_target(est, t)
         self.target_t = t
@@ -345,7 +383,7 @@ class Vehicle:
                         cmdr.safety.warning, cmdr.in_failsafe, cmdr.safety.fence_enabled,
                         cmdr.safety.breach.breached, self.control.u,
                         self.setup.airframe.omega_max_rad_s,
-                        self.offboard.attitude_controlled())
+                        self.offboard.attitude_controlled(), self.rotor_fd.failed)
 
 
 def _sync_designer(cascade: Cascade, config: ControllerConfig,

@@ -28,6 +28,10 @@ import numpy as np
 from flightcore.frames import Vec3, euler_to_dcm
 from flightcore.params import VehicleParams
 
+YAW_DAMPING_NM_S_RAD = 2.75e-3
+"""Aerodynamic yaw damping gamma [N m s/rad] of Mueller & D'Andrea 2014's vehicle, used for ours
+where an airframe does not set it (``flightcore sitl``; the rotor-loss scenarios set it)."""
+
 SPIN_SIGN = (-1.0, 1.0, -1.0, 1.0)
 """Yaw-torque sign of each rotor's drag (eq. 4): +1 for 2/4, -1 for 1/3."""
 

@@ -144,17 +144,19 @@ def build_options(args: argparse.Namespace) -> Any:
                            else args.gcs_port)
     api_port = _check_port("--api-port", API_BIND + n if args.api_port is None
                            else args.api_port)
-    airframe = load_vehicle()
+    airframe = with_yaw_damping(load_vehicle())
     plant = None
     sensors = None
+    failures: tuple[Any, ...] = ()
     if args.scenario is not None:
         from sitl.scenario import load_scenario
         sc = load_scenario(args.scenario)
         if sc.plant_hz != 1000:
             raise FlightcoreError(f"scenario {args.scenario}: plant_hz must be 1000 here")
-        plant = sc.plant_params(airframe)     # the plant with the scenario's uncertainty
+        plant = with_yaw_damping(sc.plant_params(airframe))  # the scenario's uncertainty
         sensors = sc.sensors
-        airframe = sc.vehicle(airframe)         # the controller model, as in flightcore sim
+        airframe = with_yaw_damping(sc.vehicle(airframe))  # the model, as in flightcore sim
+        failures = sc.rotor_failures            # injected t_s after the first liftoff
     key = None
     if args.signing_key is not None:
         from bridge.link import signing_key
@@ -165,7 +167,7 @@ def build_options(args: argparse.Namespace) -> Any:
         from sitl.sensors import load_suite
         sensors = load_suite(args.sensors)
     setup = VehicleSetup(cfg, airframe, sysid=sysid, home=Geo(lat, lon, alt), plant=plant,
-                         sensors=sensors, engine=args.engine)
+                         sensors=sensors, engine=args.engine, rotor_failures=failures)
     return RunnerOptions(setup, (args.bind, gcs_port), gcs_remote, (args.bind, api_port),
                          api_remote, speed=args.speed, log_path=args.log,
                          duration_s=args.duration, spin_us=args.spin_us,
@@ -266,3 +268,14 @@ def run(args: argparse.Namespace) -> int:
             print(f"flightcore sitl: cannot write {args.stats_json}: {exc}", file=sys.stderr)
             return 1
     return 0
+
+
+def with_yaw_damping(airframe: Any) -> Any:
+    """The airframe with Mueller & D'Andrea's aerodynamic yaw damping where it sets none: the
+    SITL vehicle models it (a spinning three-rotor vehicle settles on it)."""
+    from dataclasses import replace
+
+    from flightcore.rotorloss import YAW_DAMPING_NM_S_RAD
+    if airframe.yaw_damping_nm_s_rad > 0.0:
+        return airframe
+    return replace(airframe, yaw_damping_nm_s_rad=YAW_DAMPING_NM_S_RAD)

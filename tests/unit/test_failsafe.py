@@ -8,9 +8,9 @@ from dataclasses import replace
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
+from bridge.battery_checks import BatteryThresholds, battery_warning, latch_battery_warning
 from bridge.failsafe import (
     Action,
-    BatteryThresholds,
     BatteryWarning,
     Cause,
     Decision,
@@ -19,8 +19,6 @@ from bridge.failsafe import (
     FailsafeParams,
     NavState,
     VehicleState,
-    battery_warning,
-    latch_battery_warning,
     update,
 )
 
