@@ -9,7 +9,7 @@ the simulator (``SimulatorPort.imu_sample``) and the commands the vehicle sent. 
 commander raises PX4's ``fd_motor_failure`` (failsafe action COM_ACT_FAIL_ACT) and control
 switches to the three-rotor controller (``flightcore.rotorloss``), which flies the setpoints of
 the mode the failsafe selects (Hold, then Land: it lands where it is; RTL: at home; in
-OFFBOARD with COM_ACT_FAIL_ACT = 0: the offboard setpoints) and lands as PX4's navigator does.
+OFFBOARD with COM_ACT_FAIL_ACT = 0: the offboard setpoints, then NAV_LAND at the point) and lands as PX4's navigator does.
 
 While it flies, the attitude failure detector (FD_FAIL_R/P) watches the tilt of the thrust axis
 it controls (after ``FD_GRACE_S``: the axis swings to ~54 deg while the spin builds up), not the
@@ -42,7 +42,6 @@ CONTACT_VZ_M_S = 0.1           # touchdown: commanded descent but no descent ...
 CONTACT_LAG_M = 0.15           # ... while the setpoint is this far below ...
 CONTACT_HOLD_S = 0.2           # ... for this long: thrust off (PX4: landing thrust limit)
 DESCENT_VZ_M_S = 0.25          # a setpoint descending faster than this is a landing descent
-GROUND_SETPOINT_M = 0.1        # a position setpoint lower than this above home = "land here"
 FD_GRACE_S = 1.0               # the attitude failure detector waits out the recovery transient
 
 
@@ -144,7 +143,7 @@ class ThreeRotorControl:
                 vel_i = target.vel_ned_m_s[i] if target.vel_ned_m_s is not None else math.nan
                 sp[i] = pos_i if math.isfinite(pos_i) else p[i]
                 vel[i] = vel_i if math.isfinite(vel_i) else 0.0
-        self.touch = _touchdown(self.touch, t, sp[2], p[2], vel[2], v[2])
+        self.touch = _touchdown(self.touch, t, sp[2] - p[2], vel[2], v[2])
         self.f_des_ned, self.mem = ft_position((sp[0], sp[1], sp[2]), (vel[0], vel[1], vel[2]),
                                                p, v, self.mem, self.config, self.model, dt)
 
@@ -172,17 +171,14 @@ class ThreeRotorControl:
         return math.acos(max(-1.0, min(1.0, down)))
 
 
-def _touchdown(s: Touchdown, t: float, sp_down_m: float, down_m: float, vz_sp: float,
-               vz: float) -> Touchdown:
-    """On the ground when it does not descend for ``CONTACT_HOLD_S`` while a landing descent
-    is commanded and the setpoint has run ``CONTACT_LAG_M`` below it (the navigator's landing),
-    or while the setpoint is on the ground (an offboard landing point) and it is there."""
+def _touchdown(s: Touchdown, t: float, lag_m: float, vz_sp: float, vz: float) -> Touchdown:
+    """On the ground when a landing descent is commanded (the navigator's LAND, RTL's last
+    leg), the setpoint has run ``CONTACT_LAG_M`` below the vehicle and it does not descend,
+    for ``CONTACT_HOLD_S``. (An offboard landing point: fly there, then NAV_LAND, as PX4's
+    land detector needs a commanded descent too.)"""
     if s.down:
         return s
-    lag_m = sp_down_m - down_m
-    descent = vz_sp > DESCENT_VZ_M_S and lag_m > CONTACT_LAG_M
-    ground = sp_down_m > -GROUND_SETPOINT_M and lag_m < CONTACT_LAG_M
-    stuck = (descent or ground) and abs(vz) < CONTACT_VZ_M_S
+    stuck = vz_sp > DESCENT_VZ_M_S and lag_m > CONTACT_LAG_M and abs(vz) < CONTACT_VZ_M_S
     if not stuck:
         return Touchdown()
     since = t if s.since_s is None else s.since_s

@@ -353,6 +353,9 @@ class Vehicle:
                 vz = tgt.vel_ned_m_s[2]
             elif tgt.pos_ned_m is not None and tgt.pos_ned_m[2] > -GROUND_SETPOINT_M:
                 vz = math.inf          # a position setpoint on the ground: a commanded descent
+        rec = self.control.recovery
+        if rec is not None and rec.touch.down:
+            vz = math.inf              # the three-rotor landing cut the thrust on the ground
         return LandInput(t, self.commander.armed, est.vel_ned_m_s, est.rate_frd_rad_s,
                          est.specific_force_frd_m_s2, throttle, climb_rate, vz)
 
