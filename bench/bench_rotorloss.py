@@ -12,6 +12,10 @@
 * The paper's disturbance case with ``default`` and ``default-indi`` (pulse peaks), beside the
   smallest horizontal peak any controller can reach on this airframe (``pulse_bound_mm``).
 
+* ``--sweep N [--workers W]``: instead, the shipped sweep spec ``rotor-loss`` with N flights
+  (``flightcore sweep rotor-loss``: the same figures through the sweep's recovery hook, on W
+  Dask workers or in this process with 0).
+
 Goals (issue): success >= 95 %, detection p95 <= 0.2 s, false detections 0.
 """
 
@@ -65,7 +69,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-pulse", action="store_true", help="skip the paper-disturbance pair")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--sweep", type=int, default=0, metavar="N",
+                    help="run the rotor-loss sweep spec with N flights instead")
+    ap.add_argument("--workers", type=int, default=2, help="Dask workers for --sweep (0: here)")
     a = ap.parse_args(argv or [])
+    if a.sweep:
+        _sweep(a.sweep, a.workers, a.json)
+        return
     V, C = load_vehicle(), load_controller("default")
     rng = np.random.default_rng(a.seed)
     wall0 = time.perf_counter()
@@ -157,3 +167,23 @@ def _ms(v: float | None) -> str:
 
 if __name__ == "__main__":
     main()
+
+
+def _sweep(vehicles: int, workers: int, as_json: bool) -> None:
+    """The ``rotor-loss`` sweep spec through ``flightcore sweep``'s campaign and hook."""
+    from sitl.sweep.aggregate import summarize
+    from sitl.sweep.campaign import run_sweep
+    from sitl.sweep.recovery_hook import format_summary
+    from sitl.sweep.spec import load_spec
+
+    spec = replace(load_spec("rotor-loss"), vehicles=vehicles)
+    run = run_sweep(spec, workers=workers)
+    s = summarize(run.results, spec.controllers, 0)[0]
+    assert s.recovery is not None
+    out = {"spec": spec.name, "vehicles": vehicles, "seed": spec.seed, "workers": workers,
+           **s.recovery.to_json(), "wall_s": run.wall_s, "load_1min": os.getloadavg()[0]}
+    if as_json:
+        print(json.dumps(out))
+        return
+    print("\n".join(format_summary(s.recovery, s.controller)))
+    print(f"wall {run.wall_s:.0f} s on {workers} worker(s), load {out['load_1min']:.1f}")

@@ -9,7 +9,8 @@ the simulator (``SimulatorPort.imu_sample``) and the commands the vehicle sent. 
 commander raises PX4's ``fd_motor_failure`` (failsafe action COM_ACT_FAIL_ACT) and control
 switches to the three-rotor controller (``flightcore.rotorloss``), which flies the setpoints of
 the mode the failsafe selects (Hold, then Land: it lands where it is; RTL: at home; in
-OFFBOARD with COM_ACT_FAIL_ACT = 0: the offboard setpoints, then NAV_LAND at the point) and lands as PX4's navigator does.
+OFFBOARD with COM_ACT_FAIL_ACT = 0: the offboard setpoints, then NAV_LAND at the point) and
+lands as PX4's navigator does.
 
 While it flies, the attitude failure detector (FD_FAIL_R/P) watches the tilt of the thrust axis
 it controls (after ``FD_GRACE_S``: the axis swings to ~54 deg while the spin builds up), not the

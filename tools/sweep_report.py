@@ -64,6 +64,7 @@ def summary_json(spec: SweepSpec, summaries: Sequence[ControllerSummary],
             "controller": s.controller, "flights": s.flights,
             "exit_status": dict(s.exit_status), "failure_rate": s.failure_rate,
             "rmse_m": _dist(s.rmse_m), "max_error_m": _dist(s.max_error_m),
+            **({"recovery": s.recovery.to_json()} if s.recovery is not None else {}),
             "worst": [{
                 "flight": r.index, "seed": r.seed, "scenario": r.base,
                 "exit_status": r.metrics.exit_status, "rmse_m": _num(r.metrics.rmse_m),
@@ -88,6 +89,9 @@ def format_report(spec: SweepSpec, summaries: Sequence[ControllerSummary],
         for name, d in (("rmse", s.rmse_m), ("max error", s.max_error_m)):
             lines.append(f"{s.controller:<10} {name:<12} {d.n:>6} {d.p50 * 1e3:>10.2f} "
                          f"{d.p95 * 1e3:>10.2f} {d.p99 * 1e3:>10.2f} {d.max * 1e3:>10.2f}")
+        if s.recovery is not None:
+            from sitl.sweep.recovery_hook import format_summary
+            lines += format_summary(s.recovery, s.controller)
     if worst:
         lines += ["", "worst cases (each command replays the flight exactly):"]
         for r, _, cmd in worst:

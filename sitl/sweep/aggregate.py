@@ -17,6 +17,7 @@ import numpy as np
 from sitl.runner import Metrics
 from sitl.scenario import Scenario
 from sitl.sweep.chunks import FlightResult
+from sitl.sweep.recovery_hook import RecoverySummary, recovery_columns, recovery_summary
 from sitl.sweep.spec import UNCERTAINTY_KEYS
 
 QUANTILES = (50, 95, 99)
@@ -54,6 +55,7 @@ class ControllerSummary:
     rmse_m: Distribution
     max_error_m: Distribution
     worst: tuple[FlightResult, ...]               # worst first
+    recovery: RecoverySummary | None = None       # the "recovery" flight hook's figures
 
 
 def sort_results(results: Sequence[FlightResult], controllers: Sequence[str]
@@ -93,6 +95,7 @@ def result_columns(results: Sequence[FlightResult]) -> dict[str, list]:
             **{k: getattr(m, k) for k in METRIC_COLUMNS},
             "pulse_peak_max_m": max(peaks, default=math.nan),
             "pulse_recovery_max_s": max(recov, default=math.nan),
+            **(recovery_columns(r.recovery) if r.recovery is not None else {}),
         })
     return {k: [row[k] for row in rows] for k in (rows[0] if rows else {})}
 
@@ -117,7 +120,9 @@ def summarize(results: Sequence[FlightResult], controllers: Sequence[str], worst
             rmse_m=Distribution.of(np.array([r.metrics.rmse_m for r in ok], dtype=float)),
             max_error_m=Distribution.of(np.array([r.metrics.max_error_m for r in ok],
                                                  dtype=float)),
-            worst=tuple(ranked[:worst])))
+            worst=tuple(ranked[:worst]),
+            recovery=recovery_summary([r.recovery for r in rs])
+            if rs and all(r.recovery is not None for r in rs) else None))
     return out
 
 

@@ -40,7 +40,7 @@ def run_sweep(spec: SweepSpec, *, workers: int, scheduler: str | None = None,
     in_process = scheduler is None and workers == 0
     chunks = make_chunks(sample_flights(spec), spec.controllers, configs,
                          vehicle or load_vehicle(), chunk_size=spec.chunk_size, engine=engine,
-                         threads=None if in_process else 1)
+                         threads=None if in_process else 1, flight=spec.flight)
     t0 = time.perf_counter()
     results = execute(chunks, workers=workers, scheduler=scheduler, on_done=on_done)
     wall = time.perf_counter() - t0

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from flightcore.config import ControllerConfig
 from flightcore.params import VehicleParams
@@ -30,6 +31,7 @@ class Chunk:
     engine: str                    # sitl.runner.Engine value
     flights: tuple[Flight, ...]
     threads: int | None = None     # compiled-engine threads for this task (None: all cores)
+    flight: str = "run"            # sitl.sweep.spec.FLIGHT_HOOKS
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,17 +44,19 @@ class FlightResult:
     controller: str
     scenario: Scenario
     metrics: Metrics
+    recovery: Any = None           # sitl.sweep.recovery_hook.RecoveryPair (flight "recovery")
 
 
 def make_chunks(flights: Sequence[Flight], controllers: Sequence[str],
                 configs: dict[str, ControllerConfig], vehicle: VehicleParams, *,
-                chunk_size: int, engine: str, threads: int | None = None) -> list[Chunk]:
+                chunk_size: int, engine: str, threads: int | None = None,
+                flight: str = "run") -> list[Chunk]:
     """Cut ``flights`` x ``controllers`` into chunks of at most ``chunk_size`` flights."""
     chunks: list[Chunk] = []
     for c in controllers:
         for lo in range(0, len(flights), chunk_size):
             chunks.append(Chunk(len(chunks), c, configs[c], vehicle, engine,
-                                tuple(flights[lo:lo + chunk_size]), threads))
+                                tuple(flights[lo:lo + chunk_size]), threads, flight))
     return chunks
 
 
@@ -65,6 +69,14 @@ def run_chunk(chunk: Chunk) -> tuple[FlightResult, ...]:
     """
     from sitl.batch import run_batch_logs
 
+    if chunk.flight == "recovery":
+        from sitl.sweep.recovery_hook import fly_recovery
+        out = []
+        for f in chunk.flights:
+            m, pair = fly_recovery(f, chunk.config, chunk.vehicle)
+            out.append(FlightResult(f.index, f.seed, f.base, chunk.controller, f.scenario, m,
+                                    pair))
+        return tuple(out)
     with _threads(chunk.threads):
         runs = run_batch_logs([f.scenario for f in chunk.flights], chunk.config, chunk.vehicle,
                               engine=chunk.engine)

@@ -57,7 +57,8 @@ def sample_flight(spec: SweepSpec, index: int) -> Flight:
                              float(v["start_s"]), float(v["magnitude"]), float(v["duration_s"]))
                      for v in extra)
     failures = sc.rotor_failures
-    if spec.rotor_failure is not None:
+    if spec.rotor_failure is not None:          # replaces the base's (as wind and uncertainty)
+        failures = ()
         v = _occurs(spec.rotor_failure, rng)
         if v is not None:
             failures = (*failures, RotorFailure(int(v["rotor"]), float(v["t_s"])))

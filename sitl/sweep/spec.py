@@ -11,6 +11,8 @@
     seed = 1
     worst = 5                          # worst cases kept per controller
     chunk_size = 10                    # flights per task (fixed: results never depend on it)
+    flight = "run"                     # run (sitl.batch) | recovery (rotor-loss recovery and
+                                       # the nominal cascade beside it: recovery_hook)
 
     [vary.uncertainty]                 # plant-only factors (replace the base scenario's)
     mass = { uniform = [0.9, 1.1] }
@@ -32,7 +34,7 @@
     duration_s = 0.05
     magnitude = { uniform = [-10.0, 10.0] }
 
-    [vary.rotor_failure]
+    [vary.rotor_failure]               # replaces the base scenario's failures
     probability = 1.0
     rotor = { choice = [1, 2, 3, 4] }
     t_s = { uniform = [3.0, 6.0] }
@@ -67,7 +69,8 @@ from sitl.sweep.dists import (
 
 UNCERTAINTY_KEYS = ("mass", "inertia", "thrust_coeff", "drag_coeff")
 _SWEEP_KEYS = {"description", "scenarios", "controllers", "vehicles", "seed", "worst",
-               "chunk_size"}
+               "chunk_size", "flight"}
+FLIGHT_HOOKS = ("run", "recovery")      # sitl.batch (default) | sitl.sweep.recovery_hook
 _WIND = {"speed_m_s": NON_NEGATIVE, "heading_deg": REAL, "down_m_s": REAL,
          "turbulence": options(*(t.value for t in Turbulence))}
 _DISTURBANCE = {"kind": options(*(k.value for k in Kind)), "axis": options(*AXES),
@@ -116,6 +119,7 @@ class SweepSpec:
     wind: WindSpec | None
     disturbances: tuple[Occurrence, ...]
     rotor_failure: Occurrence | None
+    flight: str = "run"                        # FLIGHT_HOOKS: what flies each sampled flight
 
 
 def shipped_specs() -> list[str]:
@@ -149,6 +153,10 @@ def parse_spec(name: str, data: dict[str, Any], *, source: str, folder: Path) ->
     _no_unknown(f"{where} [sweep]", sw, _SWEEP_KEYS)
     names = _str_list(sw.get("scenarios"), f"{where} [sweep] scenarios")
     controllers = _str_list(sw.get("controllers", ["default"]), f"{where} [sweep] controllers")
+    flight = sw.get("flight", "run")
+    if flight not in FLIGHT_HOOKS:
+        raise ConfigError(f"{where} [sweep] flight must be one of {', '.join(FLIGHT_HOOKS)}, "
+                          f"got {flight!r}")
     if len(set(controllers)) != len(controllers):
         raise ConfigError(f"{where} [sweep] controllers: listed twice")
     vary = data.get("vary", {})
@@ -171,6 +179,7 @@ def parse_spec(name: str, data: dict[str, Any], *, source: str, folder: Path) ->
                            for i, d in enumerate(dists)),
         rotor_failure=_occurrence(vary["rotor_failure"], f"{where} [vary.rotor_failure]",
                                   _ROTOR_FAILURE, {}) if "rotor_failure" in vary else None,
+        flight=flight,
     )
 
 
