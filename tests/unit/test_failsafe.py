@@ -290,12 +290,33 @@ def test_battery_warning_thresholds_and_latch():
         is BatteryWarning.LOW
 
 
+@pytest.mark.parametrize(("act", "after_delay", "nav"), [
+    (0, Action.WARN, NavState.OFFBOARD),           # warning only: the user's mode goes on
+    (1, Action.HOLD, NavState.AUTO_LOITER),
+    (2, Action.LAND, NavState.AUTO_LAND),
+    (3, Action.RTL, NavState.AUTO_RTL),
+    (4, Action.TERMINATE, NavState.TERMINATION),
+])
+def test_motor_failure_com_act_fail_act(act, after_delay, nav):
+    """Failsafe::checkStateAndMode: fd_motor_failure -> fromActuatorFailureActParam
+    (COM_ACT_FAIL_ACT); Land/RTL are deferred by COM_FAIL_ACT_T in Hold first."""
+    r = Run(replace(P, com_act_fail_act=act))
+    failed = replace(OK, motor_failure=True)
+    d = r.step(failed)
+    if after_delay in (Action.LAND, Action.RTL):
+        assert d.action is Action.HOLD and d.delayed_action is after_delay
+    d = r.hold(failed, P.com_fail_act_t_s + 0.5)
+    assert d.action is after_delay and d.nav_state is nav
+    assert d.in_failsafe is (after_delay not in (Action.NONE, Action.WARN))
+
+
 def test_params_from_lookup():
     values = {"NAV_DLL_ACT": 2.0, "NAV_RCL_ACT": 2.0, "COM_DLL_EXCEPT": 0.0, "GF_ACTION": 3.0,
               "COM_LOW_BAT_ACT": 3.0, "COM_OBL_RC_ACT": 4.0, "COM_FAIL_ACT_T": 2.5,
-              "COM_SPOOLUP_TIME": 1.0, "CBRK_FLIGHTTERM": 0.0}
+              "COM_SPOOLUP_TIME": 1.0, "CBRK_FLIGHTTERM": 0.0, "COM_ACT_FAIL_ACT": 3.0}
     p = FailsafeParams.from_lookup(values.__getitem__)
     assert (p.nav_dll_act, p.gf_action, p.com_obl_rc_act, p.com_fail_act_t_s) == (2, 3, 4, 2.5)
+    assert p.com_act_fail_act == 3
     assert isinstance(p.nav_dll_act, int)
 
 
