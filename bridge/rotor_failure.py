@@ -13,7 +13,7 @@ OFFBOARD with COM_ACT_FAIL_ACT = 0: the offboard setpoints, then NAV_LAND at the
 lands as PX4's navigator does.
 
 While it flies, the attitude failure detector (FD_FAIL_R/P) watches the tilt of the thrust axis
-it controls (after ``FD_GRACE_S``: the axis swings to ~54 deg while the spin builds up), not the
+it controls (it swings to ~54 deg while the spin builds up, below FD_FAIL_R/P's 60), not the
 Euler roll/pitch of the spinning body (57-77 deg in the recovery transient, which would
 terminate); a vehicle that cannot be held on three rotors (two lost) still terminates.
 """
@@ -43,7 +43,6 @@ CONTACT_VZ_M_S = 0.1           # touchdown: commanded descent but no descent ...
 CONTACT_LAG_M = 0.15           # ... while the setpoint is this far below ...
 CONTACT_HOLD_S = 0.2           # ... for this long: thrust off (PX4: landing thrust limit)
 DESCENT_VZ_M_S = 0.25          # a setpoint descending faster than this is a landing descent
-FD_GRACE_S = 1.0               # the attitude failure detector waits out the recovery transient
 
 
 class RotorFailureMonitor:
@@ -159,10 +158,6 @@ class ThreeRotorControl:
                                      self.eq, self.config, self.model, self.tpm)
         u, _ = self.mixer.mix(thrust, tx, ty)
         return u
-
-    def fd_tilt_rad(self, est: Estimate, t: float) -> float:
-        """What the attitude failure detector checks: the axis tilt, 0 during ``FD_GRACE_S``."""
-        return 0.0 if t - self.engaged_t_s < FD_GRACE_S else self.axis_tilt_rad(est)
 
     def axis_tilt_rad(self, est: Estimate) -> float:
         """Angle of the thrust axis (primary axis n) from the world's up [rad]."""

@@ -325,7 +325,7 @@ class Vehicle:
                                   self.offboard.status(t, self.param("COM_OF_LOSS_T")),
                                   self.sim.battery, self.mission.valid,
                                   self._position_valid(), self.rotor_fd.failed,
-                                  rec.fd_tilt_rad(est, t) if rec is not None else None)
+                                  rec.axis_tilt_rad(est) if rec is not None else None)
         cmdr.failsafe(t, flags)
         target = self._mode_target(est, t)
         self.target_t = t

@@ -155,16 +155,21 @@ def test_offboard_warn_only_lands_at_the_offboard_point():
     assert math.hypot(v.est.pos_ned_m[0] - 2.0, v.est.pos_ned_m[1] - 1.0) < 1.0
 
 
-def test_two_lost_rotors_still_terminate():
-    """Two adjacent rotors: no three-rotor flight holds the thrust axis; the attitude failure
-    detector on that axis terminates (CBRK_FLIGHTTERM 0)."""
+@pytest.mark.parametrize("gap_s", [0.0, 0.1])
+def test_two_lost_rotors_still_terminate(gap_s):
+    """Two adjacent rotors (the second after the first was detected, or at once): no
+    three-rotor flight holds the thrust axis; the attitude failure detector on that axis
+    terminates (CBRK_FLIGHTTERM 0) before the ground."""
     sim = vehicle()
     setp(sim, "CBRK_FLIGHTTERM", 0)
-    hover(sim, 5.0)
+    hover(sim, 4.0)
     sim.run(2.0)
-    for motor in (1, 2):
-        assert sim.command(*INJECT, motor) == mav.MAV_RESULT_ACCEPTED
+    assert sim.command(*INJECT, 1) == mav.MAV_RESULT_ACCEPTED
+    sim.run(gap_s)
+    assert (sim.vehicle.control.recovery is not None) is (gap_s > 0.0)
+    assert sim.command(*INJECT, 2) == mav.MAV_RESULT_ACCEPTED
     assert sim.run_until(lambda v: v.mode is FlightMode.TERMINATION, 5.0)
+    assert "Crash: ground-crash, vehicle reset" not in texts(sim)
 
 
 def test_touchdown_needs_a_commanded_descent_the_vehicle_does_not_follow():
