@@ -48,6 +48,16 @@ def test_scenario_sets_the_plant() -> None:
     assert o.setup.plant is not None and o.setup.plant != o.setup.airframe
 
 
+def test_sitl_models_yaw_damping_and_a_scenarios_rotor_failures() -> None:
+    """The SITL vehicle carries the aerodynamic yaw damping (plant and model) so a lost rotor
+    can be flown; a scenario's [[rotor_failure]] entries are scheduled after liftoff."""
+    o = build_options(_parse())
+    assert o.setup.airframe.yaw_damping_nm_s_rad > 0.0 and o.setup.rotor_failures == ()
+    o = build_options(_parse("--scenario", "rotor-loss-hover"))
+    assert [(f.rotor, f.t_s) for f in o.setup.rotor_failures] == [(1, 3.0)]
+    assert o.setup.plant_params.yaw_damping_nm_s_rad == o.setup.airframe.yaw_damping_nm_s_rad
+
+
 @pytest.mark.parametrize("argv", [
     ("--sysid", "0"), ("--sysid", "300"), ("--speed", "0"), ("--speed", "nan"),
     ("--home", "91", "0", "0"), ("--home", "0", "0", "inf"), ("--api-remote", "nohost"),
