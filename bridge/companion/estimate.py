@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from flightcore.frames import Quat, Vec3, quat_to_euler
@@ -283,12 +283,14 @@ class ClockMap:
         self.jump_s = jump_s              # a drop this large: the vehicle clock paused
         self._samples: deque[tuple[float, float]] = deque()   # (t_rx, t_vehicle - t_rx)
         self._offset = -math.inf          # one float: readable from another thread
+        self.restart_rx_s = -math.inf     # our time [s] of the last pause seen (restart)
 
     def add(self, t_vehicle_s: float, t_rx_s: float) -> None:
         d = t_vehicle_s - t_rx_s
         q = self._samples
         if q and d < q[0][1] - self.jump_s:  # the vehicle clock stood still: start afresh
             q.clear()                         # (a merely late sample is overtaken by the next)
+            self.restart_rx_s = t_rx_s
         while q and q[-1][1] <= d:          # a monotonic deque: the front is the maximum
             q.pop()
         q.append((t_rx_s, d))
@@ -299,3 +301,40 @@ class ClockMap:
     def offset_s(self) -> float:
         """The current estimate (-inf before the first sample)."""
         return self._offset
+
+
+class TimesyncSample(NamedTuple):
+    """One TIMESYNC round trip: our receipt time [s], round trip [s], vehicle minus ours [s]."""
+
+    t_s: float
+    rtt_s: float
+    offset_s: float
+
+
+class VehicleClock(NamedTuple):
+    """Vehicle clock minus ours [s], the one-way link delay [s] and where the offset came from."""
+
+    offset_s: float
+    one_way_s: float
+    source: str                    # "timesync" | "stamps"
+
+
+def vehicle_clock(stamps: ClockMap, timesync: Sequence[TimesyncSample], now_s: float,
+                  window_s: float = 10.0, rtt_max_s: float = 0.05) -> VehicleClock:
+    """The vehicle clock as seen from ours at ``now_s`` [s].
+
+    TIMESYNC first (PX4's MavlinkTimesync and the tracking-error evaluation use it): the offset
+    of the quickest round trip under ``rtt_max_s`` within ``window_s`` [s] and after the last
+    pause of the vehicle clock, with half that round trip as the one-way delay. Without such a
+    round trip, the estimate stamps (``ClockMap``: offset less the smallest stamp-to-receipt
+    delay). The stamps alone are biased by how the autopilot stamps: a simulator that stamps
+    the state at the end of the step it has just computed sends it before its stamp's time
+    (2 ms ahead at 500 Hz: 10 mm of lag along a 5 m/s path).
+    """
+    good = [c for c in timesync if c.rtt_s < rtt_max_s and now_s - c.t_s < window_s
+            and c.t_s > stamps.restart_rx_s]
+    if good:
+        best = min(good, key=lambda c: c.rtt_s)
+        return VehicleClock(best.offset_s, best.rtt_s / 2.0, "timesync")
+    one_way = min((c.rtt_s for c in timesync if c.rtt_s < rtt_max_s), default=0.0) / 2.0
+    return VehicleClock(stamps.offset_s() + one_way, one_way, "stamps")

@@ -7,8 +7,9 @@ attitude and rate loops and keeps its failsafes.
 
 PX4 flies the quaternion of an attitude target and drops its roll/pitch rates (only the yaw
 rate feeds forward: mavlink_receiver ``handle_message_set_attitude_target``), so it holds one
-attitude for a whole period of ours. We send the desired attitude of the middle of that period
-(turned by the body-rate feed-forward for half a period), and the rates as well.
+attitude for a whole period of ours and its P attitude loop trails a turning target by 1 / P.
+We send the desired attitude turned ahead by the body rates for half a period plus 1 / P
+(``bridge.companion.inner``), and the rates as well.
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ from bridge.companion.estimate import (
     IntakeState,
     measured_acc_ned,
     predict,
-    propagate_attitude,
 )
+from bridge.companion.inner import GainSource, InnerLoop, from_pd, lead_attitude, lead_for
 from bridge.companion.thrust import AttitudeCommand, ThrustScale, command, rotor_speeds_for
 from flightcore.cascade import Cascade
 from flightcore.config import ControllerConfig
@@ -52,11 +53,14 @@ class Pilot:
         Hover thrust: how newtons map to the autopilot's normalised thrust.
     rate_hz : float
         Loop rate [Hz] (the step's nominal dt).
+    inner : InnerLoop or None
+        The autopilot's attitude P gains (default: the controller config's own, P = kp/kd).
     """
 
     def __init__(self, config: ControllerConfig, model: VehicleParams, scale: ThrustScale,
-                 rate_hz: float) -> None:
+                 rate_hz: float, inner: InnerLoop | None = None) -> None:
         self.cascade = Cascade(config, model)
+        self.inner = inner or default_inner(config)
         self.model = model
         self.scale = scale
         self.dt_s = 1.0 / rate_hz
@@ -66,6 +70,9 @@ class Pilot:
 
     def set_scale(self, scale: ThrustScale) -> None:
         self.scale = scale
+
+    def set_inner(self, inner: InnerLoop) -> None:
+        self.inner = inner
 
     def reset(self) -> None:
         """Forget the integrator and the thrust/mass estimate (e.g. before OFFBOARD)."""
@@ -99,10 +106,17 @@ class Pilot:
                                         self.model.gravity_m_s2)
         err = math.inf if target.pos_ned_m is None else math.dist(est.pos_ned_m,
                                                                   target.pos_ned_m)
-        if out.q_ned_frd is not None:           # the attitude of mid-period (see above)
-            out = out._replace(q_ned_frd=propagate_attitude(out.q_ned_frd, out.rate_frd_rad_s,
-                                                            0.5 * self.dt_s))
+        if out.q_ned_frd is not None:           # lead the held target (see above)
+            out = out._replace(q_ned_frd=lead_attitude(out.q_ned_frd, out.rate_frd_rad_s,
+                                                       lead_for(self.inner, self.dt_s)))
         return StepOut(command(out, self.scale), est, err, t_vehicle_s - intake.t_s())
+
+
+def default_inner(config: ControllerConfig) -> InnerLoop:
+    """The attitude P gains of ``config``'s own PD loop (what ``flightcore sitl`` flies)."""
+    inner = from_pd(config.kp_roll, config.kd_roll, config.kp_pitch, config.kd_pitch,
+                    GainSource.MODEL)
+    return inner if inner is not None else InnerLoop(20.0, 20.0, GainSource.MODEL)
 
 
 def _acc_of(q: tuple[float, float, float, float] | None, f_m_s2: float, g: float) -> Vec3:

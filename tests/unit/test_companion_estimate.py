@@ -9,6 +9,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from bridge.companion import estimate as est
 from bridge.companion import thrust
+from bridge.companion.inner import lead_for
 from bridge.companion.pilot import Pilot
 from flightcore.config import load_controller
 from flightcore.frames import euler_to_quat
@@ -119,8 +120,12 @@ def test_pilot_tilts_toward_a_north_acceleration_with_rate_feed_forward() -> Non
     tgt = PositionTarget((0.0, 0.0, -2.0), (0, 0, 0), (2.0, 0.0, 0.0), (1.0, 0.0, 0.0), 0.0)
     out = p.step(tgt, s, 10.0)
     _roll, pitch, _ = est.quat_to_euler(out.cmd.q_ned_frd)
-    assert pitch == pytest.approx(-math.atan2(2.0, MODEL.gravity_m_s2), abs=1e-3)   # nose down
     assert out.cmd.rate_frd_rad_s[1] < 0.0                  # jerk north: pitching down further
+    # nose down, and sent ahead by the pitch rate for half a period plus 1 / P (held target)
+    lead = lead_for(p.inner, 1.0 / 50.0)[1]
+    assert lead == pytest.approx(0.01 + 50.0 / 1000.0)      # default cascade: P = kp/kd = 20
+    assert pitch == pytest.approx(-math.atan2(2.0, MODEL.gravity_m_s2)
+                                  + out.cmd.rate_frd_rad_s[1] * lead, abs=1e-4)
     assert p.acc_cmd_ned_m_s2[0] == pytest.approx(2.0, abs=1e-3)
 
 

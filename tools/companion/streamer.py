@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 from typing import TextIO
 
-from bridge.companion.estimate import ClockMap, IntakeState
+from bridge.companion.estimate import ClockMap, IntakeState, TimesyncSample, vehicle_clock
 from bridge.companion.pilot import Pilot
 from bridge.companion.safety import SafetyInputs, SafetyLimits, Stop, check
 from flightcore.stages import PositionTarget
@@ -60,19 +60,18 @@ class AttitudeStreamer(Streamer):
         self.max_error_m = 0.0
         self.send_errors = 0
         self.on_stop: list[Callable[[Stop], None]] = []
+        self.clock_source = ""               # where the vehicle clock came from (last tick)
 
     # -- the vehicle clock -------------------------------------------------------------------
     def clock(self, now: float) -> tuple[float, float]:
-        """(vehicle clock - ours [s], one-way link delay [s]).
-
-        The offset comes from the estimate stamps (``ClockMap``, follows a pausing vehicle
-        clock); the one-way delay from the quickest recent TIMESYNC round trip (0 without).
-        """
+        """(vehicle clock - ours [s], one-way link delay [s]): ``estimate.vehicle_clock`` on
+        the recent TIMESYNC round trips, else on the estimate stamps."""
         with self.link.tel.lock:
-            rtts = [c.rtt_s for c in self.link.tel.clock[-32:]
-                    if now - c.t_s < CLOCK_WINDOW_S and c.rtt_s < CLOCK_RTT_MAX_S]
-        one_way = min(rtts) / 2.0 if rtts else 0.0
-        return self.state.clock.offset_s() + one_way, one_way
+            samples = [TimesyncSample(c.t_s, c.rtt_s, c.offset_s)
+                       for c in self.link.tel.clock[-32:]]
+        vc = vehicle_clock(self.state.clock, samples, now, CLOCK_WINDOW_S, CLOCK_RTT_MAX_S)
+        self.clock_source = vc.source
+        return vc.offset_s, vc.one_way_s
 
     # -- one tick ------------------------------------------------------------------------------
     def emit(self, now: float, sp: Setpoint) -> bool:
@@ -88,7 +87,8 @@ class AttitudeStreamer(Streamer):
         mode_offboard = tel.mode is Px4Mode.OFFBOARD
         if self.expect_offboard and mode_offboard:
             self.in_control = True
-        target = self._target(now, sp)
+        # the command acts when it reaches the vehicle: estimate and setpoint of that instant
+        target = self._target(now + one_way, sp)
         t_apply = now + offset + one_way
         out = self.pilot.step(target, intake, t_apply)
         err = self._error_then(intake, offset)
@@ -130,13 +130,15 @@ class AttitudeStreamer(Streamer):
         for cb in self.on_stop:
             cb(stop)
 
-    def _target(self, now: float, sp: Setpoint) -> PositionTarget:
-        """The setpoint with jerk from its acceleration (central difference of the source)."""
+    def _target(self, t: float, sp: Setpoint) -> PositionTarget:
+        """The setpoint of our time ``t`` [s] (``sp`` without a source) with jerk from its
+        acceleration (central difference of the source)."""
         src = self._source
         jerk = (0.0, 0.0, 0.0)
         if src is not None:
-            a1 = src(now + JERK_DT_S).acc_ned_m_s2
-            a0 = src(now - JERK_DT_S).acc_ned_m_s2
+            sp = src(t)
+            a1 = src(t + JERK_DT_S).acc_ned_m_s2
+            a0 = src(t - JERK_DT_S).acc_ned_m_s2
             jerk = tuple((b - a) / (2.0 * JERK_DT_S) for a, b in zip(a0, a1, strict=True))
         return PositionTarget(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, jerk, sp.yaw_rad,
                               sp.yaw_rate_rad_s)
