@@ -45,7 +45,8 @@ class SafetyInputs(NamedTuple):
     now_s: float
     estimate_rx_s: float          # receipt of the oldest part of the current estimate
     link_rx_s: float              # last message of any kind from the autopilot
-    pos_error_m: float            # predicted position vs the setpoint [m] (nan: unknown)
+    pos_error_m: float            # predicted position vs the setpoint [m] (nan: unknown;
+                                  # counted only while in control)
     in_control: bool              # the autopilot showed OFFBOARD since we switched
     mode_offboard: bool           # its latest heartbeat shows OFFBOARD
     takeover: str = ""            # a mode change by another component we saw ACCEPTED
@@ -76,7 +77,8 @@ def check(inp: SafetyInputs, limits: SafetyLimits) -> Stop | None:
         return Stop(StopReason.MODE_CHANGED, inp.takeover)
     if inp.in_control and not inp.mode_offboard:
         return Stop(StopReason.MODE_CHANGED, "heartbeat shows another mode")
-    if math.isfinite(inp.pos_error_m) and inp.pos_error_m > limits.max_error_m:
+    if inp.in_control and math.isfinite(inp.pos_error_m) and \
+            inp.pos_error_m > limits.max_error_m:
         return Stop(StopReason.POSITION_ERROR,
                     f"{inp.pos_error_m:.2f} m > {limits.max_error_m:g} m")
     return None

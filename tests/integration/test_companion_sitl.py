@@ -457,3 +457,73 @@ def test_listen_flies_a_scripts_position_setpoints() -> None:
     assert code == 0 and doc["ok"] is True, doc
     assert doc["gcs_setpoints"] > 40 and doc["setpoints_sent"] > 100, doc
     assert str(doc["stop"]).startswith("autopilot left OFFBOARD"), doc
+
+
+def test_listen_gives_way_to_a_gcs_hold_and_the_script_takes_offboard_back() -> None:
+    """PX4's rules around a takeover, over UDP: the GCS's HOLD stops our stream and we do not
+    fight it (the autopilot stays in HOLD, and with the script silent an OFFBOARD request is
+    refused: nothing streams); a new stream from the script restarts ours, and the script's
+    OFFBOARD request puts the autopilot back on our loop (stream first, then switch)."""
+    with vehicle() as (v, mon):
+        (gcs_port,) = distinct_free_ports(1)
+        gcs = Gcs(gcs_port)
+        c = Companion(["--listen", "--autopilot", f"udpin:{LOCALHOST}:{v.ports.api_remote}",
+                       "--gcs", f"udpout:{LOCALHOST}:{gcs_port}", "--no-log"])
+        streaming = threading.Event()
+        quit_ = threading.Event()
+        target = [0.0, 0.0, -1.5]
+
+        def stream() -> None:                    # position + yaw (MAVSDK): 0x09F8
+            while not quit_.is_set():
+                if streaming.is_set():
+                    gcs.conn.mav.set_position_target_local_ned_send(
+                        0, 1, 1, 1, 0x09F8, *target, 0, 0, 0, 0, 0, 0, 0, 0)
+                time.sleep(0.05)
+
+        def set_mode(main: int, sub: int = 0) -> None:
+            gcs.conn.mav.command_long_send(1, 1, 176, 0, 1, main, sub, 0, 0, 0, 0)
+
+        script = threading.Thread(target=stream, daemon=True)
+        try:
+            _wait_for(lambda: c.saw("listening for SET_POSITION_TARGET"), 60.0,
+                      "the companion listening", c)
+            _wait_for(lambda: (1, 1) in gcs.seen, 10.0, "the autopilot through the router")
+            script.start()
+            streaming.set()
+            time.sleep(1.0)
+            set_mode(6)                                                   # OFFBOARD
+            _wait_for(lambda: mon.modes[-1] == OFFBOARD, 10.0, "OFFBOARD on the script's ask", c)
+            gcs.conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)   # arm
+            _wait_for(lambda: gcs.pos is not None and abs(gcs.pos[2] + 1.5) < 0.1, 30.0,
+                      "the climb to the script's setpoint", c)
+            streaming.clear()                    # the script falls silent, the GCS holds
+            set_mode(4, 3)                                                # AUTO.LOITER
+            _wait_for(lambda: c.saw("autopilot left OFFBOARD"), 10.0, "our stop", c)
+            _wait_for(lambda: mon.modes[-1] == HOLD, 10.0, "the GCS's HOLD")
+            time.sleep(2.0)                      # > COM_OF_LOSS_T with nothing streaming
+            set_mode(6)                          # refused: no offboard signal
+            time.sleep(2.0)
+            assert mon.modes[-1] == HOLD and mon.armed, mon.modes
+            streaming.set()                      # a new stream, then the switch (PX4's order)
+            target[0] = 1.0
+            _wait_for(lambda: c.saw("streaming again"), 10.0, "our stream restarting", c)
+            time.sleep(1.0)
+            assert mon.modes[-1] == HOLD, "the stream alone never changes the mode"
+            set_mode(6)
+            _wait_for(lambda: mon.modes[-1] == OFFBOARD, 10.0, "OFFBOARD again", c)
+            _wait_for(lambda: gcs.pos is not None and abs(gcs.pos[0] - 1.0) < 0.1, 20.0,
+                      "the move to the script's new setpoint", c)
+            streaming.clear()                    # MAVSDK: offboard.stop(), then land
+            gcs.conn.mav.command_long_send(1, 1, 21, 0, 0, 0, 0, math.nan, math.nan,
+                                           math.nan, math.nan)                  # NAV_LAND
+            _wait_for(lambda: mon.modes[-1] == LAND, 10.0, "LAND")
+            quit_.set()
+            assert mon.wait_down(40.0)
+            code, doc = c.result(60)
+        finally:
+            quit_.set()
+            c.kill()
+            gcs.close()
+    assert code == 0 and doc["ok"] is True, doc
+    assert doc["resumes"] == 1, doc
+    assert str(doc["stop"]).startswith("autopilot left OFFBOARD"), doc

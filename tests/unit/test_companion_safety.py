@@ -44,6 +44,8 @@ def test_position_error_beyond_bound_stops() -> None:
     stop = check(_inputs(pos_error_m=2.5), LIMITS)
     assert stop is not None and stop.reason is StopReason.POSITION_ERROR
     assert len(stop.text()) <= 50
+    # not flying our commands yet (before OFFBOARD, or after a takeover): not our error
+    assert check(_inputs(pos_error_m=2.5, in_control=False), LIMITS) is None
 
 
 def test_leaving_offboard_stops_only_once_we_had_control() -> None:

@@ -67,6 +67,8 @@ class CompanionResult:
     latency_ms: tuple[float, ...]
     horizon_ms: tuple[float, ...]
     routed: dict[str, int] = field(default_factory=dict)
+    resumes: int = 0                 # streams restarted after a takeover (--listen)
+    clock: str = ""                  # where the vehicle clock came from at the end
 
     def json(self) -> dict[str, Any]:
         from tools.fly.report import to_json
@@ -86,7 +88,8 @@ class CompanionResult:
                    latency_p99_ms=pct(self.latency_ms, 0.99),
                    latency_mean_ms=statistics.fmean(self.latency_ms) if self.latency_ms
                    else None,
-                   horizon_p50_ms=pct(self.horizon_ms, 0.5), routed=self.routed)
+                   horizon_p50_ms=pct(self.horizon_ms, 0.5), routed=self.routed,
+                   resumes=self.resumes, vehicle_clock=self.clock or None)
         return doc
 
 
@@ -193,7 +196,7 @@ class CompanionCommander(Commander):
         streaming = s.running or s.sent > 0
         if s.stop_reason is None and streaming and age > self.copts.limits.link_loss_s:
             s.halt(Stop(StopReason.LINK_LOST, f"no message for {age:.1f} s"))
-        if s.stop_reason is not None:
+        if s.stop_reason is not None and not s.resumable(s.stop_reason):
             raise SafetyStopError(f"stopped streaming: {s.stop_reason.text()}")
         super()._check_link()
 
@@ -224,13 +227,14 @@ class CompanionCommander(Commander):
             if self.relay is not None:
                 self.relay.close()
         s = self.streamer
-        stop = s.stop_reason.text() if s.stop_reason is not None else ""
+        stop = s.last_stop.text() if s.last_stop is not None else ""
         routed = dict(self.router.counts)
         if self.relay is not None:
             routed.update({f"to_{k.value}": v for k, v in self.relay.forwarded.items()})
         return CompanionResult(result, stop, self.pilot.scale.hover,
                                self.pilot.scale.source.value, self.pilot.hover_estimate,
-                               tuple(s.latency_ms), tuple(s.horizon_ms), routed)
+                               tuple(s.latency_ms), tuple(s.horizon_ms), routed, s.resumes,
+                               s.clock_source)
 
 
 __all__ = ["CompanionCommander", "CompanionOptions", "CompanionResult"]

@@ -7,7 +7,12 @@ it and streams SET_ATTITUDE_TARGET while the setpoints stay fresh, so the script
 OFFBOARD request is accepted by the autopilot (PX4: stream first). Everything else is routed:
 the script arms, takes off and switches modes itself. Stale setpoints stop our stream (the
 autopilot's offboard-loss failsafe takes over); the safety stops are those of a flight.
-Ctrl-C while the autopilot flies our stream holds and lands it as ``flightcore fly`` does.
+
+A GCS taking the autopilot out of OFFBOARD (HOLD, LAND, ...) stops our stream and we never
+fight it. As with PX4 itself, the script can take it back: setpoints received after that stop
+restart our stream (once the autopilot shows the other mode), and the script's own OFFBOARD
+request is then accepted. The session ends when the autopilot disarms, or on Ctrl-C, which
+holds and lands as ``flightcore fly`` does while the autopilot flies our stream.
 """
 
 from __future__ import annotations
@@ -64,6 +69,16 @@ class ListenSource:
         sp = self.sp
         return sp is not None and now - sp.t_s <= SETPOINT_FRESH_S
 
+    def new_since(self, t_s: float) -> bool:
+        """A setpoint received after our time ``t_s`` [s] (a stream started after a stop)."""
+        sp = self.sp
+        return sp is not None and sp.t_s > t_s and self.fresh(time.monotonic())
+
+    def forget(self) -> None:
+        """Drop the current setpoint (after a takeover the script must stream again)."""
+        with self._lock:
+            self.sp = None
+
     def __call__(self, now: float) -> Setpoint:
         sp, intake = self.sp, self.c.state.intake
         if sp is None or not intake.ready:
@@ -86,6 +101,16 @@ class ListenCommander(CompanionCommander):
         self.listen = ListenSource(self)
         self.router.intercept = frozenset({mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED})
         self.streamer.gate = self.listen.fresh
+        self.streamer.resume_when = self.listen.new_since
+        self.streamer.on_stop.append(lambda _stop: self.listen.forget())
+        self.streamer.on_resume.append(self._resumed)
+
+    def _resumed(self) -> None:
+        """A new stream after a takeover: the old takeover is history; say so."""
+        if self.relay is not None:
+            self.relay.takeover = ""
+        self.statustext(mav.MAV_SEVERITY_INFO, "flightcore streaming again (new setpoints); "
+                        "OFFBOARD on the script's request")
 
     def run(self) -> FlightResult:
         t_start = time.monotonic()

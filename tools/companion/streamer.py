@@ -2,7 +2,11 @@
 
 It is the fly commander's ``Streamer`` with another ``emit``: each tick runs the safety monitor
 and ``bridge.companion.pilot.Pilot`` instead of sending the position setpoint. After a stop it
-never sends again (the autopilot's own offboard-loss failsafe takes over).
+never sends again (the autopilot's own offboard-loss failsafe takes over), except where
+``resume_when`` allows it after a takeover (``--listen``): once the autopilot has shown
+another mode and a new setpoint stream has started since the stop, the stream resumes (PX4's
+"stream first"); the script's own OFFBOARD request then puts the autopilot back on it. We
+never switch the autopilot's mode ourselves, so a GCS that took over is never fought.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ from typing import TextIO
 
 from bridge.companion.estimate import ClockMap, IntakeState, TimesyncSample, vehicle_clock
 from bridge.companion.pilot import Pilot
-from bridge.companion.safety import SafetyInputs, SafetyLimits, Stop, check
+from bridge.companion.safety import SafetyInputs, SafetyLimits, Stop, StopReason, check
 from flightcore.stages import PositionTarget
 from tools.fly.link import Link
 from tools.fly.plan import Setpoint
@@ -61,6 +65,12 @@ class AttitudeStreamer(Streamer):
         self.send_errors = 0
         self.on_stop: list[Callable[[Stop], None]] = []
         self.clock_source = ""               # where the vehicle clock came from (last tick)
+        self.last_stop: Stop | None = None   # the latest stop, kept after a resume (reports)
+        self.stopped_at = -math.inf          # our time of the current stop [s]
+        self.resume_when: Callable[[float], bool] | None = None   # new stream since t [s]?
+        self.on_resume: list[Callable[[], None]] = []
+        self.resumes = 0
+        self._out_seen = False               # the autopilot showed a non-OFFBOARD mode
 
     # -- the vehicle clock -------------------------------------------------------------------
     def clock(self, now: float) -> tuple[float, float]:
@@ -75,7 +85,7 @@ class AttitudeStreamer(Streamer):
 
     # -- one tick ------------------------------------------------------------------------------
     def emit(self, now: float, sp: Setpoint) -> bool:
-        if self.stop_reason is not None:
+        if self.stop_reason is not None and not self._resume(now):
             return False
         intake = self.state.intake
         if not intake.ready or not self.gate(now):
@@ -87,6 +97,11 @@ class AttitudeStreamer(Streamer):
         mode_offboard = tel.mode is Px4Mode.OFFBOARD
         if self.expect_offboard and mode_offboard:
             self.in_control = True
+        if not (self.in_control and tel.armed):
+            # Our commands are not flown (not OFFBOARD yet, or disarmed): no integrator and
+            # no thrust/mass estimate from them (on the ground the accelerometer would drive
+            # the estimate to ever more thrust, launched at arming).
+            self.pilot.reset()
         # the command acts when it reaches the vehicle: estimate and setpoint of that instant
         target = self._target(now + one_way, sp)
         t_apply = now + offset + one_way
@@ -122,13 +137,42 @@ class AttitudeStreamer(Streamer):
         return math.dist(pos.pos_ned_m, src(pos.t_s - offset_s).pos_ned_m)
 
     def halt(self, stop: Stop) -> None:
-        """Stop sending for good (first reason wins) and tell the ``on_stop`` callbacks."""
+        """Stop sending (first reason wins) and tell the ``on_stop`` callbacks."""
         with self.state.lock:
             if self.stop_reason is not None:
                 return
-            self.stop_reason = stop
+            self.stop_reason = self.last_stop = stop
+            self.stopped_at = time.monotonic()
+            self._out_seen = False
         for cb in self.on_stop:
             cb(stop)
+
+    def resumable(self, stop: Stop | None) -> bool:
+        """True for a stop ``resume_when`` may end: a takeover (the autopilot left OFFBOARD)."""
+        return self.resume_when is not None and stop is not None and \
+            stop.reason is StopReason.MODE_CHANGED
+
+    def _resume(self, now: float) -> bool:
+        """After a takeover: resume once the autopilot has shown another mode and a new
+        setpoint stream started after the stop. The pilot starts afresh (no integrator from
+        before) and waits for the autopilot to show OFFBOARD again before it is in control."""
+        stop = self.stop_reason
+        if not self.resumable(stop) or self.resume_when is None:
+            return False
+        self._out_seen |= self.link.tel.mode is not Px4Mode.OFFBOARD
+        if not self._out_seen or not self.resume_when(self.stopped_at):
+            return False
+        with self.state.lock:
+            if self.stop_reason is not stop:
+                return False
+            self.stop_reason = None
+        self.in_control = False
+        self.expect_offboard = True
+        self.pilot.reset()
+        self.resumes += 1
+        for cb in self.on_resume:
+            cb()
+        return True
 
     def _target(self, t: float, sp: Setpoint) -> PositionTarget:
         """The setpoint of our time ``t`` [s] (``sp`` without a source) with jerk from its
