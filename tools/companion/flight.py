@@ -22,7 +22,7 @@ from typing import Any, TextIO
 from pymavlink.dialects.v20 import common as mav
 
 from bridge.companion import estimate as est
-from bridge.companion import thrust
+from bridge.companion import inner, thrust
 from bridge.companion.pilot import Pilot
 from bridge.companion.relay import Relay, statustext_chunks
 from bridge.companion.router import Router
@@ -37,6 +37,10 @@ from tools.fly.urls import Endpoint
 
 ONBOARD_COMPUTER = mav.MAV_COMP_ID_ONBOARD_COMPUTER
 PARAM_WAIT_S = 2.0
+HOVER_PARAM = "MPC_THR_HOVER"
+PX4_ATT_P = ("MC_ROLL_P", "MC_PITCH_P")                  # PX4's attitude P gains [1/s]
+FC_ATT_PD = ("FC_KP_ROLL", "FC_KD_ROLL", "FC_KP_PITCH", "FC_KD_PITCH")   # flightcore sitl's
+PARAMS_READ = (HOVER_PARAM, *PX4_ATT_P, *FC_ATT_PD)
 ESTIMATE_WAIT_S = 3.0
 
 
@@ -69,6 +73,7 @@ class CompanionResult:
     routed: dict[str, int] = field(default_factory=dict)
     resumes: int = 0                 # streams restarted after a takeover (--listen)
     clock: str = ""                  # where the vehicle clock came from at the end
+    attitude_p: str = ""             # the autopilot's attitude P gains we lead, and their source
 
     def json(self) -> dict[str, Any]:
         from tools.fly.report import to_json
@@ -89,7 +94,8 @@ class CompanionResult:
                    latency_mean_ms=statistics.fmean(self.latency_ms) if self.latency_ms
                    else None,
                    horizon_p50_ms=pct(self.horizon_ms, 0.5), routed=self.routed,
-                   resumes=self.resumes, vehicle_clock=self.clock or None)
+                   resumes=self.resumes, vehicle_clock=self.clock or None,
+                   attitude_p=self.attitude_p or None)
         return doc
 
 
@@ -113,7 +119,7 @@ class CompanionCommander(Commander):
             self.link, opts.fly.rate_hz, self.pilot, self.state, opts.limits,
             takeover=lambda: self.relay.takeover if self.relay is not None else "", err=err)
         self.streamer.on_stop.append(self._announce_stop)
-        self._param_hover: float | None = None
+        self._param_values: dict[str, float] = {}      # PARAMS_READ as the autopilot sent them
         self.link.taps.append(self._on_autopilot)
 
     # -- receive -----------------------------------------------------------------------------
@@ -126,8 +132,8 @@ class CompanionCommander(Commander):
                 or tel.sysid == 0:
             return
         parts = est.decode(msg, t_rx)
-        if not parts and msg.get_type() == "PARAM_VALUE" and msg.param_id == "MPC_THR_HOVER":
-            self._param_hover = float(msg.param_value)
+        if not parts and msg.get_type() == "PARAM_VALUE" and msg.param_id in PARAMS_READ:
+            self._param_values[msg.param_id] = float(msg.param_value)
         state = self.state
         for part in parts:
             state.intake = est.intake(state.intake, part)
@@ -159,7 +165,7 @@ class CompanionCommander(Commander):
         hz = self.copts.estimate_hz
         for msg_id in (mav.MAVLINK_MSG_ID_ODOMETRY, mav.MAVLINK_MSG_ID_HIGHRES_IMU):
             self.link.request_interval(msg_id, hz)
-        self._hover_thrust()
+        self._read_params()
         if not self.link.wait_for(lambda: self._odometry_flowing(), ESTIMATE_WAIT_S / 2):
             # no ODOMETRY: the split estimate at the same rate
             for msg_id in (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -174,11 +180,18 @@ class CompanionCommander(Commander):
         return item is not None and time.monotonic() - item[1] < 0.5 and \
             self.state.intake.count > 20
 
-    def _hover_thrust(self) -> None:
-        self.link.send("param_request_read_send", *self.link.target, b"MPC_THR_HOVER", -1)
-        self.link.wait_for(lambda: self._param_hover is not None, PARAM_WAIT_S)
-        scale = None if self._param_hover is None else thrust.from_param(self._param_hover,
-                                                                          self.model)
+    def _read_params(self) -> None:
+        """MPC_THR_HOVER (the thrust scale) and the attitude P gains (the lead of the held
+        attitude target): PX4's MC_ROLL_P/MC_PITCH_P, else flightcore sitl's FC_K*_ROLL/PITCH,
+        else our own controller config's."""
+        for name in PARAMS_READ:
+            self.link.send("param_request_read_send", *self.link.target, name.encode(), -1)
+        vals = self._param_values
+        self.link.wait_for(lambda: HOVER_PARAM in vals and (
+            all(n in vals for n in PX4_ATT_P) or all(n in vals for n in FC_ATT_PD)),
+            PARAM_WAIT_S)
+        hover = vals.get(HOVER_PARAM)
+        scale = None if hover is None else thrust.from_param(hover, self.model)
         if scale is None:
             self.statustext(mav.MAV_SEVERITY_WARNING,
                             f"flightcore: no MPC_THR_HOVER, {self.scale.describe()}, "
@@ -187,6 +200,14 @@ class CompanionCommander(Commander):
             self.scale = scale
             self.pilot.set_scale(scale)
             self.statustext(mav.MAV_SEVERITY_INFO, f"flightcore: {scale.describe()}")
+        gains = None
+        if all(n in vals for n in PX4_ATT_P):
+            gains = inner.from_px4(*(vals[n] for n in PX4_ATT_P))
+        if gains is None and all(n in vals for n in FC_ATT_PD):
+            gains = inner.from_pd(*(vals[n] for n in FC_ATT_PD))
+        if gains is not None:
+            self.pilot.set_inner(gains)
+        self.statustext(mav.MAV_SEVERITY_INFO, f"flightcore: {self.pilot.inner.describe()}")
 
     def _check_link(self) -> None:
         """The fly checks, with a silent link handled as a safety stop (never fly's
@@ -234,7 +255,7 @@ class CompanionCommander(Commander):
         return CompanionResult(result, stop, self.pilot.scale.hover,
                                self.pilot.scale.source.value, self.pilot.hover_estimate,
                                tuple(s.latency_ms), tuple(s.horizon_ms), routed, s.resumes,
-                               s.clock_source)
+                               s.clock_source, self.pilot.inner.describe())
 
 
 __all__ = ["CompanionCommander", "CompanionOptions", "CompanionResult"]
