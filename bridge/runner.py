@@ -25,6 +25,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
+from bridge.design_pool import DesignPool, TickSchedule
 from bridge.geo import Geo
 from bridge.health import HealthMonitor, HealthReport
 from bridge.link import Addr, Link
@@ -46,7 +47,6 @@ IO_GUARD_S = 0.0005            # I/O work stops this long before a control deadl
 IO_WAIT_MAX_S = 0.02           # longest the I/O thread waits for a tick that does not come
 GC_YOUNG = 700                 # collect the young generation after this many allocations
 GC_OLDER = 10                  # (CPython's default thresholds, run by the I/O thread instead)
-DESIGN_TIMEOUT_S = 120.0       # a redesign in the design process (normally ~0.1 s)
 STALL_S = 0.5                  # further behind than this: a freeze; vehicle time pauses
 # (shorter delays are caught up tick by tick, keeping vehicle time locked to wall time so
 # TIMESYNC offsets stay valid; longer ones would otherwise look like a setpoint loss)
@@ -73,8 +73,13 @@ class RunnerOptions:
 class Runner:
     """Owns the links, the threads and the vehicle of one ``flightcore sitl``."""
 
-    def __init__(self, opts: RunnerOptions) -> None:
+    def __init__(self, opts: RunnerOptions, designs: DesignPool | None = None,
+                 sched: TickSchedule | None = None) -> None:
         self.opts = opts
+        self.designs = designs or DesignPool()
+        # the control loop's schedule (a fleet host shares one among its vehicles)
+        self.sched = sched or TickSchedule()
+        self.cpu_share = 1             # vehicles sharing this process's CPU time (fleet host)
         self.vehicle = Vehicle(opts.setup, designer=self._designer)
         s = opts.setup
         self.links = [Link("gcs", LinkKind.GCS, opts.gcs_bind, opts.gcs_remote, s.sysid,
@@ -109,9 +114,6 @@ class Runner:
         self.errors = 0                     # handler exceptions survived (bugs; should be 0)
         self.pending_latency: float | None = None
         self.threads: list[threading.Thread] = []
-        self._pool: Any = None                  # the design process (see _design)
-        self._pool_failed = False
-        self._pool_lock = threading.Lock()
         # every outgoing message, after it was sent: ``tap(msg, link)`` on the I/O thread
         # (streams, answers, STATUSTEXT; msg is packed, so msg.get_msgbuf() is the wire bytes)
         self.on_send: list[Callable[[Any, Link], None]] = []
@@ -123,13 +125,6 @@ class Runner:
         self.reanchor = False
         self.clock_ref = (time.perf_counter(), 0.0)
         self.rt_io = False
-        # the control thread publishes its next deadline and counts finished ticks, so the I/O
-        # thread works only between ticks (see _yield_to_tick)
-        self.next_deadline = math.inf
-        self.period_s = math.inf                # control period [s] (set by the loop)
-        self.tick_seq = 0
-        self.tick_cond = threading.Condition(threading.Lock())
-        self.io_waits = 0
         self.cpu_s = 0.0
         self.gc_rec = GcRecorder()
         self.watchdog = (Watchdog(opts.watchdog_ms * 1e-3, self.gc_rec,
@@ -179,12 +174,9 @@ class Runner:
         if self.watchdog is not None:
             self.watchdog.stop.set()
         self.gc_rec.remove()
-        with self._pool_lock:
-            if self._pool is not None:
-                self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool_failed = True
+        self.designs.shutdown()
         self.wall_s = time.perf_counter() - self.t_start
-        self.cpu_s = time.process_time() - self.cpu_start
+        self.cpu_s = (time.process_time() - self.cpu_start) / self.cpu_share
         self._flush_outq()
         if self.tlog is not None:
             self.tlog.close()
@@ -196,7 +188,7 @@ class Runner:
 
     def report(self) -> HealthReport:
         wall = self.wall_s or (time.perf_counter() - self.t_start)
-        cpu = self.cpu_s or (time.process_time() - self.cpu_start)
+        cpu = self.cpu_s or (time.process_time() - self.cpu_start) / self.cpu_share
         return self.health.report(wall, cpu, self.opts.speed)
 
     def stats(self) -> dict[str, Any]:
@@ -209,7 +201,7 @@ class Runner:
         if self.opts.signing_key is not None:
             out["signing"] = {ln.name: ln.signing_stats() for ln in self.links}
         out["inbox_dropped"] = self.dropped
-        out["io_waits_for_tick"] = self.io_waits
+        out["io_waits_for_tick"] = self.sched.io_waits
         if self.opts.log_path:
             out["tlog"] = (self.tlog.stats() if self.tlog is not None
                            else {"path": self.opts.log_path, "error": self.tlog_error})
@@ -288,31 +280,8 @@ class Runner:
         threading.Thread(target=job, name="sitl-redesign", daemon=True).start()
 
     def _design(self, config: Any, model: Any) -> Any:
-        """``flightcore.design.design`` in a separate process (python-control/scipy hold the
-        GIL for tens of ms per design: in a thread of this process a redesign in flight
-        delayed control ticks), or here if that process cannot be had."""
-        from concurrent.futures import ProcessPoolExecutor
-        from concurrent.futures.process import BrokenProcessPool
-
-        from flightcore.design import design
-        with self._pool_lock:
-            if self._pool is None and not self._pool_failed:
-                try:
-                    import multiprocessing
-                    # forked from the normal-priority design thread at start-up: the worker
-                    # has flightcore, scipy and python-control imported already, and the
-                    # normal scheduling policy (a process inherits its creator's)
-                    self._pool = ProcessPoolExecutor(
-                        1, mp_context=multiprocessing.get_context("fork"))
-                except (OSError, ValueError, ImportError):
-                    self._pool_failed = True
-            pool = self._pool
-        if pool is not None:
-            try:
-                return pool.submit(design, config, model).result(DESIGN_TIMEOUT_S)
-            except (BrokenProcessPool, OSError, RuntimeError):
-                pass                              # (also: shutting down) design here
-        return design(config, model)
+        """``flightcore.design.design`` in the design process (see ``DesignPool``)."""
+        return self.designs.design(config, model)
 
     # ------------------------------------------------------------------ control thread
     def _realtime(self, priority: int) -> bool:
@@ -328,9 +297,8 @@ class Runner:
     def _control_loop(self) -> None:
         self.rt_control = self._realtime(RT_PRIORITY_CONTROL)
         v = self.vehicle
-        period = self.period_s = 1.0 / (v.config.attitude_hz * self.opts.speed)
+        period = self.sched.period_s = 1.0 / (v.config.attitude_hz * self.opts.speed)
         spin = self.opts.spin_us * 1e-6
-        idle_batch = max(1, v.rates.position_every // v.rates.attitude_every)
         health = self.health
         wd = self.watchdog
         if wd is not None:
@@ -342,19 +310,12 @@ class Runner:
             deadline = t0 + k * period
             if wd is not None:
                 wd.due = deadline
-            now = perf()
-            if now < deadline:
-                if deadline - now > spin:
-                    time.sleep(deadline - now - spin)
-                while perf() < deadline:
-                    pass
+            sleep_until(deadline, spin)
             wake = perf()
             if self.reanchor:      # steady state starts now (after design and GC freeze)
                 self.reanchor = False
                 t0, k, deadline = wake, 0, wake
-                health.reset()
-                self.t_start = wake
-                self.cpu_start = time.process_time()
+                self.restart_health(wake)
             lateness = wake - deadline
             if wd is not None:
                 wd.woke = deadline
@@ -367,32 +328,50 @@ class Runner:
                 health.stall(lateness)
                 t0 += lateness
                 deadline += lateness       # (the jitter record keeps the true lateness)
-            self.clock_ref = (deadline, v.t)      # wall <-> vehicle time, for TIMESYNC
-            self._drain_inbox(v, deadline)
-            # Disarmed at rest with nothing to do: run a position period of ticks per wake-up
-            # (the plant is not stepped then), so idle costs little CPU.
-            batch = idle_batch if (v.at_rest() and not self.inbox and not any(self.setpoints)
-                                   and not v.outbox) else 1
-            for _ in range(batch):
-                self._guard(v.tick, perf)
-            end = perf()
-            if v.sp_used and self.pending_latency is not None:
-                health.setpoint_latency(wake - self.pending_latency,
-                                        v.actuation_time - self.pending_latency)
-                self.pending_latency = None
-            if v.outbox:
-                self.outq.extend(v.outbox)
-                v.outbox.clear()
-                with contextlib.suppress(OSError):
-                    self.wake_w.send(b"x")
-            health.tick(lateness, end - wake, end > deadline + batch * period, batch, deadline)
+            batch = self.step(deadline, wake, lateness, period, True)
             k += batch
-            self.next_deadline = t0 + k * period
             if wd is not None:
                 wd.done = deadline
-            with self.tick_cond:
-                self.tick_seq += 1
-                self.tick_cond.notify_all()
+            self.sched.ticked(t0 + k * period)
+
+    def restart_health(self, now: float) -> None:
+        """Control thread: the loop-health record starts again at ``now`` (steady state)."""
+        self.health.reset()
+        self.t_start = now
+        self.cpu_start = time.process_time()
+
+    def step(self, deadline: float, wake: float, lateness: float, period: float,
+             may_batch: bool) -> int:
+        """Control thread: one wake-up of this vehicle (``wake``, ``lateness`` after its
+        ``deadline``): inbox, tick(s), outbox to the I/O thread, loop health. Returns the
+        number of periods ticked (disarmed at rest with nothing to do and ``may_batch``: a
+        position period of ticks at once, the plant is not stepped then, so idle costs little
+        CPU)."""
+        v = self.vehicle
+        perf = time.perf_counter
+        health = self.health
+        self.clock_ref = (deadline, v.t)      # wall <-> vehicle time, for TIMESYNC
+        self._drain_inbox(v, deadline)
+        batch = 1
+        if may_batch and v.at_rest() and not self.inbox and not any(self.setpoints) \
+                and not v.outbox:
+            batch = max(1, v.rates.position_every // v.rates.attitude_every)
+        if batch > 1:
+            self._guard(v.tick_rest, batch)
+        else:
+            self._guard(v.tick, perf)
+        end = perf()
+        if v.sp_used and self.pending_latency is not None:
+            health.setpoint_latency(wake - self.pending_latency,
+                                    v.actuation_time - self.pending_latency)
+            self.pending_latency = None
+        if v.outbox:
+            self.outq.extend(v.outbox)
+            v.outbox.clear()
+            with contextlib.suppress(OSError):
+                self.wake_w.send(b"x")
+        health.tick(lateness, end - wake, end > deadline + batch * period, batch, deadline)
+        return batch
 
     def _drain_inbox(self, v: Vehicle, tick_wall: float) -> None:
         sps = [self.setpoints[0].popleft() for _ in range(len(self.setpoints[0]))]
@@ -427,43 +406,52 @@ class Runner:
         self.rt_io = self._realtime(RT_PRIORITY_IO)
         links = self.links
         socks: list[Any] = [*links, self.wake_r]
-        speed = self.opts.speed
-        perf = time.perf_counter
         while not self.stop.is_set():
-            # Streams run on the vehicle clock mapped from wall time (not on snapshot times,
-            # which advance in steps: idle ticks come in batches) and send the latest snapshot.
-            nxt = min(ln.streams.next_due() for ln in links)
-            timeout = min(0.05, max(0.0, (nxt - self.sim_time(perf())) / speed))
             try:
-                readable, _, _ = select.select(socks, [], [], timeout)
+                readable, _, _ = select.select(socks, [], [], self.io_timeout())
             except (OSError, ValueError):
                 break
             for r in readable:
                 if r is self.wake_r:
-                    try:
-                        while self.wake_r.recv(4096):
-                            pass
-                    except BlockingIOError:
-                        pass
+                    self.drain_wake()
                     continue
                 self._yield_to_tick()
                 self._receive(r, links.index(r))
-            self._yield_to_tick()
-            self._flush_outq()
-            snap = self.vehicle.snapshot
-            now_sim = self.sim_time(perf())
-            for link in links:
-                for mid in link.streams.due(now_sim):
-                    if mid == mav.MAVLINK_MSG_ID_HOME_POSITION and not snap.ready:
-                        continue                     # no home before initialisation
-                    self._yield_to_tick()
-                    try:
-                        self._send(link, BUILDERS[mid](snap))
-                    except (ValueError, OverflowError, TypeError, struct.error):
-                        self.errors += 1              # a value a field cannot carry
-            if self.tlog is not None:
-                self.tlog.maybe_flush()
+            self.io_service()
             self._gc_step()
+
+    def io_timeout(self) -> float:
+        """How long the I/O thread may wait for a datagram before a stream is due [s]."""
+        nxt = min(ln.streams.next_due() for ln in self.links)
+        return min(0.05, max(0.0, (nxt - self.sim_time(time.perf_counter())) / self.opts.speed))
+
+    def drain_wake(self) -> None:
+        try:
+            while self.wake_r.recv(4096):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+
+    def io_service(self) -> None:
+        """I/O thread: the outbox, then every stream that is due, then the tlog flush.
+
+        Streams run on the vehicle clock mapped from wall time (not on snapshot times, which
+        advance in steps: idle ticks come in batches) and send the latest snapshot."""
+        self._yield_to_tick()
+        self._flush_outq()
+        snap = self.vehicle.snapshot
+        now_sim = self.sim_time(time.perf_counter())
+        for link in self.links:
+            for mid in link.streams.due(now_sim):
+                if mid == mav.MAVLINK_MSG_ID_HOME_POSITION and not snap.ready:
+                    continue                     # no home before initialisation
+                self._yield_to_tick()
+                try:
+                    self._send(link, BUILDERS[mid](snap))
+                except (ValueError, OverflowError, TypeError, struct.error):
+                    self.errors += 1              # a value a field cannot carry
+        if self.tlog is not None:
+            self.tlog.maybe_flush()
 
     def _yield_to_tick(self) -> None:
         """I/O work runs between control ticks: while a tick is due within IO_GUARD_S (or is
@@ -473,14 +461,15 @@ class Runner:
         datagrams, one stream message, the outbox). A loop more than a period behind its
         schedule (starved of CPU, catching up tick by tick) is not waited for: that would
         throttle telemetry and setpoints to one unit per tick just when it is late."""
-        left = self.next_deadline - time.perf_counter()
-        if left >= IO_GUARD_S or left < -self.period_s:
+        sched = self.sched
+        left = sched.next_deadline - time.perf_counter()
+        if left >= IO_GUARD_S or left < -sched.period_s:
             return
-        seq = self.tick_seq
-        self.io_waits += 1
-        with self.tick_cond:
-            self.tick_cond.wait_for(lambda: self.tick_seq != seq or self.stop.is_set(),
-                                    IO_WAIT_MAX_S)
+        seq = sched.tick_seq
+        sched.io_waits += 1
+        with sched.cond:
+            sched.cond.wait_for(lambda: sched.tick_seq != seq or self.stop.is_set(),
+                                IO_WAIT_MAX_S)
 
     def _gc_step(self) -> None:
         """The cyclic collector, run here between ticks instead of wherever an allocation
@@ -565,6 +554,17 @@ class Runner:
                 tap(msg, link)
             except Exception:                     # a tap's bug must not stop the I/O loop
                 self.errors += 1
+
+
+def sleep_until(deadline: float, spin_s: float = 0.0) -> None:
+    """Sleep until perf_counter ``deadline``, busy-waiting its last ``spin_s`` seconds."""
+    perf = time.perf_counter
+    now = perf()
+    if now < deadline:
+        if deadline - now > spin_s:
+            time.sleep(deadline - now - spin_s)
+        while perf() < deadline:
+            pass
 
 
 def _fmt(addr: Addr) -> str:

@@ -1,0 +1,71 @@
+"""What the control loop shares with the threads around it: the design process and the tick
+schedule. One of each per process, so several runners in one process (a fleet host) share the
+design process and one control loop's schedule."""
+
+from __future__ import annotations
+
+import math
+import threading
+from typing import Any
+
+DESIGN_TIMEOUT_S = 120.0       # a redesign in the design process (normally ~0.1 s)
+
+
+class TickSchedule:
+    """The control thread publishes its next deadline and counts finished ticks, so I/O
+    threads work only between ticks (``Runner._yield_to_tick``)."""
+
+    def __init__(self) -> None:
+        self.next_deadline = math.inf      # perf_counter of the next control deadline [s]
+        self.period_s = math.inf           # control period [s] (set by the loop)
+        self.tick_seq = 0
+        self.cond = threading.Condition(threading.Lock())
+        self.io_waits = 0
+
+    def ticked(self, next_deadline: float) -> None:
+        """Control thread: a tick is done, the next one is due at ``next_deadline``."""
+        self.next_deadline = next_deadline
+        with self.cond:
+            self.tick_seq += 1
+            self.cond.notify_all()
+
+
+class DesignPool:
+    """``flightcore.design.design`` in a separate process (python-control/scipy hold the
+    GIL for tens of ms per design: in a thread of this process a redesign in flight
+    delayed control ticks), or here if that process cannot be had."""
+
+    def __init__(self) -> None:
+        self._pool: Any = None
+        self._failed = False
+        self._lock = threading.Lock()
+
+    def design(self, config: Any, model: Any) -> Any:
+        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures.process import BrokenProcessPool
+
+        from flightcore.design import design
+        with self._lock:
+            if self._pool is None and not self._failed:
+                try:
+                    import multiprocessing
+                    # forked from the normal-priority design thread at start-up: the worker
+                    # has flightcore, scipy and python-control imported already, and the
+                    # normal scheduling policy (a process inherits its creator's)
+                    self._pool = ProcessPoolExecutor(
+                        1, mp_context=multiprocessing.get_context("fork"))
+                except (OSError, ValueError, ImportError):
+                    self._failed = True
+            pool = self._pool
+        if pool is not None:
+            try:
+                return pool.submit(design, config, model).result(DESIGN_TIMEOUT_S)
+            except (BrokenProcessPool, OSError, RuntimeError):
+                pass                              # (also: shutting down) design here
+        return design(config, model)
+
+    def shutdown(self) -> None:
+        with self._lock:
+            if self._pool is not None:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+            self._failed = True
