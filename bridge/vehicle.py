@@ -88,6 +88,10 @@ class Vehicle:
         self.next_pos_k = 0
         self.last_pos_k = -1
         self.pos_dt = 1.0 / cfg.position_hz    # time since the previous position step [s]
+        # disarmed at rest, the position-rate logic runs every this many position periods
+        # (nothing moves; commands act on receipt; a fleet host lowers it, see tick_rest)
+        self.rest_position_every = 1
+        self._rest_count = 0
         self.actuation_time = 0.0
         self.target: PositionTarget | AttitudeTarget | None = None
         self.target_t = 0.0
@@ -251,17 +255,7 @@ class Vehicle:
         t = self.t
         n = self.rates.attitude_every
         if self.at_rest():                   # disarmed on the ground: nothing moves
-            self.k += n
-            dirty = self._dirty
-            if self.k >= self.next_pos_k:
-                self.pos_dt = 1.0 / self.config.position_hz
-                self.last_pos_k = self.k
-                self.next_pos_k = self.k + self.rates.position_every
-                self._position_step(self.sim.est, t)
-                dirty = True
-            self.mission.tick(self.t)
-            self.snapshot = self._snapshot() if dirty else self.snapshot._replace(t_s=self.t)
-            self._dirty = False
+            self.tick_rest(1)
             return
         est = self.sim.est                    # the state now (estimated at the last tick end)
         cmdr = self.commander
@@ -314,6 +308,35 @@ class Vehicle:
                 self._scheduled.remove(f)
                 self.sim.set_rotor_failed(f.rotor, True)
                 self.outbox.statustext(mav.MAV_SEVERITY_WARNING, f"Scenario: motor {f.rotor} off")
+
+    def set_rest_rate(self, every: int, phase: int = 0) -> None:
+        """At rest, run the position-rate logic every ``every``-th position period, first
+        after ``every - phase`` of them (vehicles sharing a loop spread their steps)."""
+        self.rest_position_every = max(1, every)
+        self._rest_count = phase % self.rest_position_every
+
+    def tick_rest(self, count: int) -> None:
+        """Advance ``count`` attitude periods disarmed at rest (``at_rest()``, which nothing
+        here changes): the plant is not stepped; the position-rate logic (land detector,
+        auto-disarm, failsafe flags, navigator) runs every ``rest_position_every``-th position
+        period; mission timers and the snapshot once, at the end."""
+        n = self.rates.attitude_every
+        dirty = self._dirty
+        for _ in range(count):
+            t = self.t
+            self.k += n
+            if self.k >= self.next_pos_k:
+                self.next_pos_k = self.k + self.rates.position_every
+                self._rest_count += 1
+                if self._rest_count >= self.rest_position_every:
+                    self._rest_count = 0
+                    self.pos_dt = self.rest_position_every / self.config.position_hz
+                    self.last_pos_k = self.k
+                    self._position_step(self.sim.est, t)
+                    dirty = True
+        self.mission.tick(self.t)
+        self.snapshot = self._snapshot() if dirty else self.snapshot._replace(t_s=self.t)
+        self._dirty = False
 
     def _position_step(self, est: Estimate, t: float) -> None:
         cmdr = self.commander
