@@ -68,9 +68,14 @@ def register(subparsers: Any) -> None:
                         "the GC passes around it (in --stats-json; 0 = off)")
     g = p.add_argument_group("fleet and MQTT")
     g.add_argument("--count", type=int, default=None, metavar="N",
-                   help="run N vehicles, one supervised 'flightcore sitl' process each: vehicle "
-                        "k (0..N-1) gets the ports and sysid of --instance k (or of the given "
+                   help="run N vehicles in supervised processes (see --processes), each "
+                        "stepping its vehicles in one control loop: vehicle k (0..N-1) gets "
+                        "the ports and sysid of --instance k (or of the given "
                         "--sysid/--*-port/--*-remote + k)")
+    g.add_argument("--processes", type=int, default=None, metavar="P",
+                   help="with --count: split the vehicles over P processes (default: one per "
+                        "CPU; --processes N = one process per vehicle)")
+    g.add_argument("--members", default=None, help=argparse.SUPPRESS)   # START:K, internal
     g.add_argument("--spacing", type=float, default=5.0, metavar="M",
                    help="with --count: vehicle k's home is k*M metres east of --home "
                         "(default %(default)g)")
@@ -221,6 +226,9 @@ def run(args: argparse.Namespace) -> int:
     if args.count is not None:
         from tools.fleet.group import run_group
         return run_group(args)
+    if args.members is not None:
+        from tools.fleet.host import run_host
+        return run_host(args)
     from bridge.runner import Runner
     from tools.fleet.group import die_with_supervisor
     die_with_supervisor()

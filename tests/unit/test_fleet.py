@@ -291,3 +291,45 @@ def test_fleet_flight_rows_and_table() -> None:
     assert text[0] == "fleet flight FAILED: 2 vehicles"
     assert text[2].split()[:6] == ["1", "2", "5.0", "yes", "0.012", "0.030"]
     assert text[3].split()[:4] == ["2", "-", "10.0", "NO"]
+
+
+def test_sitl_count_splits_vehicles_over_processes(tmp_path: Path) -> None:
+    """--count 5 --processes 2: vehicles 0..2 and 3..4, each process told its block; a host's
+    vehicle j gets exactly vehicle j's options (ports, sysid, home of --instance j)."""
+    from tools.fleet.group import plan_group, plan_hosts
+    from tools.fleet.host import member_options
+    args = parse("sitl", "--count", "5", "--processes", "2", "--sysid", "7", "--gcs-port",
+                 "30000", "--spacing", "3", "--speed", "2")
+    hosts = plan_hosts(args, plan_group(args, tmp_path), tmp_path)
+    assert [[v.sysid for v in h.vehicles] for h in hosts] == [[7, 8, 9], [10, 11]]
+    assert hosts[1].sysid == "10,11"
+    a = hosts[1].argv
+    assert a[a.index("--members") + 1] == "3:2" and "--count" not in a
+    opts = member_options(parse(*a))
+    assert [o.setup.sysid for o, _ in opts] == [10, 11]
+    assert [o.gcs_bind[1] for o, _ in opts] == [30003, 30004]
+    assert [o.api_bind[1] for o, _ in opts] == [14583, 14584]
+    assert opts[0][0].speed == 2.0 and opts[0][1] is None
+    east = to_ned(Geo(47.397742, 8.545594, 488.0), *opts[1][0].setup.home)[1]
+    assert east == pytest.approx(12.0, abs=1e-3)
+
+
+def test_sitl_count_default_processes_and_one_per_vehicle(tmp_path: Path) -> None:
+    import os
+
+    from tools.fleet.group import plan_group, plan_hosts
+    args = parse("sitl", "--count", "3")
+    hosts = plan_hosts(args, plan_group(args, tmp_path), tmp_path)
+    assert len(hosts) == min(3, os.cpu_count() or 1)
+    assert sum(len(h.vehicles) for h in hosts) == 3
+    one = parse("sitl", "--count", "3", "--processes", "3")
+    assert [len(h.vehicles) for h in plan_hosts(one, plan_group(one, tmp_path), tmp_path)] \
+        == [1, 1, 1]
+
+
+@pytest.mark.parametrize("members", ["x", "1", "-1:2", "0:0", "1:2:3"])
+def test_sitl_members_malformed(members: str) -> None:
+    from flightcore.errors import FlightcoreError
+    from tools.fleet.host import parse_members
+    with pytest.raises(FlightcoreError):
+        parse_members(members)

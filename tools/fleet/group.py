@@ -1,11 +1,15 @@
-"""``flightcore sitl --count N``: N vehicles, one supervised ``flightcore sitl`` process each.
+"""``flightcore sitl --count N``: N vehicles in P supervised processes (P = CPUs by default).
 
-One process per vehicle keeps every real-time loop in its own interpreter (no GIL shared
-between control loops), and a crash, failsafe or freeze of one vehicle cannot stop the others.
-The supervisor starts the children, forwards their output (ready lines as they are, the rest
-prefixed with the sysid), reports a child that exits on its own (and restarts it with
-``--restart K``), and on Ctrl-C/SIGTERM stops all of them and prints each one's loop health
-from its ``--stats-json``.
+Each process is a fleet host (``bridge.fleet_host``): one control loop stepping its K vehicles
+and one I/O thread serving their links, so the machine runs about one real-time loop per core
+however many vehicles there are (one process per vehicle, 20 loops at 500 Hz on 2 cores, held
+the CPU but not the timing). ``--processes N`` gives the old layout, one vehicle per process.
+A failsafe or a crash of one vehicle (plant reset, handler bug) stays in that vehicle; a
+process that dies takes its K vehicles with it and the others keep flying. The supervisor
+starts the processes, forwards their output (ready lines as they are, the rest prefixed with
+the sysids), reports a process that exits on its own (and restarts it with ``--restart K``),
+and on Ctrl-C/SIGTERM stops all of them and prints each vehicle's loop health from their
+``--stats-json``.
 
 Vehicle k (0..N-1) gets what ``--instance k`` would give it, or the explicitly given sysid and
 ports plus k; its home is ``k * spacing`` metres east of ``--home``.
@@ -128,13 +132,64 @@ def die_with_supervisor() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
+@dataclass(frozen=True, slots=True)
+class HostPlan:
+    """The command line of one process and the vehicles it runs."""
+
+    index: int
+    vehicles: tuple[VehiclePlan, ...]
+    argv: tuple[str, ...]
+    stats_path: Path
+
+    @property
+    def sysid(self) -> str:
+        """The sysids it runs, for messages ("3" or "3,4,5")."""
+        return ",".join(str(v.sysid) for v in self.vehicles)
+
+
+def host_argv(args: argparse.Namespace, start: int, count: int, stats_path: Path
+              ) -> list[str]:
+    """``sitl`` arguments of the process running vehicles ``start .. start+count-1`` of the
+    group: the group's own options (each vehicle's are derived from them as ``vehicle_argv``
+    derives them) and ``--members START:COUNT``."""
+    out = ["sitl", "--members", f"{start}:{count}", "--instance", str(args.instance),
+           "--home", *(f"{x!r}" for x in args.home), "--spacing", repr(args.spacing),
+           "--stats-json", str(stats_path)]
+    for name in ("sysid", "gcs_port", "api_port", "gcs_remote", "api_remote", "log",
+                 *PASS_VALUES):
+        value = getattr(args, name)
+        if value is not None:
+            out += [f"--{name.replace('_', '-')}", str(value)]
+    out += [f"--{name}" for name in PASS_FLAGS if getattr(args, name)]
+    return out
+
+
+def plan_hosts(args: argparse.Namespace, plans: list[VehiclePlan], workdir: Path
+               ) -> list[HostPlan]:
+    """The vehicles split into ``--processes`` consecutive blocks (sizes differ by at most
+    one; default: one process per CPU, at most one per vehicle)."""
+    procs = args.processes if args.processes is not None else (os.cpu_count() or 1)
+    if procs < 1:
+        raise FlightcoreError(f"--processes must be >= 1, got {procs}")
+    procs = min(procs, len(plans))
+    hosts = []
+    start = 0
+    for p in range(procs):
+        n = len(plans) // procs + (p < len(plans) % procs)
+        stats = workdir / f"host_{p}.json"
+        hosts.append(HostPlan(p, tuple(plans[start:start + n]),
+                              tuple(host_argv(args, start, n, stats)), stats))
+        start += n
+    return hosts
+
+
 @dataclass
 class Member:
-    """One supervised vehicle process."""
+    """One supervised process (its vehicles)."""
 
-    plan: VehiclePlan
+    plan: HostPlan
     proc: subprocess.Popen[str] | None = None
-    ready: bool = False
+    ready_count: int = 0
     restarts: int = 0
     exits: list[int] = field(default_factory=list)
     tail: deque[str] = field(default_factory=lambda: deque(maxlen=TAIL_LINES))
@@ -146,15 +201,15 @@ class SitlGroup:
 
     Parameters
     ----------
-    plans : list of VehiclePlan
-        One per vehicle.
+    plans : list of HostPlan
+        One per process.
     restart : int
         Restarts allowed per vehicle that exits on its own.
     out : text stream
         Where forwarded output and reports go.
     """
 
-    def __init__(self, plans: list[VehiclePlan], restart: int = 0,
+    def __init__(self, plans: list[HostPlan], restart: int = 0,
                  out: TextIO = sys.stdout) -> None:
         self.members = [Member(p) for p in plans]
         self.restart = restart
@@ -172,7 +227,7 @@ class SitlGroup:
         cmd = [sys.executable, "-m", "tools.cli", *m.plan.argv]
         with contextlib.suppress(FileNotFoundError):
             m.plan.stats_path.unlink()
-        m.ready = False
+        m.ready_count = 0
         env = {**os.environ, SUPERVISOR_ENV: str(os.getpid())}
         m.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                   stderr=subprocess.STDOUT, text=True, bufsize=1,
@@ -187,7 +242,7 @@ class SitlGroup:
             line = raw.rstrip("\n")
             m.tail.append(line)
             if line.startswith("flightcore sitl: ready "):
-                m.ready = True
+                m.ready_count += 1
                 self.say(line)
             else:
                 self.say(f"[sysid {m.plan.sysid}] {line}")
@@ -200,10 +255,13 @@ class SitlGroup:
         """Until stopped (or ``duration_s``): report exits, restart if allowed."""
         end = math.inf if duration_s is None else time.monotonic() + duration_s
         while not self.stop.is_set() and time.monotonic() < end:
-            if not self.announced and all(m.ready for m in self.members):
+            if not self.announced and all(m.ready_count >= len(m.plan.vehicles)
+                                          for m in self.members):
                 self.announced = True
-                ids = ",".join(str(m.plan.sysid) for m in self.members)
-                self.say(f"flightcore sitl: fleet ready count={len(self.members)} sysids={ids}")
+                ids = ",".join(m.plan.sysid for m in self.members)
+                count = sum(len(m.plan.vehicles) for m in self.members)
+                self.say(f"flightcore sitl: fleet ready count={count} sysids={ids} "
+                         f"processes={len(self.members)}")
             for m in self.members:
                 self._check(m, duration_s is not None)
             if duration_s is not None and all(m.proc is None for m in self.members):
@@ -223,7 +281,7 @@ class SitlGroup:
         if timed and code == 0:             # --duration ran out: a normal end
             return
         self.say(f"flightcore sitl: vehicle sysid {m.plan.sysid} exited on its own with code "
-                 f"{code}; the others keep running")
+                 f"{code} (process {m.plan.index}); the others keep running")
         for line in list(m.tail)[-5:]:
             self.say(f"  [sysid {m.plan.sysid}] {line}")
         if m.restarts < self.restart:
@@ -241,7 +299,11 @@ class SitlGroup:
                     m.proc.send_signal(sig)
 
     def shutdown(self) -> list[dict[str, Any]]:
-        """SIGINT to every running vehicle, bounded waits, then every vehicle's record."""
+        """SIGINT to every running process, bounded waits, then every vehicle's record."""
+        self._stop_all()
+        return [r for m in self.members for r in self.records(m)]
+
+    def _stop_all(self) -> None:
         live = [m for m in self.members if m.proc is not None]
         for m in live:
             with contextlib.suppress(ProcessLookupError):
@@ -260,15 +322,17 @@ class SitlGroup:
             if m.reader is not None:
                 m.reader.join(2.0)
             m.proc = None
-        return [self.record(m) for m in self.members]
 
     @staticmethod
-    def record(m: Member) -> dict[str, Any]:
-        stats: dict[str, Any] | None = None
-        with contextlib.suppress(OSError, ValueError):
-            stats = json.loads(m.plan.stats_path.read_text())
-        return {"sysid": m.plan.sysid, "index": m.plan.index, "exits": m.exits,
-                "restarts": m.restarts, "stats": stats}
+    def records(m: Member) -> list[dict[str, Any]]:
+        """One record per vehicle of process ``m`` (stats None if it wrote none)."""
+        by_sysid: dict[int, Any] = {}
+        with contextlib.suppress(OSError, ValueError, TypeError, KeyError):
+            doc = json.loads(m.plan.stats_path.read_text())
+            by_sysid = {int(v["sysid"]): v for v in doc["vehicles"]}
+        return [{"sysid": v.sysid, "index": v.index, "process": m.plan.index,
+                 "exits": m.exits, "restarts": m.restarts, "stats": by_sysid.get(v.sysid)}
+                for v in m.plan.vehicles]
 
 
 def health_table(records: list[dict[str, Any]]) -> list[str]:
@@ -295,7 +359,7 @@ def run_group(args: argparse.Namespace) -> int:
     """The ``--count`` form of ``flightcore sitl``."""
     keep = args.stats_json
     with tempfile.TemporaryDirectory(prefix="flightcore-fleet-") as tmp:
-        plans = plan_group(args, Path(tmp))
+        plans = plan_hosts(args, plan_group(args, Path(tmp)), Path(tmp))
         group = SitlGroup(plans, restart=args.restart)
 
         def on_signal(signum: int, frame: Any) -> None:
