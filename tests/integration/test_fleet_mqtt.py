@@ -222,3 +222,41 @@ def test_fly_sysid_on_a_link_two_vehicles_share() -> None:
     assert two.stats["vehicle"].get("rx_position_target", 0) > 50, two.stats["vehicle"]
     assert one.stats["vehicle"].get("rx_position_target", 0) == 0, one.stats["vehicle"]
     assert one.stats["vehicle"].get("not_for_us", 0) > 50, one.stats["vehicle"]
+
+
+def test_a_failsafe_in_a_shared_process_leaves_the_other_vehicles_flying() -> None:
+    """Three vehicles in one process (one control loop): sysid 1 loses two rotors in flight and
+    is terminated by its failsafe while sysids 2 and 3 fly a hover to the end."""
+    from types import SimpleNamespace
+
+    from tests.integration.test_failsafes import TERMINATION, Gcs, mavlink
+    with FleetProc(3, ("--processes", "1")) as fleet:
+        assert len(fleet.pids()) == 1
+        g = Gcs(SimpleNamespace(ports=SimpleNamespace(api_remote=fleet.api_remote),
+                                check_alive=lambda: None))    # type: ignore[arg-type]
+        try:
+            g.ready()
+            fly = subprocess.Popen([*CLI, "fly", "hover", "--duration", "8", "--fleet", "2",
+                                    "--no-log", "--json", "--connect",
+                                    f"udpin:127.0.0.1:{fleet.api_remote + 1}", "--sysid", "2"],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            g.set_param("CBRK_FLIGHTTERM", 0)
+            g.set_param("SYS_FAILURE_EN", 1)
+            g.takeoff(4.0)
+            g.sleep(4.5)                            # past COM_SPOOLUP_TIME + 3 s of arming
+            for motor in (1, 2):
+                g.accept(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
+                         mavlink.FAILURE_TYPE_OFF, motor)
+            g.wait_mode(TERMINATION, 10.0)
+            out, err = fly.communicate(timeout=300)
+        finally:
+            g.close()
+        stats = fleet.stop()
+    assert fly.returncode == 0, err[-4000:]
+    doc = json.loads(out)
+    assert doc["ok"] and [v["sysid"] for v in doc["vehicles"]] == [2, 3], doc
+    for v in doc["vehicles"]:
+        assert v["ok"] and v["landed"] and v["rmse_m"] < 0.2, v
+    assert [v["process"] for v in stats["vehicles"]] == [0, 0, 0], stats
+    for v in stats["vehicles"]:
+        assert v["exits"] == [0] and v["stats"]["handler_errors"] == 0, v
