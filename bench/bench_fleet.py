@@ -44,10 +44,16 @@ FLOOR_HZ = 500
 DEFAULT_COUNTS = (1, 5, 10, 15, 20, 25, 30)
 P99_BOUND_US = 1000.0
 MAX_MARGIN_US = 1000.0
+RT_PRIORITY = 20             # the vehicles' control loops with --realtime (bridge.runner)
 
 
-def floor_loop(seconds: float, hz: int = FLOOR_HZ) -> dict[str, float]:
-    """Wake-up lateness of a bare absolute-deadline sleep loop (the OS floor) [us]."""
+def floor_loop(seconds: float, hz: int = FLOOR_HZ, realtime: bool = False
+               ) -> dict[str, float]:
+    """Wake-up lateness of a bare absolute-deadline sleep loop (the OS floor) [us]; with
+    ``realtime`` at the vehicles' SCHED_FIFO priority (as ``bench loop`` runs its floor)."""
+    if realtime:
+        with contextlib.suppress(OSError, AttributeError):
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
     period = 1.0 / hz
     lat = []
     t0 = time.perf_counter()
@@ -139,7 +145,7 @@ def wait_home_udp(port: int, timeout_s: float) -> bool:
 
 
 def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
-             mqtt: bool = True) -> dict[str, Any]:
+             mqtt: bool = True, extra_args: tuple[str, ...] = ()) -> dict[str, Any]:
     """One N: start, settle, reset health, hold, stop; the step's numbers."""
     sys.path.insert(0, str(REPO))
     from tests.integration.fleet_harness import FleetProc
@@ -148,6 +154,7 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
     tap = LatencyTap(broker_port, prefix)
     t_boot = time.monotonic()
     extra = ("--mqtt", f"mqtt://127.0.0.1:{broker_port}/{prefix}") if mqtt else ()
+    extra += extra_args
     fleet = FleetProc(count, extra, ready_timeout_s=60.0 + 10.0 * count)
     try:
         fleet.start()
@@ -167,7 +174,8 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
         time.sleep(0.2)
         tap.recording = True
         floor = subprocess.run([sys.executable, "-m", "bench.bench_fleet", "--floor",
-                                str(hold_s)], capture_output=True, text=True, cwd=REPO,
+                                str(hold_s), *(["--realtime"] if "--realtime" in extra else [])],
+                               capture_output=True, text=True, cwd=REPO,
                                timeout=hold_s * 3 + 60)
         tap.recording = False
         armed_now = sum(tap.armed.values())
@@ -225,10 +233,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--armed", action="store_true", help="arm every vehicle on the ground")
     ap.add_argument("--keep-going", action="store_true",
                     help="climb the whole staircase even after an N that does not hold")
+    ap.add_argument("--realtime", action="store_true",
+                    help="vehicles with --realtime (SCHED_FIFO loops) and the floor loop at "
+                         "their priority, as bench loop measures the reliability bound")
+    ap.add_argument("--processes", type=int, default=None,
+                    help="vehicle processes (sitl --processes; default one per CPU)")
     ap.add_argument("--floor", type=float, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args([] if argv is None else argv)
     if args.floor is not None:
-        print(json.dumps(floor_loop(args.floor)))
+        print(json.dumps(floor_loop(args.floor, realtime=args.realtime)))
         return
     sys.path.insert(0, str(REPO))
     from tests.integration.test_mqtt_support import Mosquitto, mosquitto_path
@@ -241,16 +254,20 @@ def main(argv: list[str] | None = None) -> None:
     ncpu = os.cpu_count() or 1
     load0 = os.getloadavg()[0]
     print(f"bench fleet: {ncpu} CPUs, load average {load0:.2f} at start; "
-          f"{'armed' if args.armed else 'idle (disarmed)'} vehicles, MQTT on, hold "
+          f"{'armed' if args.armed else 'idle (disarmed)'} vehicles, MQTT on, "
+          f"{'SCHED_FIFO loops, ' if args.realtime else ''}hold "
           f"{args.hold:g} s per N", file=out, flush=True)
+    extra: tuple[str, ...] = ("--realtime",) if args.realtime else ()
+    if args.processes is not None:
+        extra += ("--processes", str(args.processes))
     with Mosquitto() as mq:
-        alone = run_step(1, args.hold, mq.port, args.armed, mqtt=False)
+        alone = run_step(1, args.hold, mq.port, args.armed, mqtt=False, extra_args=extra)
         print(f"  baseline: 1 vehicle without MQTT: CPU {alone['cpu_per_vehicle_pct']} %, "
               f"jitter p99 {alone['jitter_p99_us_worst']} us (floor p99 "
               f"{alone['floor_p99_us']} us), misses {alone['deadline_misses']}, load "
               f"{alone['loadavg_1m']}", file=out, flush=True)
         for n in counts:
-            step = run_step(n, args.hold, mq.port, args.armed)
+            step = run_step(n, args.hold, mq.port, args.armed, extra_args=extra)
             step["cpu_vs_alone"] = round(step["cpu_per_vehicle_pct"]
                                          / max(alone["cpu_per_vehicle_pct"], 1e-9), 2)
             step["jitter_p99_vs_floor"] = round(step["jitter_p99_us_worst"]
@@ -265,6 +282,7 @@ def main(argv: list[str] | None = None) -> None:
     held = [s["count"] for s in steps if s["holds"]]
     near = [s["count"] for s in steps if s["holds_vs_floor"]]
     summary = {"largest_n_holding": max(held) if held else 0,
+               "realtime": args.realtime, "processes": args.processes or ncpu,
                "largest_n_holding_vs_floor": max(near) if near else 0, "cpus": ncpu,
                "loadavg_1m_start": round(load0, 2), "baseline_without_mqtt": alone,
                "p99_bound_us": P99_BOUND_US, "max_margin_us": MAX_MARGIN_US, "steps": steps}

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import threading
 import uuid
 from dataclasses import dataclass, replace
@@ -100,11 +101,18 @@ class VehicleMqtt:
     inbox : object with ``append`` and ``__len__``, or None
         The vehicle's receiver (the runner's inbox of ``(msg, link)``); commands from MQTT go
         there as if they had arrived on the GCS link. None: no commands.
+    rt_priority : int
+        SCHED_FIFO priority of the MQTT thread (0: the normal scheduler). With real-time
+        control loops in the process it should be real time too, below them: the thread takes
+        the GIL, and a normal-priority thread preempted by other programs while it holds the
+        GIL stalls the loop until it runs again (tens of ms on a loaded machine).
     """
 
-    def __init__(self, opts: BridgeOptions, inbox: Any | None = None) -> None:
+    def __init__(self, opts: BridgeOptions, inbox: Any | None = None,
+                 rt_priority: int = 0) -> None:
         self.opts = opts
         self.inbox = inbox
+        self.rt_priority = rt_priority
         self.tap: TapReader | None = None
         self.early = 0                       # sent before the publisher was up (not queued)
         self.error: BaseException | None = None
@@ -152,6 +160,11 @@ class VehicleMqtt:
         await task
 
     def _run(self) -> None:
+        if self.rt_priority > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            except (OSError, AttributeError):
+                log.warning("MQTT thread: no real-time priority (normal scheduler)")
         try:
             asyncio.run(self._main())
         except MqttBridgeError as exc:          # e.g. credentials refused: say so, keep flying

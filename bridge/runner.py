@@ -42,6 +42,7 @@ SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGE
 SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
 RT_PRIORITY_CONTROL = 20      # SCHED_FIFO priorities (the loops sleep nearly all the time)
 RT_PRIORITY_IO = 10
+RT_PRIORITY_MQTT = 5          # the in-process MQTT publishers (they take the GIL too)
 RT_PRIORITY_WATCHDOG = 30     # wakes only when the loop is already late
 IO_GUARD_S = 0.0005            # I/O work stops this long before a control deadline (GIL free)
 IO_WAIT_MAX_S = 0.02           # longest the I/O thread waits for a tick that does not come

@@ -216,7 +216,9 @@ def _start_mqtt(runner: Any, opts: Any) -> Any:
                         format="flightcore sitl: mqtt: %(message)s")
     for noisy in ("mqtt", "aiomqtt", "paho"):
         logging.getLogger(noisy).setLevel(logging.ERROR)
-    publisher = VehicleMqtt(opts, runner.inbox)
+    from bridge.runner import RT_PRIORITY_MQTT
+    publisher = VehicleMqtt(opts, runner.inbox,
+                            rt_priority=RT_PRIORITY_MQTT if runner.opts.realtime else 0)
     runner.on_send.append(publisher.on_send)
     publisher.start()
     return publisher
