@@ -17,6 +17,13 @@ the vehicle sends a state (the tap stamps it) to the MQTT subscriber, p50/p99.
     .venv/bin/python -m bench fleet --json --counts 1,5,10 --hold 20
     .venv/bin/python -m bench fleet --armed          # every vehicle armed on the ground
                                                      # (full-rate physics, as when flying)
+    .venv/bin/python -m bench fleet --realtime       # SCHED_FIFO loops (as bench loop runs
+                                                     # the vehicle) and a SCHED_FIFO floor
+    .venv/bin/python -m bench fleet --processes 20   # one process per vehicle (the old layout)
+
+The vehicles run as ``flightcore sitl --count N`` does: P processes (one per CPU unless
+``--processes``), each stepping its vehicles in one control loop (``bridge.fleet_host``); a
+vehicle's jitter is measured when its own tick starts.
 
 Baselines in the same run: one vehicle without MQTT first (CPU per vehicle is also printed as
 a ratio to it) and the floor loop beside every step (jitter ratio). Vehicles are idle
