@@ -159,14 +159,10 @@ class VehicleMqtt:
             self.bridge.request_stop()
         await task
 
-    def _run(self) -> None:
-        if self.rt_priority > 0:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
-            except (OSError, AttributeError):
-                log.warning("MQTT thread: no real-time priority (normal scheduler)")
+    async def guarded(self) -> None:
+        """Publish until stopped; an error is kept in ``error`` (the vehicle flies on)."""
         try:
-            asyncio.run(self._main())
+            await self._main()
         except MqttBridgeError as exc:          # e.g. credentials refused: say so, keep flying
             self.error = exc
             log.error("MQTT publisher stopped: %s", exc)
@@ -174,10 +170,17 @@ class VehicleMqtt:
             self.error = exc
             log.exception("MQTT publisher failed")
 
-    def stop(self, timeout_s: float = 5.0) -> None:
-        """Publish ``offline`` and stop (bounded wait)."""
+    def _run(self) -> None:
+        _realtime(self.rt_priority)
+        asyncio.run(self.guarded())
+
+    def request_stop(self) -> None:
         self._stopping.set()
         self.bridge.request_stop()
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Publish ``offline`` and stop (bounded wait)."""
+        self.request_stop()
         if self._thread.is_alive():
             self._thread.join(timeout_s)
 
@@ -191,3 +194,42 @@ class VehicleMqtt:
         out["error"] = str(self.error) if self.error else None
         return out
 
+
+
+class MqttGroup:
+    """The publishers of several in-process vehicles on one asyncio loop in one thread (a
+    fleet host): one thread taking the GIL beside the shared control loop instead of one per
+    vehicle, one event loop's overhead instead of K. Each publisher keeps its own broker
+    connection, queues, counters and errors; ``start``/``stop`` replace theirs."""
+
+    def __init__(self, publishers: list[VehicleMqtt], rt_priority: int = 0) -> None:
+        self.publishers = publishers
+        self.rt_priority = rt_priority
+        self._thread = threading.Thread(target=self._run, name="sitl-mqtt", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _run(self) -> None:
+        _realtime(self.rt_priority)
+
+        async def everyone() -> None:
+            await asyncio.gather(*(p.guarded() for p in self.publishers))
+        asyncio.run(everyone())
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Every publisher publishes ``offline`` and stops (bounded wait)."""
+        for p in self.publishers:
+            p.request_stop()
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
+
+
+def _realtime(priority: int) -> None:
+    """SCHED_FIFO ``priority`` for the calling thread (0: leave it alone)."""
+    if priority <= 0:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError):
+        log.warning("MQTT thread: no real-time priority (normal scheduler)")

@@ -209,6 +209,13 @@ def build_mqtt(args: argparse.Namespace, sysid: int) -> Any:
 
 def _start_mqtt(runner: Any, opts: Any) -> Any:
     """The in-process MQTT publisher of ``runner``'s vehicle, fed by its send tap."""
+    publisher = make_mqtt(runner, opts)
+    publisher.start()
+    return publisher
+
+
+def make_mqtt(runner: Any, opts: Any) -> Any:
+    """The MQTT publisher of ``runner``'s vehicle, fed by its send tap (not started)."""
     import logging
 
     from bridge.mqtt_vehicle import VehicleMqtt
@@ -220,7 +227,6 @@ def _start_mqtt(runner: Any, opts: Any) -> Any:
     publisher = VehicleMqtt(opts, runner.inbox,
                             rt_priority=RT_PRIORITY_MQTT if runner.opts.realtime else 0)
     runner.on_send.append(publisher.on_send)
-    publisher.start()
     return publisher
 
 

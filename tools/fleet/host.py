@@ -50,8 +50,9 @@ def member_options(args: argparse.Namespace) -> list[tuple[Any, Any]]:
 
 def run_host(args: argparse.Namespace) -> int:
     from bridge.fleet_host import FleetHost
+    from bridge.mqtt_vehicle import MqttGroup
     from tools.fleet.group import die_with_supervisor
-    from tools.sitl_cli import _start_mqtt
+    from tools.sitl_cli import make_mqtt
 
     die_with_supervisor()
     members = member_options(args)
@@ -59,8 +60,12 @@ def run_host(args: argparse.Namespace) -> int:
         host = FleetHost([o for o, _ in members])
     except OSError as exc:
         raise FlightcoreError(f"cannot bind the links: {exc.strerror or exc}") from None
-    publishers = [_start_mqtt(r, m) if m is not None else None
+    publishers = [make_mqtt(r, m) if m is not None else None
                   for r, (_, m) in zip(host.runners, members, strict=True)]
+    live = [p for p in publishers if p is not None]
+    mqtt = MqttGroup(live, live[0].rt_priority) if live else None
+    if mqtt is not None:
+        mqtt.start()        # one thread, one event loop for every vehicle's publisher
 
     def on_signal(signum: int, frame: Any) -> None:
         host.request_stop()
@@ -77,9 +82,8 @@ def run_host(args: argparse.Namespace) -> int:
         host.wait()
     finally:
         reports = host.shutdown()
-        for p in publishers:
-            if p is not None:
-                p.stop()
+        if mqtt is not None:
+            mqtt.stop()
         for s, h in old.items():
             signal.signal(s, h)
     stats = host.stats()
