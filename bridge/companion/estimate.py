@@ -283,14 +283,12 @@ class ClockMap:
         self.jump_s = jump_s              # a drop this large: the vehicle clock paused
         self._samples: deque[tuple[float, float]] = deque()   # (t_rx, t_vehicle - t_rx)
         self._offset = -math.inf          # one float: readable from another thread
-        self.restart_rx_s = -math.inf     # our time [s] of the last pause seen (restart)
 
     def add(self, t_vehicle_s: float, t_rx_s: float) -> None:
         d = t_vehicle_s - t_rx_s
         q = self._samples
         if q and d < q[0][1] - self.jump_s:  # the vehicle clock stood still: start afresh
             q.clear()                         # (a merely late sample is overtaken by the next)
-            self.restart_rx_s = t_rx_s
         while q and q[-1][1] <= d:          # a monotonic deque: the front is the maximum
             q.pop()
         q.append((t_rx_s, d))
@@ -319,22 +317,39 @@ class VehicleClock(NamedTuple):
     source: str                    # "timesync" | "stamps"
 
 
-def vehicle_clock(stamps: ClockMap, timesync: Sequence[TimesyncSample], now_s: float,
-                  window_s: float = 10.0, rtt_max_s: float = 0.05) -> VehicleClock:
+class StampBias(NamedTuple):
+    """One TIMESYNC round trip against the estimate stamps: TIMESYNC's offset minus the
+    stamps' offset at that moment [s] (how the autopilot stamps, e.g. +2 ms when it stamps a
+    state before its time), at our time ``t_s`` [s] with round trip ``rtt_s`` [s]."""
+
+    t_s: float
+    rtt_s: float
+    bias_s: float
+
+
+def stamp_bias(sample: TimesyncSample, stamps_offset_s: float) -> StampBias:
+    """The bias of the stamps seen by one TIMESYNC round trip (``stamps_offset_s`` is the
+    ``ClockMap`` offset when the round trip came back)."""
+    return StampBias(sample.t_s, sample.rtt_s, sample.offset_s - stamps_offset_s)
+
+
+def vehicle_clock(stamps_offset_s: float, biases: Sequence[StampBias], one_way_s: float,
+                  now_s: float, window_s: float = 10.0, rtt_max_s: float = 0.05,
+                  max_bias_s: float = 0.02) -> VehicleClock:
     """The vehicle clock as seen from ours at ``now_s`` [s].
 
-    TIMESYNC first (PX4's MavlinkTimesync and the tracking-error evaluation use it): the offset
-    of the quickest round trip under ``rtt_max_s`` within ``window_s`` [s] and after the last
-    pause of the vehicle clock, with half that round trip as the one-way delay. Without such a
-    round trip, the estimate stamps (``ClockMap``: offset less the smallest stamp-to-receipt
-    delay). The stamps alone are biased by how the autopilot stamps: a simulator that stamps
-    the state at the end of the step it has just computed sends it before its stamp's time
-    (2 ms ahead at 500 Hz: 10 mm of lag along a 5 m/s path).
+    The estimate stamps (``ClockMap``: offset less the smallest stamp-to-receipt delay) follow
+    a vehicle clock that pauses (a simulator frozen by its host); TIMESYNC (PX4's
+    MavlinkTimesync, and the clock the tracking error is measured on) says how far the stamps
+    themselves are off: a simulator that stamps the state it has just computed for the end of
+    its step sends it before its stamp's time (2 ms ahead at 500 Hz: 10 mm of lag along a
+    5 m/s path). So: the stamps' offset plus the bias measured by the quickest recent round
+    trip (under ``rtt_max_s``, within ``window_s``, at most ``max_bias_s``), else plus the
+    one-way delay ``one_way_s`` [s] alone.
     """
-    good = [c for c in timesync if c.rtt_s < rtt_max_s and now_s - c.t_s < window_s
-            and c.t_s > stamps.restart_rx_s]
+    good = [b for b in biases if b.rtt_s < rtt_max_s and now_s - b.t_s < window_s
+            and abs(b.bias_s) <= max_bias_s]
     if good:
-        best = min(good, key=lambda c: c.rtt_s)
-        return VehicleClock(best.offset_s, best.rtt_s / 2.0, "timesync")
-    one_way = min((c.rtt_s for c in timesync if c.rtt_s < rtt_max_s), default=0.0) / 2.0
-    return VehicleClock(stamps.offset_s() + one_way, one_way, "stamps")
+        best = min(good, key=lambda b: b.rtt_s)
+        return VehicleClock(stamps_offset_s + best.bias_s, best.rtt_s / 2.0, "timesync")
+    return VehicleClock(stamps_offset_s + one_way_s, one_way_s, "stamps")

@@ -149,49 +149,45 @@ def _check_flight(code: int, doc: dict[str, object], err: str) -> None:
     assert isinstance(doc["latency_p50_ms"], float) and doc["latency_p50_ms"] < 500.0
 
 
-def _fly_udp_helix(tmp: Path) -> None:
+@contextlib.contextmanager
+def _autopilot_url(link: str, v: SitlVehicle, tmp: Path) -> Iterator[str]:
+    """The companion's --autopilot URL over ``link``: UDP straight to the vehicle, TCP and a
+    serial pty through socat (TCP/PTY on our side, UDP to the vehicle)."""
+    if link == "udp":
+        yield f"udpin:{LOCALHOST}:{v.ports.api_remote}"
+    elif link == "tcp":
+        (port,) = distinct_free_ports(1)
+        with socat(f"TCP-LISTEN:{port},bind={LOCALHOST},reuseaddr",
+                   f"UDP:{LOCALHOST}:{v.ports.api}"):
+            time.sleep(0.5)
+            yield f"tcp:{LOCALHOST}:{port}"
+    else:
+        pty = tmp / "autopilot-tty"
+        with socat(f"PTY,link={pty},raw,echo=0", f"UDP:{LOCALHOST}:{v.ports.api}"):
+            _wait_for(pty.exists, 10.0, "the socat pty")
+            yield f"serial:{pty}:921600"
+
+
+TRAJECTORIES = {"helix": ["paper-helix", "--duration", "6"],
+                "waypoints": [str(DATA / "waypoints.csv"), "--speed-scale", "2"]}
+
+
+@pytest.mark.parametrize("trajectory", sorted(TRAJECTORIES))
+@pytest.mark.parametrize("link", ["udp", "tcp", "serial"])
+def test_companion_flies_over_each_link_kind(tmp_path: Path, link: str, trajectory: str) -> None:
+    """The helix and a waypoint file, each over UDP, TCP and a serial pty; over UDP the tlog
+    shows attitude setpoints only (our loop flies, not the vehicle's position loop)."""
+    tlog = tmp_path / "companion.tlog"
     with vehicle() as (v, mon):
-        tlog = tmp / "udp.tlog"
-        c = Companion(["paper-helix", "--duration", "6", "--autopilot",
-                       f"udpin:{LOCALHOST}:{v.ports.api_remote}", "--log", str(tlog)])
-        code, doc = c.result(180)
+        with _autopilot_url(link, v, tmp_path) as url:
+            c = Companion([*TRAJECTORIES[trajectory], "--autopilot", url, "--log", str(tlog)])
+            code, doc = c.result(180)
         _check_flight(code, doc, "".join(c.err))
         assert OFFBOARD in mon.modes and mon.wait_down(15.0)
     from tools.logs.reader import read_tlog
     counts = read_tlog(tlog).counts
     assert counts["SET_ATTITUDE_TARGET"] > 200
     assert counts.get("SET_POSITION_TARGET_LOCAL_NED", 0) == 0
-
-
-def _fly_tcp_waypoints(tmp: Path) -> None:
-    with vehicle() as (v, mon):
-        (port,) = distinct_free_ports(1)
-        with socat(f"TCP-LISTEN:{port},bind={LOCALHOST},reuseaddr",
-                   f"UDP:{LOCALHOST}:{v.ports.api}"):
-            time.sleep(0.5)
-            c = Companion([str(DATA / "waypoints.csv"), "--speed-scale", "2", "--autopilot",
-                           f"tcp:{LOCALHOST}:{port}", "--no-log"])
-            code, doc = c.result(180)
-        _check_flight(code, doc, "".join(c.err))
-        assert OFFBOARD in mon.modes and mon.wait_down(15.0)
-
-
-def _fly_serial_helix(tmp: Path) -> None:
-    with vehicle() as (v, mon):
-        pty = tmp / "autopilot-tty"
-        with socat(f"PTY,link={pty},raw,echo=0", f"UDP:{LOCALHOST}:{v.ports.api}"):
-            _wait_for(pty.exists, 10.0, "the socat pty")
-            c = Companion(["paper-helix", "--duration", "6", "--autopilot",
-                           f"serial:{pty}:921600", "--no-log"])
-            code, doc = c.result(180)
-        _check_flight(code, doc, "".join(c.err))
-        assert OFFBOARD in mon.modes and mon.wait_down(15.0)
-
-
-@pytest.mark.parametrize("flight", [_fly_udp_helix, _fly_tcp_waypoints, _fly_serial_helix],
-                         ids=["udp-helix", "tcp-waypoints", "serial-helix"])
-def test_companion_flies_over_each_link_kind(tmp_path: Path, flight: object) -> None:
-    flight(tmp_path)   # type: ignore[operator]
 
 
 class MavProxy:

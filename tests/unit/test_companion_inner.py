@@ -35,34 +35,19 @@ def test_lead_turns_the_target_by_the_rate_over_the_lead() -> None:
     assert inner.lead_attitude((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), lead) == (1.0, 0.0, 0.0, 0.0)
 
 
-def _stamps(offset_s: float, delay_s: float) -> est.ClockMap:
-    c = est.ClockMap()
-    for i in range(5):
-        t_rx = 10.0 + 0.01 * i
-        c.add(t_rx + offset_s - delay_s, t_rx)
-    return c
-
-
-def test_vehicle_clock_prefers_the_quickest_timesync_round_trip() -> None:
+def test_vehicle_clock_is_the_stamps_corrected_by_the_quickest_timesync_bias() -> None:
     # stamps that run 2 ms ahead of the vehicle's clock (a simulator stamping the state it
-    # has just computed, for the end of its step): TIMESYNC is not fooled by them
-    stamps = _stamps(5.0, -0.002)
-    sync = [est.TimesyncSample(9.0, 0.004, 5.0003), est.TimesyncSample(9.5, 0.0006, 5.0001)]
-    vc = est.vehicle_clock(stamps, sync, 10.1)
+    # has just computed, for the end of its step): TIMESYNC measures that bias
+    slow = est.stamp_bias(est.TimesyncSample(9.0, 0.004, 5.0003), 5.002)
+    quick = est.stamp_bias(est.TimesyncSample(9.5, 0.0006, 5.0001), 5.002)
+    assert quick.bias_s == pytest.approx(-0.0019)
+    vc = est.vehicle_clock(5.002, [slow, quick], 0.0003, 10.1)
     assert vc.source == "timesync"
     assert vc.offset_s == pytest.approx(5.0001) and vc.one_way_s == pytest.approx(0.0003)
-    # too old, or too slow a round trip: the stamps, plus the quickest one-way delay
-    vc = est.vehicle_clock(stamps, [est.TimesyncSample(9.5, 0.0006, 5.0001)], 30.0)
-    assert vc.source == "stamps" and vc.offset_s == pytest.approx(5.002 + 0.0003)
-    vc = est.vehicle_clock(stamps, [], 10.1)
-    assert vc.source == "stamps" and vc.offset_s == pytest.approx(5.002)
-
-
-def test_vehicle_clock_forgets_timesync_from_before_a_pause() -> None:
-    stamps = _stamps(5.0, 0.001)
-    stamps.add(12.0 + 3.0 - 0.001, 12.0)                 # the vehicle clock paused 2 s
-    sync = [est.TimesyncSample(11.0, 0.0006, 5.0)]       # from before the pause
-    vc = est.vehicle_clock(stamps, sync, 12.1)
-    assert vc.source == "stamps" and vc.offset_s == pytest.approx(3.0 - 0.001 + 0.0003)
-    sync.append(est.TimesyncSample(12.5, 0.0008, 3.0))
-    assert est.vehicle_clock(stamps, sync, 12.6).offset_s == pytest.approx(3.0)
+    # the vehicle clock paused 2 s since: the stamps follow it, the bias still applies
+    assert est.vehicle_clock(3.002, [quick], 0.0003, 12.1).offset_s == pytest.approx(3.0001)
+    # too old, or an implausible bias: the stamps plus the one-way delay
+    vc = est.vehicle_clock(5.002, [quick], 0.0003, 30.0)
+    assert vc.source == "stamps" and vc.offset_s == pytest.approx(5.0023)
+    odd = est.stamp_bias(est.TimesyncSample(9.5, 0.0006, 5.5), 5.002)
+    assert est.vehicle_clock(5.002, [odd], 0.0, 10.0).source == "stamps"

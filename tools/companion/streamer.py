@@ -15,10 +15,18 @@ import math
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import TextIO
 
-from bridge.companion.estimate import ClockMap, IntakeState, TimesyncSample, vehicle_clock
+from bridge.companion.estimate import (
+    ClockMap,
+    IntakeState,
+    StampBias,
+    TimesyncSample,
+    stamp_bias,
+    vehicle_clock,
+)
 from bridge.companion.pilot import Pilot
 from bridge.companion.safety import SafetyInputs, SafetyLimits, Stop, StopReason, check
 from flightcore.stages import PositionTarget
@@ -65,6 +73,8 @@ class AttitudeStreamer(Streamer):
         self.send_errors = 0
         self.on_stop: list[Callable[[Stop], None]] = []
         self.clock_source = ""               # where the vehicle clock came from (last tick)
+        self._biases: deque[StampBias] = deque(maxlen=32)   # TIMESYNC vs the stamps
+        self._sync_seen_s = -math.inf
         self.last_stop: Stop | None = None   # the latest stop, kept after a resume (reports)
         self.stopped_at = -math.inf          # our time of the current stop [s]
         self.resume_when: Callable[[float], bool] | None = None   # new stream since t [s]?
@@ -74,12 +84,20 @@ class AttitudeStreamer(Streamer):
 
     # -- the vehicle clock -------------------------------------------------------------------
     def clock(self, now: float) -> tuple[float, float]:
-        """(vehicle clock - ours [s], one-way link delay [s]): ``estimate.vehicle_clock`` on
-        the recent TIMESYNC round trips, else on the estimate stamps."""
+        """(vehicle clock - ours [s], one-way link delay [s]): the estimate stamps, corrected
+        by the bias recent TIMESYNC round trips see in them (``estimate.vehicle_clock``)."""
+        stamps = self.state.clock.offset_s()
         with self.link.tel.lock:
-            samples = [TimesyncSample(c.t_s, c.rtt_s, c.offset_s)
-                       for c in self.link.tel.clock[-32:]]
-        vc = vehicle_clock(self.state.clock, samples, now, CLOCK_WINDOW_S, CLOCK_RTT_MAX_S)
+            recent = list(self.link.tel.clock[-32:])
+        for c in recent:                 # round trips new since the last tick
+            if c.t_s > self._sync_seen_s and math.isfinite(stamps):
+                self._biases.append(stamp_bias(TimesyncSample(c.t_s, c.rtt_s, c.offset_s),
+                                               stamps))
+                self._sync_seen_s = c.t_s
+        rtts = [c.rtt_s for c in recent if now - c.t_s < CLOCK_WINDOW_S
+                and c.rtt_s < CLOCK_RTT_MAX_S]
+        one_way = min(rtts) / 2.0 if rtts else 0.0
+        vc = vehicle_clock(stamps, self._biases, one_way, now, CLOCK_WINDOW_S, CLOCK_RTT_MAX_S)
         self.clock_source = vc.source
         return vc.offset_s, vc.one_way_s
 
