@@ -80,6 +80,11 @@ class Cascade:
         """Forget integrators and estimates (e.g. on arming)."""
         self.memory = PositionMemory()
 
+    def reset_integral(self) -> None:
+        """Forget the position-error integral only (PX4 PositionControl::resetIntegral); the
+        thrust/mass and disturbance estimates are kept."""
+        self.memory = self.memory._replace(integral_ned_m_s=(0.0, 0.0, 0.0))
+
     def position_step(self, target: PositionTarget, est: Estimate, t: float,
                       dt: float | None = None) -> AttitudeTarget:
         """One position-loop step at time ``t`` [s].

@@ -191,10 +191,7 @@ def _default_position(target: PositionTarget, est: Estimate, mem: PositionMemory
     zb = (-fx / norm, -fy / norm, -fz / norm)
 
     yaw_d, yaw_rate = _yaw_setpoint(target, est, dt)
-    xc = (math.cos(yaw_d), math.sin(yaw_d), 0.0)
-    yb = _unit(_cross(zb, xc))
-    xb = _cross(yb, zb)
-    q_d = _dcm_to_quat((xb[0], yb[0], zb[0], xb[1], yb[1], zb[1], xb[2], yb[2], zb[2]))
+    xb, yb, q_d = _axes_attitude(zb, yaw_d)
 
     # Body-rate feed-forward from the reference jerk (differential flatness).
     j = target.jerk_ned_m_s3
@@ -209,6 +206,22 @@ def _default_position(target: PositionTarget, est: Estimate, mem: PositionMemory
     att = AttitudeTarget(q_d, (p_ff, q_ff, r_ff), thrust, t)
     return StageOutput(att, PositionMemory((new_int[0], new_int[1], new_int[2]), tpm, saturated,
                                            dist), (acc[0], acc[1], acc[2]))
+
+
+def thrust_axis_attitude(zb: Vec3, yaw_rad: float) -> Quat:
+    """The attitude whose body z axis is the unit vector ``zb`` (NED, pointing down through
+    the vehicle: the thrust pushes along -zb) with the heading ``yaw_rad`` [rad]: body y is
+    perpendicular to zb and to the heading direction (as the default position stage builds
+    its target)."""
+    return _axes_attitude(zb, yaw_rad)[2]
+
+
+def _axes_attitude(zb: Vec3, yaw_rad: float) -> tuple[Vec3, Vec3, Quat]:
+    xc = (math.cos(yaw_rad), math.sin(yaw_rad), 0.0)
+    yb = _unit(_cross(zb, xc))
+    xb = _cross(yb, zb)
+    q_d = _dcm_to_quat((xb[0], yb[0], zb[0], xb[1], yb[1], zb[1], xb[2], yb[2], zb[2]))
+    return xb, yb, q_d
 
 
 def _external_acceleration(est: Estimate, mem: PositionMemory, tpm: float, tau_s: float,

@@ -16,6 +16,7 @@ from flightcore.fast import kernels
 from flightcore.fast.layout import (
     M_CASCADE_SAT,
     M_CMD,
+    M_INT,
     M_SAT,
     N_TGT,
     est_tuple,
@@ -96,6 +97,10 @@ class FastCascade:
     def reset(self) -> None:
         """Forget integrators and estimates (``Cascade.reset``)."""
         self._mem[:M_SAT + 1] = 0.0
+
+    def reset_integral(self) -> None:
+        """Forget the position-error integral only (``Cascade.reset_integral``)."""
+        self._mem[M_INT:M_INT + 3] = 0.0
 
     def position_step(self, target: PositionTarget, est: Estimate, t: float,
                       dt: float | None = None) -> AttitudeTarget:
