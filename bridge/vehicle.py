@@ -353,7 +353,9 @@ class Vehicle:
         target = self._mode_target(est, t)
         self.target_t = t
         self.target = target
-        ran = self.control.position(target, est, t, self.pos_dt, cmdr.motors_on)
+        flying = cmdr.landed is not LandedState.ON_GROUND
+        ran = self.control.position(target, est, t, self.pos_dt, cmdr.motors_on, flying,
+                                    cmdr.land.ground_contact, self.param("MPC_THR_MIN"))
         if ran and self.offboard.fresh and cmdr.mode is FlightMode.OFFBOARD:
             self.offboard.fresh = False
             self.offboard.used = True
@@ -364,10 +366,10 @@ class Vehicle:
         return tel is None or tel.estimator.pos_valid
 
     def _land_input(self, est: Estimate, t: float) -> LandInput:
-        """What PX4's land detector reads: motion, the collective thrust of the last rotor
-        command (normalised to full thrust) and the commanded descent of the last setpoint."""
-        P = self.setup.airframe
-        throttle = P.thrust_coeff_n_s2 * sum(w * w for w in self.control.u) / P.max_thrust_n
+        """What PX4's land detector reads: motion, the commanded collective thrust (the
+        controller's thrust setpoint before the mixer, normalised to full thrust, as
+        MulticopterLandDetector reads it) and the commanded descent of the last setpoint."""
+        throttle = self.control.thrust_setpoint_n() / self.setup.airframe.max_thrust_n
         tgt = self.target
         vz = None
         climb_rate = not isinstance(tgt, AttitudeTarget)

@@ -126,8 +126,6 @@ def test_ideal_vehicle_streams_the_sensor_messages_too() -> None:
     assert math.isnan(msg(sim, mav.MAVLINK_MSG_ID_ODOMETRY).pose_covariance[0])
 
 
-@pytest.mark.xfail(strict=True, reason="touchdown on the GPS estimate tips the vehicle over: "
-                   "the cascade keeps its xy integrators and tilt on ground contact (open)")
 def test_gps_loss_failsafe_ends_landed_and_disarmed(gps_loss) -> None:
     # The Descend fallback lands on the accelerometer and the baro: the land detector
     # (MulticopterLandDetector) then auto-disarms (COM_DISARM_LAND), without a ground crash.
@@ -148,12 +146,7 @@ def _land(suite: str) -> Lockstep:
     return sim
 
 
-@pytest.mark.parametrize("suite", [
-    "mocap",
-    pytest.param("gps", marks=pytest.mark.xfail(
-        strict=True, reason="touchdown on the GPS estimate tips the vehicle over: the cascade "
-        "keeps its xy integrators and tilt on ground contact (open)")),
-])
+@pytest.mark.parametrize("suite", ["mocap", "gps"])
 def test_land_ends_landed_and_disarmed_on_the_truth(suite: str) -> None:
     # The accelerometer reads the ground stopping the vehicle (Plant.contact_accel_ned), so the
     # estimate stops with it instead of descending through the ground.
