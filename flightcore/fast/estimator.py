@@ -28,8 +28,10 @@ from flightcore.fast.estlayout import (
     EP_GATE_HDG,
     EP_GATE_MAG,
     EP_GATE_MOCAP,
+    EP_GPS_RESET,
     EP_HAS_FIELD,
     EP_MAG_RESET,
+    EP_MOCAP_RESET,
     EP_NOAID,
     EP_ORIGIN,
     EP_P88,
@@ -63,6 +65,7 @@ from flightcore.fast.estlayout import (
     ES_MAG_REJ,
     ES_MQ_N,
     ES_OUT,
+    ES_POS_RESETS,
     ES_REJ,
     ES_SEQ,
     ES_YAW_RESETS,
@@ -284,6 +287,34 @@ def _fuse3(es, P, first, y0, y1, y2, r0, r1, r2, gate):
 
 # ---- measurements (flightcore.estimator.filter.Estimator._fuse_*) --------------------------
 @njit
+def _reset_to(es, P, p0, p1, p2, r0, r1, r2, with_vel, v0, v1, v2, rvel):
+    """``Estimator._reset_to``: position (and velocity when ``with_vel``) jump to the aiding,
+    their covariance rows/columns cleared and the diagonal set to its variance; the output
+    predictor and its correction sums jump by the same step (EKF2 resets)."""
+    c, o = ES_CORE, ES_OUT
+    d0, d1, d2 = p0 - es[c], p1 - es[c + 1], p2 - es[c + 2]
+    e0 = e1 = e2 = 0.0
+    if with_vel:
+        e0, e1, e2 = v0 - es[c + 3], v1 - es[c + 4], v2 - es[c + 5]
+    var = (r0, r1, r2, rvel, rvel, rvel)
+    for k in range(6 if with_vel else 3):
+        for j in range(15):
+            P[k, j] = 0.0
+            P[j, k] = 0.0
+        P[k, k] = var[k]
+    es[c], es[c + 1], es[c + 2] = p0, p1, p2
+    es[c + 3], es[c + 4], es[c + 5] = es[c + 3] + e0, es[c + 4] + e1, es[c + 5] + e2
+    es[o], es[o + 1], es[o + 2] = es[o] + d0, es[o + 1] + d1, es[o + 2] + d2
+    es[o + 3], es[o + 4], es[o + 5] = es[o + 3] + e0, es[o + 4] + e1, es[o + 5] + e2
+    k = ES_CORR
+    es[k + 3], es[k + 4], es[k + 5] = es[k + 3] + e0, es[k + 4] + e1, es[k + 5] + e2
+    es[k + 6], es[k + 7], es[k + 8] = es[k + 6] + d0, es[k + 7] + d1, es[k + 8] + d2
+    es[ES_LAST_AID] = es[ES_CORE_T]
+    es[ES_LAST_HGT] = es[ES_CORE_T]
+    es[ES_POS_RESETS] += 1.0
+
+
+@njit
 def _fuse_gps(ep, es, P, m):
     if m[MQ_PAY + 9] < 3.0:
         return
@@ -293,11 +324,15 @@ def _fuse_gps(ep, es, P, m):
     z2 = alt0 - m[MQ_PAY + 2]
     c = ES_CORE
     rh, rv = ep[EP_RH], ep[EP_RV]
+    rvel = ep[EP_RVEL]
     if _fuse3(es, P, 0, z0 - es[c], z1 - es[c + 1], z2 - es[c + 2], rh, rh, rv,
               ep[EP_GATE_GPS_P]):
         es[ES_LAST_AID] = es[ES_CORE_T]
         es[ES_LAST_HGT] = es[ES_CORE_T]
-    rvel = ep[EP_RVEL]
+    elif es[ES_CORE_T] - es[ES_LAST_AID] > ep[EP_GPS_RESET]:
+        _reset_to(es, P, z0, z1, z2, rh, rh, rv, True, m[MQ_PAY + 3], m[MQ_PAY + 4],
+                  m[MQ_PAY + 5], rvel)
+        return
     _fuse3(es, P, 3, m[MQ_PAY + 3] - es[c + 3], m[MQ_PAY + 4] - es[c + 4],
            m[MQ_PAY + 5] - es[c + 5], rvel, rvel, rvel, ep[EP_GATE_GPS_V])
 
@@ -388,6 +423,9 @@ def _fuse_mocap(ep, es, P, m):
               rp, rp, rp, ep[EP_GATE_MOCAP]):
         es[ES_LAST_AID] = es[ES_CORE_T]
         es[ES_LAST_HGT] = es[ES_CORE_T]
+    elif es[ES_CORE_T] - es[ES_LAST_AID] > ep[EP_MOCAP_RESET]:
+        _reset_to(es, P, m[MQ_PAY], m[MQ_PAY + 1], m[MQ_PAY + 2], rp, rp, rp, False, 0.0, 0.0,
+                  0.0, 0.0)
     qc = (es[c + 6], -es[c + 7], -es[c + 8], -es[c + 9])
     e = quat_to_rotvec(qmul((m[MQ_PAY + 3], m[MQ_PAY + 4], m[MQ_PAY + 5], m[MQ_PAY + 6]), qc))
     ra = ep[EP_RMOCAP_A]

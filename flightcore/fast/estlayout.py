@@ -22,7 +22,8 @@ EP_RMOCAP_P, EP_RMOCAP_A, EP_DECL, EP_ORIGIN = 18, 19, 20, 21
 EP_GATE_GPS_P, EP_GATE_GPS_V, EP_GATE_BARO, EP_GATE_HDG, EP_GATE_MAG, EP_GATE_MOCAP = (
     24, 25, 26, 27, 28, 29)
 EP_NOAID, EP_TAU_V, EP_TAU_P, EP_P88 = 30, 31, 32, 33
-N_EP = 34
+EP_GPS_RESET, EP_MOCAP_RESET = 34, 35   # gate-rejection reset timeouts [s]
+N_EP = 36
 
 # --- ES: estimator state ---------------------------------------------------------------------
 ES_CORE, ES_OUT = 0, 16                 # 16 each
@@ -30,7 +31,8 @@ ES_CORE_T, ES_LAST_IMU_T, ES_GYRO, ES_CORR = 32, 33, 34, 37      # gyro 3, corr 
 ES_FSUM, ES_DTSUM, ES_LAST_AID, ES_LAST_HGT = 46, 49, 50, 51     # fsum 3
 ES_FUSED, ES_REJ, ES_LATE, ES_MAG_REJ, ES_YAW_RESETS = 52, 53, 54, 55, 56  # mag_rej NaN: None
 ES_SEQ, ES_IQ_HEAD, ES_IQ_N, ES_MQ_N = 57, 58, 59, 60
-N_ES = 61
+ES_POS_RESETS = 61
+N_ES = 62
 
 # --- IQ: one queued IMU sample ---------------------------------------------------------------
 IQ_T, IQ_GYRO, IQ_ACC, IQ_DT, IQ_OUT, IQ_CORR = 0, 1, 4, 7, 8, 24
@@ -67,6 +69,7 @@ def pack_estimator(p: EstimatorParams, nav0: NavState, t0_s: float, eph_m: float
                                            p.heading_gate, p.mag_gate, p.mocap_gate)
     ep[EP_NOAID], ep[EP_TAU_V], ep[EP_TAU_P] = p.noaid_timeout_s, p.tau_vel_s, p.tau_pos_s
     ep[EP_P88] = max(p.heading_noise_rad, 0.1) ** 2
+    ep[EP_GPS_RESET], ep[EP_MOCAP_RESET] = p.gps_reset_timeout_s, p.mocap_reset_timeout_s
     es = np.zeros(N_ES)
     flat = (*nav0.pos_ned_m, *nav0.vel_ned_m_s, *nav0.q_ned_frd, *nav0.gyro_bias_frd_rad_s,
             *nav0.accel_bias_frd_m_s2)
