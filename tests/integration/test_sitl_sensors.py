@@ -65,7 +65,7 @@ def test_takeoff_hover_land_ends_landed_disarmed_and_upright(sensed: Sitl) -> No
     # On the GPS estimate (1-2 cm noise) the touchdown must not tip the vehicle over: PX4's
     # position controller levels the thrust on ground contact and resets its integrators.
     texts: list[str] = []
-    assert sensed.recv("HOME_POSITION", 20.0) is not None             # the design is done
+    assert sensed.recv("HOME_POSITION", STARTUP_S) is not None        # the design is done
     assert sensed.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=10) == 0
     assert sensed.command(mav.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7, timeout=10) == 0
     assert _wait(sensed, "LOCAL_POSITION_NED", 40.0, lambda m: m.z < -2.3, texts) is not None
