@@ -374,10 +374,13 @@ class Vehicle:
         vz = None
         climb_rate = not isinstance(tgt, AttitudeTarget)
         if isinstance(tgt, PositionTarget):
-            if tgt.vel_ned_m_s is not None:
+            if tgt.pos_ned_m is not None and tgt.pos_ned_m[2] > -GROUND_SETPOINT_M:
+                # A position setpoint on (or below) the ground: a commanded descent, also where
+                # the landing line slows to its end below the ground (PX4's LAND commands
+                # MPC_LAND_SPEED until the landing is detected).
+                vz = math.inf
+            elif tgt.vel_ned_m_s is not None:
                 vz = tgt.vel_ned_m_s[2]
-            elif tgt.pos_ned_m is not None and tgt.pos_ned_m[2] > -GROUND_SETPOINT_M:
-                vz = math.inf          # a position setpoint on the ground: a commanded descent
         rec = self.control.recovery
         if rec is not None and rec.touch.down:
             vz = math.inf              # the three-rotor landing cut the thrust on the ground
