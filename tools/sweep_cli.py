@@ -41,6 +41,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--engine", choices=ENGINES, default="fast",
                    help="fast (compiled, the default) or reference (plain Python); the same "
                         "trajectories")
+    p.add_argument("--sensors", default=None, metavar="ideal|mocap|gps|FILE.toml",
+                   help="fly every flight on these sensor models and the estimator (default: "
+                        "each base scenario's [sensors], else ideal = the true state); the "
+                        "sensor noise is seeded by the flight's seed")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.set_defaults(func=cmd_sweep)
@@ -85,6 +89,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             if value < (0 if name == "seed" else 1) or (name == "seed" and value >= 2**32):
                 raise ConfigError(f"--{name.replace('_', '-')} out of range: {value}")
             spec = replace(spec, **{name: value})
+    if args.sensors is not None:
+        from sitl.sensors import load_suite
+        suite = load_suite(args.sensors)
+        spec = replace(spec, scenarios=tuple(replace(sc, sensors=suite)
+                                             for sc in spec.scenarios))
     if args.workers is not None and args.workers < 0:
         raise ConfigError(f"--workers must be >= 0, got {args.workers}")
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
@@ -105,6 +114,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     extra = {"wall_s": run.wall_s, "flights_per_s": total / run.wall_s if run.wall_s else None,
              "workers": None if args.scheduler else workers, "scheduler": args.scheduler,
              "engine": args.engine, "chunk_size": spec.chunk_size, "chunks": run.chunks,
+             "sensors": sorted({sc.sensors.name for sc in spec.scenarios}),
              "out": str(out), "results": str(out / "results.parquet"),
              "plots": [str(p) for p in plots]}
     summary = report.summary_json(spec, summaries, worst, extra)

@@ -180,3 +180,25 @@ def test_a_worker_killed_mid_sweep_loses_no_flight(tmp_path: Path) -> None:
     assert held, "the killed worker held no chunk: nothing was lost to recompute"
     assert len(done) == 16 and sum(done) == 16                # every chunk finished once
     assert deterministic(got.results) == deterministic(expected.results)
+
+
+def test_sweep_on_sensor_models_and_exact_replay(tmp_path: Path) -> None:
+    # --sensors flies every flight on the sensor models and the estimator; a worst case's
+    # scenario file carries the suite, so its printed command replays it bit for bit.
+    spec = _write_spec(tmp_path, SPEC.replace('controllers = ["default", "paper"]',
+                                              'controllers = ["default"]')
+                       .replace("vehicles = 6", "vehicles = 3").replace("worst = 2", "worst = 1"))
+    summary = _sweep(spec, tmp_path / "sensed", "--workers", "0", "--sensors", "mocap")
+    assert summary["sensors"] == ["mocap"]
+    (c,) = summary["controllers"]
+    assert c["flights"] == 3 and len(c["worst"]) == 1
+    w = c["worst"][0]
+    assert 'suite = "mocap"' in Path(w["file"]).read_text()
+    argv = shlex.split(w["command"])
+    replay = _flightcore(*argv[1:], "--json")
+    assert replay.returncode in (0, 1), replay.stderr
+    got = json.loads(replay.stdout)
+    assert got["rmse_m"] == w["rmse_m"] and got["exit_status"] == w["exit_status"]
+    ideal = _sweep(spec, tmp_path / "ideal", "--workers", "0")
+    assert ideal["sensors"] == ["ideal"]
+    assert ideal["controllers"][0]["rmse_m"] != c["rmse_m"]           # the sensors are flown
