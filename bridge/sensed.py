@@ -18,7 +18,7 @@ from bridge.simulator import Rotors, Simulator, SimulatorPort, is_crash
 from bridge.topics import SensorTelemetry, VehicleSetup
 from flightcore.params import VehicleParams
 from flightcore.stages import Estimate
-from sitl.plant import ExitStatus, Plant
+from sitl.plant import ExitStatus
 from sitl.sensing import Sensing
 from sitl.sensors.params import HomeParams, SensorSuite
 
@@ -41,16 +41,21 @@ class SensedSimulator(Simulator):
         The vehicle's home (lat [deg], lon [deg], alt AMSL [m]).
     seed : int
         Seed of the sensor noise.
+    engine : str
+        The plant: "fast" (compiled, ``sitl.fast.realtime.FastPlant``, with the ground
+        contact the IMU reads) or "reference"; the same numbers. The sensor models and the
+        estimator run in Python either way.
     """
 
     def __init__(self, params: VehicleParams, stats: Counter[str], suite: SensorSuite,
-                 plant_hz: int, home_lla: tuple[float, float, float], seed: int = 0) -> None:
+                 plant_hz: int, home_lla: tuple[float, float, float], seed: int = 0, *,
+                 engine: str = "reference") -> None:
         self.suite = replace(suite, home=HomeParams(*home_lla))
         self.plant_hz = plant_hz
         self.seed = seed
         self.t_s = 0.0
         self.sensing: Sensing | None = None
-        super().__init__(params, stats)           # makes the plant, then self.est
+        super().__init__(params, stats, engine=engine)   # makes the plant, then self.est
 
     def _estimate(self) -> Estimate:
         if self.sensing is None:                  # first call, or after a reset
@@ -66,11 +71,8 @@ class SensedSimulator(Simulator):
     def step(self, u: Rotors, n: int, dt: float, armed: bool) -> ExitStatus:
         status = ExitStatus.OK
         for _ in range(n):
-            p = self.plant
-            if isinstance(p, Plant):              # the IMU reads the ground contact too
-                self.sensing.tick(self.t_s, p.x, p.omega, p.accel_frd(self.exo), p.rate_frd())
-            else:                                 # the compiled plant does not model it yet
-                self.sensing.tick(self.t_s, p.x, p.omega, p.specific_force_frd(self.exo))
+            p = self.plant                        # the IMU reads the ground contact too
+            self.sensing.tick(self.t_s, p.x, p.omega, p.accel_frd(self.exo), p.rate_frd())
             self.t_s += dt
             status = super().step(u, 1, dt, armed)
             if status is not ExitStatus.OK:
@@ -93,4 +95,4 @@ def make_simulator(setup: VehicleSetup, stats: Counter[str]) -> SimulatorPort:
         return Simulator(setup.plant_params, stats, engine=setup.engine)
     h = setup.home
     return SensedSimulator(setup.plant_params, stats, suite, setup.plant_hz,
-                           (h.lat_deg, h.lon_deg, h.alt_m))
+                           (h.lat_deg, h.lon_deg, h.alt_m), engine=setup.engine)

@@ -106,25 +106,12 @@ class Plant:
         """What an accelerometer integrating over the last step reads [m/s^2], FRD: the
         specific force plus the ground's push when it stopped the vehicle on that step
         (``contact_accel_ned`` rotated into the body; zero in flight and at rest)."""
-        f = self.specific_force_frd(w)
-        a = self.contact_accel_ned
-        if a == ZERO3:
-            return f
-        x = self.x
-        cf, sf = math.cos(x[6]), math.sin(x[6])
-        ct, st = math.cos(x[8]), math.sin(x[8])
-        cp, sp = math.cos(x[10]), math.sin(x[10])
-        return (f[0] + ct * cp * a[0] + ct * sp * a[1] - st * a[2],
-                f[1] + (sf * st * cp - cf * sp) * a[0] + (sf * st * sp + cf * cp) * a[1]
-                + sf * ct * a[2],
-                f[2] + (cf * st * cp + sf * sp) * a[0] + (cf * st * sp - sf * cp) * a[1]
-                + cf * ct * a[2])
+        return with_contact_accel(self.x, self.specific_force_frd(w), self.contact_accel_ned)
 
     def rate_frd(self) -> tuple[float, float, float]:
         """What an ideal gyro reads now [rad/s], FRD: the body rates, plus the rotation the
         ground imposed over the last step (it sets the vehicle level on contact)."""
-        x, c = self.x, self.contact_rate_frd
-        return (x[7] + c[0], x[9] + c[1], x[11] + c[2])
+        return with_contact_rate(self.x, self.contact_rate_frd)
 
     def specific_force_frd(self, w: tuple[float, ...] = NO_EXO) -> tuple[float, float, float]:
         """What an ideal accelerometer reads now: R^T (a - g z_NED) [m/s^2], FRD."""
@@ -148,6 +135,27 @@ class Plant:
                 (sf * st * cp - cf * sp) * fx + (sf * st * sp + cf * cp) * fy + sf * ct * fz,
                 (cf * st * cp + sf * sp) * fx + (cf * st * sp - sf * cp) * fy + cf * ct * fz
                 - thrust / m)
+
+
+def with_contact_accel(x: State, f: tuple[float, float, float],
+                       a: tuple[float, float, float]) -> tuple[float, float, float]:
+    """The specific force ``f`` [m/s^2] (FRD) plus the ground's mean acceleration ``a`` (NED)
+    rotated into the body of state ``x`` (``Plant.accel_frd``; the compiled plant's too)."""
+    if a == ZERO3:
+        return f
+    cf, sf = math.cos(x[6]), math.sin(x[6])
+    ct, st = math.cos(x[8]), math.sin(x[8])
+    cp, sp = math.cos(x[10]), math.sin(x[10])
+    return (f[0] + ct * cp * a[0] + ct * sp * a[1] - st * a[2],
+            f[1] + (sf * st * cp - cf * sp) * a[0] + (sf * st * sp + cf * cp) * a[1]
+            + sf * ct * a[2],
+            f[2] + (cf * st * cp + sf * sp) * a[0] + (cf * st * sp - sf * cp) * a[1]
+            + cf * ct * a[2])
+
+
+def with_contact_rate(x: State, c: tuple[float, float, float]) -> tuple[float, float, float]:
+    """The body rates of ``x`` plus the ground's mean rotation rate ``c`` [rad/s] (FRD)."""
+    return (x[7] + c[0], x[9] + c[1], x[11] + c[2])
 
 
 def _rotation_rate(roll: float, pitch: float, yaw0: float, yaw1: float,

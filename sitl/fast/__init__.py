@@ -11,8 +11,8 @@ from flightcore.fast import here as _here
 
 # The compiled loop and plant steps inline the kernels of flightcore.fast and of layout/plant.
 _DIR = _Path(__file__).parent
-_drop("sitl", _here("__init__", "layout", "kernels") + [str(_DIR / f"{n}.py") for n in
-                                                         ("layout", "plant")],
+_drop("sitl", _here("__init__", "layout", "kernels", "estlayout", "estimator")
+      + [str(_DIR / f"{n}.py") for n in ("layout", "plant")],
       [str(_DIR / f"{n}.py") for n in ("plant", "loop", "realtime")])
 # The sensed loop also inlines the estimator, the sensor rig and the plain loop's helpers.
 _drop("sitl-sensed", _here("__init__", "layout", "kernels", "estlayout", "estimator")

@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 
 from flightcore.fast import njit
-from flightcore.fast.kernels import pymin, pysquare
+from flightcore.fast.estimator import qmul, quat_to_rotvec
+from flightcore.fast.kernels import euler_to_quat, pymax, pymin, pysquare
 from sitl.fast.layout import (
     FA_ROTOR,
     FA_T,
@@ -141,6 +142,24 @@ def plant_step(pp, x, omega, landed, cmd, w, dt):
 
     As the reference, a non-finite state leaves ``x`` (and ``landed``) as they were.
     """
+    xn, w1, landed, status, _, _ = plant_step_contact(pp, x, omega, landed, cmd, w, dt)
+    return xn, w1, landed, status
+
+
+@njit
+def _rotation_rate(roll, pitch, yaw0, yaw1, dt):
+    """``sitl.plant._rotation_rate``: mean body rate [rad/s] of the rotation from ZYX
+    (roll, pitch, yaw0) to (0, 0, yaw1) in ``dt`` [s]."""
+    q0 = euler_to_quat(roll, pitch, yaw0)
+    v = quat_to_rotvec(qmul((q0[0], -q0[1], -q0[2], -q0[3]), euler_to_quat(0.0, 0.0, yaw1)))
+    return (v[0] / dt, v[1] / dt, v[2] / dt)
+
+
+@njit
+def plant_step_contact(pp, x, omega, landed, cmd, w, dt):
+    """``plant_step`` plus what the ground did over the step (``Plant.contact_accel_ned``,
+    ``Plant.contact_rate_frd``): returns (x, omega, landed, status, accel NED, rate FRD)."""
+    zero = (0.0, 0.0, 0.0)
     w0 = omega
     wm, w1 = motor_half_and_full(pp, w0, cmd)
     du = ((w1[0] - w0[0]) / dt, (w1[1] - w0[1]) / dt, (w1[2] - w0[2]) / dt,
@@ -150,24 +169,28 @@ def plant_step(pp, x, omega, landed, cmd, w, dt):
     for i in range(12):
         total += xn[i]
     if not math.isfinite(total):
-        return x, w1, landed, ST_NAN
+        return x, w1, landed, ST_NAN, zero, zero
     status = ST_OK
     cos_tilt = math.cos(xn[6]) * math.cos(xn[8])
     if cos_tilt < pp[PP_COS_MAX_TILT]:
         status = ST_OVER_TILT
+    acc, rate = zero, zero
     if xn[4] >= 0.0:
         if not landed and (xn[5] > pp[PP_CRASH_SPEED] or cos_tilt < pp[PP_COS_CRASH_TILT]):
             status = ST_GROUND_CRASH
         az = deriv(pp, xn, w1, w, du)[5]
         if az >= 0.0:
+            rate = _rotation_rate(x[6], x[8], x[10], xn[10], dt)
             xn = (xn[0], 0.0, xn[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, xn[10], 0.0)
+            acc = (-x[1] / dt, -x[3] / dt, -x[5] / dt)
         else:
+            acc = (0.0, 0.0, -pymax(xn[5], 0.0) / dt)
             xn = (xn[0], xn[1], xn[2], xn[3], 0.0, pymin(xn[5], 0.0), xn[6], xn[7], xn[8],
                   xn[9], xn[10], xn[11])
         landed = az >= 0.0
     else:
         landed = False
-    return xn, w1, landed, status
+    return xn, w1, landed, status, acc, rate
 
 
 @njit

@@ -1,7 +1,8 @@
 """``FastPlant``: ``sitl.plant.Plant``'s interface over the compiled plant kernels.
 
-Same constructor, attributes (x, omega, landed, status, params, limits) and methods (step,
-specific_force_frd), same numbers (RK4 only), plus ``advance(cmd, w, dt, n)``: n plant steps
+Same constructor, attributes (x, omega, landed, status, params, limits, contact_accel_ned,
+contact_rate_frd) and methods (step, specific_force_frd, accel_frd, rate_frd), same numbers
+(RK4 only), plus ``advance(cmd, w, dt, n)``: n plant steps
 with a held command in one nogil call (what a real-time loop runs between attitude ticks).
 """
 
@@ -11,28 +12,32 @@ from flightcore.errors import ConfigError
 from flightcore.fast import njit
 from flightcore.params import VehicleParams
 from sitl.dynamics import NO_EXO, Rotors, State, rest_state
-from sitl.fast.layout import ST_OK, pack_plant
-from sitl.fast.plant import plant_step, specific_force_frd
+from sitl.fast.layout import ST_NAN, ST_OK, pack_plant
+from sitl.fast.plant import plant_step_contact, specific_force_frd
 from sitl.integrators import Integrator
-from sitl.plant import ExitStatus, SafetyLimits
+from sitl.plant import ZERO3, ExitStatus, SafetyLimits, with_contact_accel, with_contact_rate
 
 _STATUS = list(ExitStatus)
 
 
 @njit
-def advance_kernel(pp, x, omega, landed, cmd, w, dt, n):
+def advance_kernel(pp, x, omega, landed, cmd, w, dt, n, acc, rate):
     """Up to ``n`` plant steps with command ``cmd``; stops at the first failure.
 
-    Returns (x, omega, landed, status code of the last step, steps run).
+    Returns (x, omega, landed, status code of the last step, steps run, and the ground's
+    mean acceleration NED and rotation rate FRD over the last step; ``acc``/``rate`` in are
+    the previous ones, kept by a NaN step as ``Plant.step`` keeps them).
     """
     st = ST_OK
     done = 0
     for _ in range(n):
-        x, omega, landed, st = plant_step(pp, x, omega, landed, cmd, w, dt)
+        x, omega, landed, st, a, r = plant_step_contact(pp, x, omega, landed, cmd, w, dt)
         done += 1
+        if st != ST_NAN:
+            acc, rate = a, r
         if st != ST_OK:
             break
-    return x, omega, landed, st, done
+    return x, omega, landed, st, done, acc, rate
 
 
 def _floats(values: tuple[float, ...]) -> tuple[float, ...]:
@@ -54,7 +59,7 @@ def warm() -> None:
 
     announce_compile("plant kernels", advance_kernel)
     pp, x, still = np.ones(N_PP), _floats(rest_state()), (0.0, 0.0, 0.0, 0.0)
-    advance_kernel(pp, x, still, False, still, NO_EXO, 1e-3, 1)
+    advance_kernel(pp, x, still, False, still, NO_EXO, 1e-3, 1, ZERO3, ZERO3)
     specific_force_frd(pp, x, still, False, NO_EXO)
     _WARM.append(True)
 
@@ -75,6 +80,8 @@ class FastPlant:
         self.limits = limits or SafetyLimits()
         self.landed = self.x[4] >= 0.0
         self.status = ExitStatus.OK
+        self.contact_accel_ned: tuple[float, float, float] = ZERO3   # as Plant's
+        self.contact_rate_frd: tuple[float, float, float] = ZERO3
         self._dt = -1.0
         self._pp = None
 
@@ -93,13 +100,23 @@ class FastPlant:
 
         Returns the status (sticky, as ``Plant.status``) and the number of steps run.
         """
-        x, omega, landed, code, done = advance_kernel(
+        x, omega, landed, code, done, acc, rate = advance_kernel(
             self._params_for(float(dt)), self.x, self.omega, self.landed, _floats(cmd),
-            w if w is NO_EXO else _floats(w), float(dt), int(n))
+            w if w is NO_EXO else _floats(w), float(dt), int(n), self.contact_accel_ned,
+            self.contact_rate_frd)
         self.x, self.omega, self.landed = x, omega, landed
+        self.contact_accel_ned, self.contact_rate_frd = acc, rate
         if code != ST_OK:
             self.status = _STATUS[code]
         return self.status, done
+
+    def accel_frd(self, w: tuple[float, ...] = NO_EXO) -> tuple[float, float, float]:
+        """What an accelerometer integrating over the last step reads (``Plant.accel_frd``)."""
+        return with_contact_accel(self.x, self.specific_force_frd(w), self.contact_accel_ned)
+
+    def rate_frd(self) -> tuple[float, float, float]:
+        """What an ideal gyro reads now (``Plant.rate_frd``)."""
+        return with_contact_rate(self.x, self.contact_rate_frd)
 
     def specific_force_frd(self, w: tuple[float, ...] = NO_EXO) -> tuple[float, float, float]:
         """What an ideal accelerometer reads now [m/s^2], FRD (``Plant.specific_force_frd``)."""

@@ -156,3 +156,33 @@ def test_land_ends_landed_and_disarmed_on_the_truth(suite: str) -> None:
     x = v.sim.plant.x
     assert x[4] == 0.0
     assert math.dist(v.est.pos_ned_m, (x[0], x[2], x[4])) < 0.05
+
+
+def test_fast_engine_lands_on_sensors_bit_identically() -> None:
+    # The compiled plant reports the ground contact to the IMU as the reference plant does
+    # (sitl.fast.plant.plant_step_contact), so a landing on the gps preset flown with the
+    # compiled plant and cascade is the reference's, bit for bit.
+    pytest.importorskip("numba")
+    runs = []
+    for engine in ("reference", "fast"):
+        setup = VehicleSetup(load_controller("default"), load_vehicle(),
+                             sensors=load_suite("gps"), engine=engine)
+        sim = Lockstep(setup)
+        assert sim.command(ARM, 1) == 0
+        assert sim.command(TAKEOFF, *[NAN] * 7) == 0
+        sim.run(12.0)
+        assert sim.command(mav.MAV_CMD_NAV_LAND, *[NAN] * 7) == 0
+        trace = []
+        while sim.vehicle.armed and sim.vehicle.t < 35.0:
+            sim.run(0.1)
+            p = sim.vehicle.sim.plant
+            trace.append((*p.x, *p.contact_accel_ned, *p.contact_rate_frd,
+                          *sim.vehicle.est.pos_ned_m))
+        runs.append((trace, sim.vehicle.armed, sim.vehicle.stats["plant_ground-crash"]))
+    (ref, ref_armed, ref_crash), (fast, fast_armed, fast_crash) = runs
+    assert type(Lockstep(VehicleSetup(load_controller("default"), load_vehicle(),
+                                      sensors=load_suite("gps"), engine="fast")
+                         ).vehicle.sim.plant).__name__ == "FastPlant"
+    assert not ref_armed and ref_crash == 0
+    assert any(row[12:18] != (0.0,) * 6 for row in ref)              # the contact was seen
+    assert fast == ref and (fast_armed, fast_crash) == (ref_armed, ref_crash)
