@@ -31,6 +31,7 @@ def test_plant_steps_take_off_fly_and_land_identically():
     ref, fast = Plant(VEHICLE, rest_state()), FastPlant(VEHICLE, rest_state())
     rng = np.random.default_rng(4)
     wh = VEHICLE.hover_omega_rad_s
+    seen = 0
     for k in range(3000):
         level = 1.1 if k < 1500 else 0.0
         cmd = tuple(float(v) for v in wh * level + rng.normal(0.0, 5.0, 4))
@@ -38,7 +39,10 @@ def test_plant_steps_take_off_fly_and_land_identically():
         assert fast.step(cmd, w, DT) is ref.step(cmd, w, DT)
         assert fast.x == ref.x and fast.omega == ref.omega and fast.landed == ref.landed
         assert fast.specific_force_frd(w) == ref.specific_force_frd(w)
+        assert fast.accel_frd(w) == ref.accel_frd(w) and fast.rate_frd() == ref.rate_frd()
+        seen += ref.contact_accel_ned != (0.0, 0.0, 0.0)
     assert ref.landed and ref.status is ExitStatus.GROUND_CRASH      # it fell from the sky
+    assert seen > 0                        # the ground's push on the IMU is compared too
 
 
 def test_advance_is_n_steps():
