@@ -5,10 +5,24 @@ design process and one control loop's schedule."""
 from __future__ import annotations
 
 import math
+import os
 import threading
+import time
 from typing import Any
 
 DESIGN_TIMEOUT_S = 120.0       # a redesign in the design process (normally ~0.1 s)
+PARENT_POLL_S = 0.5            # the design process checks this often that its vehicle lives
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """Design-process initializer: exit as soon as the vehicle process is gone (a vehicle
+    killed with SIGKILL cannot shut its pool down, and the forked worker holds both ends of
+    its own queue pipes, so it would never see an end of file and live on as an orphan)."""
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(0)
+    threading.Thread(target=watch, name="design-parent-watch", daemon=True).start()
 
 
 class TickSchedule:
@@ -53,7 +67,8 @@ class DesignPool:
                     # has flightcore, scipy and python-control imported already, and the
                     # normal scheduling policy (a process inherits its creator's)
                     self._pool = ProcessPoolExecutor(
-                        1, mp_context=multiprocessing.get_context("fork"))
+                        1, mp_context=multiprocessing.get_context("fork"),
+                        initializer=_exit_with_parent, initargs=(os.getpid(),))
                 except (OSError, ValueError, ImportError):
                     self._failed = True
             pool = self._pool

@@ -109,6 +109,7 @@ def test_kill_9_leaves_the_log_readable_to_within_a_second(tmp_path: Path) -> No
     try:
         client = _fly_up(v)
         client.pump(1.0)
+        children = _children(v.pid)              # the design process (forked at start-up)
         t_kill = time.time()
         os.kill(v.pid, signal.SIGKILL)
         client.close()
@@ -118,4 +119,27 @@ def test_kill_9_leaves_the_log_readable_to_within_a_second(tmp_path: Path) -> No
     recs = records(tlog)
     assert recs, "empty log"
     assert t_kill - recs[-1][0] < 1.0, f"last record {t_kill - recs[-1][0]:.2f} s before kill"
+    assert children, "no design process found"
+    end = time.monotonic() + 20.0                # it polls its parent every 0.5 s
+    while time.monotonic() < end and any(_alive(pid) for pid in children):
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in children), "orphaned design process after kill -9"
+
+
+def _children(pid: int) -> list[int]:
+    """Every child process of ``pid`` (from /proc, all threads)."""
+    kids: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(OSError):
+            kids += [int(k) for k in (task / "children").read_text().split()]
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    """``pid`` exists and is not a zombie."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
 
