@@ -69,13 +69,17 @@ class Control:
 
     def position(self, target: PositionTarget | AttitudeTarget | None, est: Estimate,
                  t: float, dt: float, armed: bool, flying: bool = False,
-                 ground_contact: bool = False, thrust_min: float = 0.0) -> bool:
+                 ground_contact: bool = False, thrust_min: float = 0.0,
+                 landing: bool = False) -> bool:
         """One position-rate step on ``target`` (None = idle). True when the cascade ran.
 
         ``flying``: taken off and no landing detected yet (PX4 TakeoffState::flight). Then a
         position target's vertical thrust is kept at or above ``thrust_min`` (MPC_THR_MIN, a
         fraction of full thrust; ``with_thrust_min``), and on ``ground_contact`` (the land
-        detector's) it is replaced by ``ground_contact_target`` with the integrators reset."""
+        detector's) it is replaced by ``ground_contact_target`` with the integrators reset.
+        The floor applies only in a ``landing`` descent (PX4 applies it in all flight): on this
+        airframe MPC_THR_MIN = 0.12 is 59 % of the hover thrust (MPC_THR_HOVER 0.204), which
+        would cap an offboard trajectory's downward acceleration at 0.41 g."""
         thrust_min_n = thrust_min * self.airframe.max_thrust_n if flying else 0.0
         cascade = self.cascade
         if target is None or not armed or cascade is None:
@@ -95,7 +99,7 @@ class Control:
             cascade.set_attitude_target(ground_contact_target(est, t, thrust_min_n))
         else:   # the true time since the last step (fresh setpoints make steps uneven)
             att = cascade.position_step(target, est, t, dt)
-            if thrust_min_n > 0.0:
+            if thrust_min_n > 0.0 and landing:
                 limited = with_thrust_min(att, thrust_min_n)
                 if limited is not att:
                     cascade.set_attitude_target(limited)

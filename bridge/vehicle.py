@@ -355,7 +355,8 @@ class Vehicle:
         self.target = target
         flying = cmdr.landed is not LandedState.ON_GROUND
         ran = self.control.position(target, est, t, self.pos_dt, cmdr.motors_on, flying,
-                                    cmdr.land.ground_contact, self.param("MPC_THR_MIN"))
+                                    cmdr.land.ground_contact, self.param("MPC_THR_MIN"),
+                                    landing=self.navigator.landing)
         if ran and self.offboard.fresh and cmdr.mode is FlightMode.OFFBOARD:
             self.offboard.fresh = False
             self.offboard.used = True
