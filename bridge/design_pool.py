@@ -64,7 +64,9 @@ class DesignPool:
                 try:
                     import multiprocessing
                     # forked from the normal-priority design thread at start-up: the worker
-                    # has flightcore, scipy and python-control imported already, and the
+                    # has flightcore and scipy imported already (python-control too unless
+                    # the start-up design came from flightcore.lqr_cache: then a redesign
+                    # with new weights imports it there, never in the vehicle), and the
                     # normal scheduling policy (a process inherits its creator's)
                     self._pool = ProcessPoolExecutor(
                         1, mp_context=multiprocessing.get_context("fork"),

@@ -1,6 +1,8 @@
-"""Gain design on the hover-linearised model with python-control (imported lazily, ~1 s).
+"""Gain design on the hover-linearised model with python-control (imported lazily).
 
-Gains are designed once at start-up or when a weight changes, never inside the loop.
+Gains are designed once at start-up or when a weight changes, never inside the loop. The LQR
+gains python-control returns are memoised on disk (``flightcore.lqr_cache``): importing
+python-control costs seconds of CPU, the design itself ~0.1 s.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flightcore import lqr_cache
 from flightcore.config import ControllerConfig, ControllerKind
 from flightcore.errors import ConfigError
 from flightcore.linearize import axis_model, integral_axis_model
@@ -35,8 +38,22 @@ class Gains:
 
 
 def lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Continuous LQR gain with python-control; ConfigError if the design has no solution."""
-    import control  # lazy: ~1 s import
+    """Continuous LQR gain with python-control; ConfigError if the design has no solution.
+
+    A problem solved before by the same python-control, SciPy and NumPy is answered from the
+    on-disk memo (bit-identical) without importing python-control.
+    """
+    k = lqr_cache.key(A, B, Q, R)
+    cached = lqr_cache.load(k)
+    if cached is not None:
+        return cached
+    K = _lqr_control(A, B, Q, R)
+    lqr_cache.store(k, K)
+    return K
+
+
+def _lqr_control(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    import control  # lazy: ~4.5 s of CPU on a 2-core machine
 
     try:
         K, _, _ = control.lqr(A, B, Q, R)

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import shutil
 import socket
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -15,6 +17,12 @@ IN_CI = bool(os.environ.get("FLIGHTCORE_REQUIRE_REAL_CLIENTS"))
 # controller design). Measured: over 20 s with both cores under stress-ng and other load; a
 # wait that only bounds a failure costs nothing when things work.
 STARTUP_S = 90.0
+# The suite's own LQR memo (flightcore.lqr_cache), inherited by every vehicle it spawns: the
+# first design of each problem imports python-control, later vehicles start without it. Never
+# the user's cache, so a run depends on nothing left by an earlier one.
+_OWN_CACHE = "FLIGHTCORE_CACHE_DIR" not in os.environ
+if _OWN_CACHE:
+    os.environ["FLIGHTCORE_CACHE_DIR"] = tempfile.mkdtemp(prefix="fc-test-cache-")
 
 
 def require_tool(available: bool, what: str) -> None:
@@ -48,6 +56,11 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    if _OWN_CACHE:
+        shutil.rmtree(os.environ["FLIGHTCORE_CACHE_DIR"], ignore_errors=True)
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
