@@ -15,7 +15,7 @@ from tools.fly_cli import (
     exit_code,
     flight_inputs,
     fly_options,
-    sigterm_as_interrupt,
+    start_flight_process,
 )
 
 URL_HELP = ("udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, "
@@ -48,7 +48,7 @@ def _companion(args: argparse.Namespace) -> int:
                             SafetyLimits(args.estimate_timeout, args.link_loss, args.max_error),
                             est_hz, args.controller)
     out = sys.stderr if args.json else sys.stdout
-    sigterm_as_interrupt()
+    start_flight_process(args)
     result = CompanionCommander(shape, YawMode(args.yaw), opts, out=out).run_companion()
     if args.json:
         print(json.dumps(result.json(), indent=2))

@@ -11,6 +11,9 @@ from typing import Any
 
 from flightcore.errors import ConfigError
 
+# SCHED_FIFO priority of a --realtime fly/companion process: below the --realtime vehicle's I/O
+# (10) and control (20) threads on a shared machine, above every normal-priority process
+RT_PRIORITY_CLIENT = 8
 TRAJ_HELP = ("paper-helix, circle, figure-eight, square, hover, line, or a .csv/.json file of "
              "timed waypoints (t, north, east, down[, yaw] in s, m, rad; relative to the "
              "takeoff point on the ground; minimum-jerk between them)")
@@ -74,7 +77,7 @@ def _fly(args: argparse.Namespace) -> int:
     shape, tlog = flight_inputs(args, "fly")
     endpoint = parse_url(args.connect)
     out = sys.stderr if args.json else sys.stdout
-    sigterm_as_interrupt()
+    start_flight_process(args)
     if args.fleet is not None:
         from tools.fleet.fly import fly_fleet
         return fly_fleet(args, endpoint)
@@ -148,6 +151,36 @@ def add_flight_arguments(p: argparse.ArgumentParser, *, rate_help: str, prefix: 
                    help="after a link loss keep asking for HOLD/LAND and wait this long for "
                         "the link (default %(default)g s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--realtime", action="store_true",
+                   help="run this process's threads at SCHED_FIFO priority "
+                        f"{RT_PRIORITY_CLIENT} (Linux, root or CAP_SYS_NICE; below the "
+                        "vehicle's --realtime loop), so a busy machine cannot delay the "
+                        "setpoint stream")
+
+
+def start_flight_process(args: argparse.Namespace) -> None:
+    """Signals that land the vehicle, and ``--realtime``: call before any thread starts
+    (threads inherit the scheduling policy of the thread that creates them)."""
+    sigterm_as_interrupt()
+    if getattr(args, "realtime", False):
+        refused = enter_realtime(RT_PRIORITY_CLIENT)
+        if refused:
+            print(f"flightcore: --realtime not granted ({refused}); normal priority",
+                  file=sys.stderr)
+
+
+def enter_realtime(priority: int) -> str:
+    """SCHED_FIFO at ``priority`` for the calling thread and every thread it starts later;
+    "" when granted, else the reason."""
+    import os
+
+    if not hasattr(os, "sched_setscheduler"):
+        return "no SCHED_FIFO on this system"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return ""
 
 
 def register(subparsers: Any) -> None:

@@ -159,7 +159,7 @@ def run_listen(args: argparse.Namespace, est_hz: float) -> int:
     from bridge.companion.safety import SafetyLimits
     from flightcore.errors import ConfigError
     from tools.fly.urls import parse_url
-    from tools.fly_cli import exit_code, fly_options, sigterm_as_interrupt
+    from tools.fly_cli import exit_code, fly_options, start_flight_process
 
     if not args.gcs:
         raise ConfigError("--listen takes its setpoints from the --gcs link: give --gcs URL")
@@ -171,7 +171,7 @@ def run_listen(args: argparse.Namespace, est_hz: float) -> int:
     opts = CompanionOptions(fly, parse_url(args.gcs),
                             SafetyLimits(args.estimate_timeout, args.link_loss, args.max_error),
                             est_hz, args.controller)
-    sigterm_as_interrupt()
+    start_flight_process(args)
     result: CompanionResult = ListenCommander(opts).run_companion()
     doc = result.json()
     if args.json:
