@@ -114,12 +114,16 @@ class SitlVehicle:
         Pass ``--stats-json`` to a temporary file, read back by ``stop()``.
     tlog : Path or None
         Pass ``--log`` with this path.
+    realtime : bool
+        Pass ``--realtime`` (SCHED_FIFO loop where permitted): for tests that bound tracking
+        error in wall time, so a busy machine cannot starve the simulation.
     """
 
     ports: SitlPorts = field(default_factory=SitlPorts.pick)
     extra_args: Sequence[str] = ()
     stats_json: bool = True
     tlog: Path | None = None
+    realtime: bool = False
     proc: subprocess.Popen[str] | None = field(default=None, init=False)
     started_at: float = field(default=0.0, init=False)     # time.monotonic() at spawn [s]
     ready_at: float = field(default=0.0, init=False)       # time.monotonic() at ready line [s]
@@ -148,6 +152,8 @@ class SitlVehicle:
             cmd += ["--stats-json", str(self.stats_path)]
         if self.tlog is not None:
             cmd += ["--log", str(self.tlog)]
+        if self.realtime:
+            cmd.append("--realtime")
         return cmd
 
     def start(self, timeout_s: float = STARTUP_S) -> SitlVehicle:

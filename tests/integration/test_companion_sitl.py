@@ -32,37 +32,32 @@ from tests.integration.sitl_harness import (
     distinct_free_ports,
     mavproxy_path,
 )
-from tests.integration.test_fly_sitl import Monitor
+from tests.integration.test_fly_sitl import Monitor, vehicle
+from tools.fly_cli import RT_PRIORITY_CLIENT
 
 pytestmark = pytest.mark.slow
 DATA = REPO / "tests" / "data"
 HOLD = (4 << 16) | (3 << 24)
 OFFBOARD = 6 << 16
 LAND = (4 << 16) | (6 << 24)
+# --estimate-timeout 0.8: a loaded 2-core machine stalls for 0.3 s at times; --realtime: the
+# companion's loop, like the vehicle's (tests.integration.test_fly_sitl.vehicle), at SCHED_FIFO
 FLIGHT = ["--takeoff-alt", "1.5", "--descent-speed", "3", "--timeout", "20", "--no-progress",
-          "--estimate-timeout", "0.8"]      # a loaded 2-core machine stalls for 0.3 s at times
-
-
-@contextlib.contextmanager
-def vehicle() -> Iterator[tuple[SitlVehicle, Monitor]]:
-    v = SitlVehicle(stats_json=False)
-    v.start(30.0)
-    mon = Monitor(v.ports.gcs_remote)
-    try:
-        yield v, mon
-    finally:
-        mon.close()
-        v.stop()
+          "--estimate-timeout", "0.8", "--realtime"]
 
 
 @contextlib.contextmanager
 def socat(*addresses: str) -> Iterator[subprocess.Popen[bytes]]:
-    """A socat relay between two addresses (killed on exit)."""
+    """A socat relay between two addresses (killed on exit). It stands in for a kernel
+    serial or network link, so it runs at the companion's SCHED_FIFO priority where
+    permitted: a busy machine must not delay it more than it delays the two ends."""
     exe = shutil.which("socat")
     require_tool(exe is not None, "socat")
     assert exe is not None
     proc = subprocess.Popen([exe, *addresses], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(proc.pid, os.SCHED_FIFO, os.sched_param(RT_PRIORITY_CLIENT))
     try:
         yield proc
     finally:

@@ -31,6 +31,7 @@ from tests.integration.sitl_harness import LOCALHOST, SitlVehicle, distinct_free
 from tools.fly.commander import Commander, FlightResult, FlyOptions
 from tools.fly.plan import TrajectorySpec, YawMode, resolve
 from tools.fly.urls import parse_url
+from tools.fly_cli import RT_PRIORITY_CLIENT, enter_realtime
 
 pytestmark = pytest.mark.slow
 DATA = REPO / "tests" / "data"
@@ -80,9 +81,13 @@ class Monitor:
 
 
 @contextmanager
-def vehicle() -> Iterator[tuple[SitlVehicle, Monitor]]:
-    v = SitlVehicle(stats_json=False)
-    v.start(30.0)
+def vehicle(realtime: bool = True) -> Iterator[tuple[SitlVehicle, Monitor]]:
+    """A vehicle and its GCS-link monitor. ``realtime``: the vehicle's loop at SCHED_FIFO
+    (where permitted), as the flying clients here (``--realtime``): these tests bound
+    tracking error in wall time, which a CPU hog beside a normal-priority simulation breaks
+    (the simulation falls behind the clock, not the controller behind the setpoint)."""
+    v = SitlVehicle(stats_json=False, realtime=realtime)
+    v.start()
     mon = Monitor(v.ports.gcs_remote)
     try:
         yield v, mon
@@ -92,6 +97,7 @@ def vehicle() -> Iterator[tuple[SitlVehicle, Monitor]]:
 
 
 def _fly_in_process(name: str, tmp: Path, **spec: Any) -> tuple[FlightResult, bool]:
+    enter_realtime(RT_PRIORITY_CLIENT)      # this pool thread and the commander's threads
     with vehicle() as (v, mon):
         shape = resolve(TrajectorySpec(name, **spec))
         opts = FlyOptions(parse_url(f"udpin:{LOCALHOST}:{v.ports.api_remote}"),
@@ -129,7 +135,7 @@ def test_builtin_trajectories_fly_and_land(tmp_path: Path,
 
 def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "tools.cli", "fly", *args, "--takeoff-alt", TAKEOFF_M,
-            "--timeout", "20", "--no-progress"]
+            "--timeout", "20", "--no-progress", "--realtime"]
 
 
 def _waypoint_cli(tmp_path: Path) -> None:
@@ -274,7 +280,7 @@ def test_lost_downlink_stops_the_stream_and_the_vehicle_lands(tmp_path: Path) ->
     fly_port, vside = distinct_free_ports(2)
     v = SitlVehicle(stats_json=False)
     v.ports = type(v.ports)(v.ports.gcs, v.ports.gcs_remote, v.ports.api, vside)
-    v.start(30.0)
+    v.start()
     mon = Monitor(v.ports.gcs_remote)
     relay = Relay(fly_port, v.ports.api, vside)
     try:

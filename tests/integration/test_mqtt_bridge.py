@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO, free_udp_port, require_tool
+from tests.conftest import REPO, STARTUP_S, free_udp_port, require_tool
 from tests.integration.test_mqtt_support import (
     PX4_AUTO_LOITER,
     BridgeProc,
@@ -146,7 +146,11 @@ def test_retry_waits_for_broker_and_survives_restart(tmp_path: Path) -> None:
     stats = tmp_path / "stats.json"
     with BridgeProc(f"127.0.0.1:{port}", "--retry", "--queue", "10", stats=stats) as bridge, \
             FakeVehicle(bridge.mav_port, attitude_hz=20.0):
-        time.sleep(1.5)               # bridge is retrying, MAVLink reading, queue overflowing
+        # the bridge is retrying (it says so; when depends on its start-up time, i.e. on the
+        # machine's load), reading MAVLink, overflowing its queue
+        wait_until(lambda: "cannot connect to the MQTT broker" in "".join(bridge.err),
+                   STARTUP_S, "the bridge's first failed connect")
+        time.sleep(1.0)
         assert bridge.proc is not None and bridge.proc.poll() is None, bridge.output()
         with Mosquitto(port) as mq, MqttTap(mq.port) as tap:
             tap.wait(f"{P}/status", lambda m: m.json()["online"], timeout_s=30.0)

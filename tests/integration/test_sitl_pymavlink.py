@@ -64,10 +64,23 @@ class Sitl:
         return self.recv(name, timeout)
 
     def command(self, command: int, *params: float, timeout: float = 5.0) -> int | None:
+        """Send COMMAND_LONG and return the ACK's result (None: no ACK in ``timeout`` s).
+
+        Resent each second with the confirmation field counted up, as MAVSDK and QGC do: the
+        ACK can be lost like any datagram (a receive buffer filled by telemetry we did not
+        read drops it), and the vehicle answers every copy.
+        """
         ps = list(params) + [0.0] * (7 - len(params))
-        self.conn.mav.command_long_send(7, 1, command, 0, *ps)
-        ack = self.recv("COMMAND_ACK", timeout, lambda m: m.command == command)
-        return None if ack is None else ack.result
+        end = time.monotonic() + timeout
+        confirmation = 0
+        while time.monotonic() < end:
+            self.conn.mav.command_long_send(7, 1, command, confirmation, *ps)
+            ack = self.recv("COMMAND_ACK", min(1.0, end - time.monotonic()),
+                            lambda m: m.command == command)
+            if ack is not None:
+                return int(ack.result)
+            confirmation = min(confirmation + 1, 255)
+        return None
 
     def close(self) -> tuple[str, str]:
         if self.proc.poll() is None:

@@ -69,7 +69,7 @@ def test_takeoff_hover_land_ends_landed_disarmed_and_upright(sensed: Sitl) -> No
     assert sensed.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=10) == 0
     assert sensed.command(mav.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7, timeout=10) == 0
     assert _wait(sensed, "LOCAL_POSITION_NED", 40.0, lambda m: m.z < -2.3, texts) is not None
-    time.sleep(5.0)                                                   # hover
+    _wait(sensed, "hover 5 s, reading everything", 5.0, lambda m: False, texts)
     assert sensed.command(mav.MAV_CMD_NAV_LAND, *[NAN] * 7, timeout=10) == 0
     landed = _wait(sensed, "EXTENDED_SYS_STATE", 40.0,
                    lambda m: m.landed_state == mav.MAV_LANDED_STATE_ON_GROUND, texts)

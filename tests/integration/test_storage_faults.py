@@ -66,7 +66,7 @@ def _fly_up(v: SitlVehicle) -> PymavlinkClient:
 def test_full_log_disk_says_so_and_the_flight_continues(tmp_path: Path) -> None:
     with tmpfs(tmp_path / "disk") as disk:
         tlog = disk / "flight.tlog"
-        v = SitlVehicle(SitlPorts.pick(), tlog=tlog).start(30.0)
+        v = SitlVehicle(SitlPorts.pick(), tlog=tlog).start()
         try:
             client = _fly_up(v)
             deadline = time.monotonic() + 120.0
@@ -92,7 +92,7 @@ def test_full_log_disk_says_so_and_the_flight_continues(tmp_path: Path) -> None:
 
 def test_read_only_log_disk_flies_without_a_log(tmp_path: Path) -> None:
     with tmpfs(tmp_path / "ro", "ro") as disk:
-        v = SitlVehicle(SitlPorts.pick(), tlog=disk / "flight.tlog").start(30.0)
+        v = SitlVehicle(SitlPorts.pick(), tlog=disk / "flight.tlog").start()
         try:
             client = _fly_up(v)
             client.close()
@@ -105,7 +105,7 @@ def test_read_only_log_disk_flies_without_a_log(tmp_path: Path) -> None:
 
 def test_kill_9_leaves_the_log_readable_to_within_a_second(tmp_path: Path) -> None:
     tlog = tmp_path / "killed.tlog"
-    v = SitlVehicle(SitlPorts.pick(), tlog=tlog, stats_json=False).start(30.0)
+    v = SitlVehicle(SitlPorts.pick(), tlog=tlog, stats_json=False).start()
     try:
         client = _fly_up(v)
         client.pump(1.0)
