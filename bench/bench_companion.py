@@ -33,7 +33,7 @@ def _flight(kind: str, rate_hz: float) -> dict[str, Any]:
     for attempt in range(3):             # free ports can be taken by others before the bind
         v = SitlVehicle(stats_json=False)
         try:
-            v.start(30.0)
+            v.start()
             break
         except SitlError:
             if attempt == 2:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import pytest
+
 from flightcore.config import load_controller
 from flightcore.params import load_vehicle
 from sitl.disturbances import Kind, Profile, Shape
@@ -25,6 +27,7 @@ def test_off_by_default_on_in_default_indi() -> None:
     assert load_controller("default-indi").accel_feedback_tau_s > 0.0
 
 
+@pytest.mark.slow
 def test_vertical_pulse_peak_cut_by_the_measured_acceleration() -> None:
     plain, indi = _peak("default"), _peak("default-indi")
     assert indi < 0.5 * plain, (plain, indi)

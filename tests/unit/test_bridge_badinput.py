@@ -100,6 +100,7 @@ def _fly_with(sim: Lockstep, msgs: list, repeat: int = 3) -> None:  # type: igno
         sim.run(0.05)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("index", range(len(BAD_MESSAGES)))
 def test_bad_message_counted_and_flight_undisturbed(hovering: Lockstep, index: int) -> None:
     v = hovering.vehicle

@@ -41,6 +41,7 @@ def fly(engine: str) -> tuple[Lockstep, list[tuple[float, ...]]]:
     return sim, trace
 
 
+@pytest.mark.slow
 def test_fast_vehicle_flies_the_reference_flight():
     fast, fast_trace = fly("fast")
     ref, ref_trace = fly("reference")

@@ -32,6 +32,7 @@ def test_takeoff_reaches_mis_takeoff_alt_then_hold(flying: Lockstep) -> None:
     assert math.hypot(v.est.pos_ned_m[0], v.est.pos_ned_m[1]) < 0.05
 
 
+@pytest.mark.slow
 def test_offboard_square_corners() -> None:
     sim = Lockstep()
     sim.position_target(pos=(0.0, 0.0, -2.0))
@@ -81,6 +82,7 @@ def test_offboard_loss_without_rc_returns() -> None:
     assert v.mode is FlightMode.OFFBOARD
 
 
+@pytest.mark.slow
 def test_land_detect_and_auto_disarm() -> None:
     sim = Lockstep()
     sim.command(ARM, 1)
@@ -92,6 +94,7 @@ def test_land_detect_and_auto_disarm() -> None:
     assert sim.run_until(lambda v: not v.armed, 3.0)
 
 
+@pytest.mark.slow
 def test_auto_disarm_without_takeoff() -> None:
     sim = Lockstep()
     sim.command(ARM, 1)
@@ -101,6 +104,7 @@ def test_auto_disarm_without_takeoff() -> None:
     assert not sim.vehicle.armed
 
 
+@pytest.mark.slow
 def test_disarm_refused_in_air_unless_forced() -> None:
     sim = Lockstep()
     sim.command(ARM, 1)
@@ -112,6 +116,7 @@ def test_disarm_refused_in_air_unless_forced() -> None:
     assert not sim.vehicle.armed
 
 
+@pytest.mark.slow
 def test_rtl_returns_home_and_lands() -> None:
     sim = Lockstep()
     v = sim.vehicle
@@ -130,6 +135,7 @@ def test_rtl_returns_home_and_lands() -> None:
     assert v.mode is FlightMode.HOLD
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("action", "mode"), [(4, FlightMode.LAND), (3, FlightMode.RTL),
                                               (5, FlightMode.HOLD)])
 def test_offboard_loss_action_param(action: int, mode: FlightMode) -> None:

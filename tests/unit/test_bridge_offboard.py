@@ -133,6 +133,7 @@ def test_attitude_target_quaternion_and_thrust() -> None:
     dict(q=[NAN, 0, 0, 0]), dict(q=[2.0, 0, 0, 0]), dict(thrust=1.5), dict(thrust=INF),
     dict(rate=NAN, mask=128), dict(rate=1e3, mask=128),
 ])
+@pytest.mark.slow
 def test_bad_attitude_targets_are_counted_and_ignored(bad: dict) -> None:  # type: ignore[type-arg]
     sim = Lockstep()
     _offboard_hover(sim, seconds=3.0)
@@ -148,6 +149,7 @@ def test_bad_attitude_targets_are_counted_and_ignored(bad: dict) -> None:  # typ
     assert math.dist(v.est.pos_ned_m, (0.0, 0.0, -2.0)) < 0.05
 
 
+@pytest.mark.slow
 def test_global_int_setpoint_flies_to_lat_lon() -> None:
     sim = Lockstep()
     _offboard_hover(sim)

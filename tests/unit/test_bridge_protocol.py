@@ -95,6 +95,7 @@ def test_set_message_interval(sim: Lockstep) -> None:
     assert sim.command(511, NAN, 1000) == DENIED
 
 
+@pytest.mark.slow
 def test_command_int_takeoff_and_reposition(sim: Lockstep) -> None:
     v = sim.vehicle
     sim.command(400, 1)
@@ -316,6 +317,7 @@ def test_mission_upload_re_requests_missing_item(sim: Lockstep) -> None:
     assert not sim.messages("MISSION_ACK")
 
 
+@pytest.mark.slow
 def test_mission_flight_reaches_items_and_finishes(sim: Lockstep) -> None:
     v = sim.vehicle
     assert _upload(sim, [_item(0, 5, 0, 3), _item(1, 5, 5, 3), _item(2, 0, 5, 4)]) == 0
@@ -329,6 +331,7 @@ def test_mission_flight_reaches_items_and_finishes(sim: Lockstep) -> None:
     assert v.landed is LandedState.IN_AIR
 
 
+@pytest.mark.slow
 def test_mission_with_land_item_disarms(sim: Lockstep) -> None:
     items = [_item(0, 0, 0, 2, command=22), _item(1, 3, 0, 2), _item(2, 3, 0, 0, command=21)]
     assert _upload(sim, items) == 0
@@ -395,6 +398,7 @@ def _mission_item(seq: int, command: int, *params: float) -> mav.MAVLink_mission
                                                 *ps, 0, 0, 0.0, 0)
 
 
+@pytest.mark.slow
 def test_mission_with_delay_jump_camera_and_gimbal_items_uploads_and_flies(sim: Lockstep
                                                                           ) -> None:
     """parse_mavlink_mission_item accepts NAV_DELAY, DO_JUMP, camera and gimbal items (and

@@ -61,6 +61,7 @@ def gps_loss() -> tuple[Lockstep, dict[str, object]]:
     return sim, seen
 
 
+@pytest.mark.slow
 def test_flies_on_the_estimate(gps_loss) -> None:
     _, seen = gps_loss
     est, true = seen["est"], seen["true_pos"]
@@ -68,6 +69,7 @@ def test_flies_on_the_estimate(gps_loss) -> None:
     assert math.dist(est.pos_ned_m, true) < 0.15
 
 
+@pytest.mark.slow      # the module's gps-loss flight costs ~6 s
 def test_imu_messages_come_from_the_models(gps_loss) -> None:
     _, seen = gps_loss
     imu = seen["imu"]
@@ -80,6 +82,7 @@ def test_imu_messages_come_from_the_models(gps_loss) -> None:
     assert seen["pressure"].press_abs == pytest.approx(imu.abs_pressure, abs=0.1)
 
 
+@pytest.mark.slow      # the module's gps-loss flight costs ~6 s
 def test_gps_raw_and_estimator_status_with_a_fix(gps_loss) -> None:
     _, seen = gps_loss
     gps, st, sys = seen["gps"], seen["status"], seen["sys"]
@@ -94,6 +97,7 @@ def test_gps_raw_and_estimator_status_with_a_fix(gps_loss) -> None:
     assert 0.0 < cov[0] < 0.1 and 0.0 < cov[11] < 0.1 and 0.0 < cov[20] < 0.01
 
 
+@pytest.mark.slow      # the module's gps-loss flight costs ~6 s
 def test_gps_loss_reported_as_position_invalid(gps_loss) -> None:
     # EKF2_NOAID_TOUT (5 s) after the last fix (20 s) the local position goes invalid.
     _, seen = gps_loss
@@ -105,6 +109,7 @@ def test_gps_loss_reported_as_position_invalid(gps_loss) -> None:
     assert seen["lost_sys"].onboard_control_sensors_present & GPS
 
 
+@pytest.mark.slow      # the module's gps-loss flight costs ~6 s
 def test_gps_loss_failsafe_descends(gps_loss) -> None:
     # Failsafe::checkModeFallback + modeCanRun: HOLD (AUTO_LOITER) needs the local and global
     # position, so does RTL and LAND; the fallback is Descend (attitude only), flown as LAND.
@@ -126,6 +131,7 @@ def test_ideal_vehicle_streams_the_sensor_messages_too() -> None:
     assert math.isnan(msg(sim, mav.MAVLINK_MSG_ID_ODOMETRY).pose_covariance[0])
 
 
+@pytest.mark.slow
 def test_gps_loss_failsafe_ends_landed_and_disarmed(gps_loss) -> None:
     # The Descend fallback lands on the accelerometer and the baro: the land detector
     # (MulticopterLandDetector) then auto-disarms (COM_DISARM_LAND), without a ground crash.
@@ -146,6 +152,7 @@ def _land(suite: str) -> Lockstep:
     return sim
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suite", ["mocap", "gps"])
 def test_land_ends_landed_and_disarmed_on_the_truth(suite: str) -> None:
     # The accelerometer reads the ground stopping the vehicle (Plant.contact_accel_ned), so the
@@ -158,6 +165,7 @@ def test_land_ends_landed_and_disarmed_on_the_truth(suite: str) -> None:
     assert math.dist(v.est.pos_ned_m, (x[0], x[2], x[4])) < 0.05
 
 
+@pytest.mark.slow
 def test_fast_engine_lands_on_sensors_bit_identically() -> None:
     # The compiled plant reports the ground contact to the IMU as the reference plant does
     # (sitl.fast.plant.plant_step_contact), so a landing on the gps preset flown with the

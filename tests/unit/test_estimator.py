@@ -80,6 +80,7 @@ def test_yaw_jacobian_matches_finite_difference():
         assert (math.atan2(R[3], R[0]) - yaw) / 1e-6 == pytest.approx(h[6 + i], abs=1e-4)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("calibrated", [True, False])
 def test_converges_from_a_wrong_initial_state(calibrated):
     # 2-4 m, 0.6 m/s and 0.5 rad of heading wrong. With the IMU's turn-on biases (20 mg, 0.5
@@ -126,6 +127,7 @@ def _delayed_run(delay_s: float | None) -> float:
     return worst[0]
 
 
+@pytest.mark.slow
 def test_delayed_gps_is_fused_at_its_time_of_validity():
     # At 5 m/s a fix 150 ms old is 0.75 m behind: fused where it was measured (the fusion
     # horizon, EKF2's approach) the estimate stays within centimetres; fused as if it were
@@ -137,6 +139,7 @@ def test_delayed_gps_is_fused_at_its_time_of_validity():
     assert without > 2.0 * with_horizon
 
 
+@pytest.mark.slow
 def test_gps_loss_invalidates_position_after_the_timeout_and_recovers():
     suite = load_suite("gps")
     suite = replace(suite, gps=replace(suite.gps, outages_s=((5.0, 15.0),)))

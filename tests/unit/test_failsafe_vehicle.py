@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from bridge.lockstep import Lockstep
@@ -72,6 +73,7 @@ def test_offboard_loss_hold_then_back_and_mav_state():
     assert heartbeat(sim).system_status == mav.MAV_STATE_ACTIVE
 
 
+@pytest.mark.slow
 def test_gcs_loss_only_after_a_gcs_was_seen():
     """Commander::dataLinkCheck: no GCS heartbeat ever -> no loss; then COM_DL_LOSS_T."""
     sim = Lockstep()
@@ -142,6 +144,7 @@ def test_fence_mission_type_upload_download_and_bad_plan():
     assert sim.vehicle.mission.fence == () and sim.vehicle.commander.safety.fence == ()
 
 
+@pytest.mark.slow
 def test_injected_motor_failure_terminates():
     """MAV_CMD_INJECT_FAILURE (SYS_FAILURE_EN) -> FailureDetector roll/pitch ->
     fd_critical_failure -> Terminate (CBRK_FLIGHTTERM 0): motors off, MAV_STATE_FLIGHT_TERMINATION,

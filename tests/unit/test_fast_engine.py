@@ -83,6 +83,7 @@ def test_square_matches_cpython_pow():
         assert pysquare(x, 2.0) == x ** 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", CONTROLLERS)
 @pytest.mark.parametrize("name", shipped_names())
 def test_shipped_scenarios_short(name: str, controller: str):

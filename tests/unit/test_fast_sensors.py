@@ -42,6 +42,7 @@ def assert_same_estimation(fast, ref) -> None:
         assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-9, abs=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("suite", "overrides"), [("mocap", None), ("gps", None),
                                                    ("gps", ROUGH),
                                                    ("mocap", {"mocap": {"latency_s": 0.012}})])

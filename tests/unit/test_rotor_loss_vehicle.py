@@ -86,6 +86,7 @@ class Flight:
                 break
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rotor", [1, 2, 3, 4])
 def test_rotor_lost_in_hold_detected_recovered_landed(rotor):
     """Motor k off (MAV_CMD_INJECT_FAILURE, SYS_FAILURE_EN): detected from the IMU within
@@ -115,6 +116,7 @@ def test_rotor_lost_in_hold_detected_recovered_landed(rotor):
     assert f.max_axis_tilt_deg < 60.0
 
 
+@pytest.mark.slow
 def test_scenario_rotor_failure_after_liftoff():
     """A scenario's [[rotor_failure]] fires t_s after the first liftoff, then as above."""
     sim = vehicle(rotor_failures=(RotorFailure(3, 4.0),))
@@ -128,6 +130,7 @@ def test_scenario_rotor_failure_after_liftoff():
     assert not v.armed and v.plant.status.value == "ok"
 
 
+@pytest.mark.slow
 def test_offboard_warn_only_lands_at_the_offboard_point():
     """COM_ACT_FAIL_ACT 0 (warn, PX4's default): OFFBOARD goes on, the three-rotor controller
     flies the offboard setpoints to the landing point, NAV_LAND lands there."""
@@ -155,6 +158,7 @@ def test_offboard_warn_only_lands_at_the_offboard_point():
     assert math.hypot(v.est.pos_ned_m[0] - 2.0, v.est.pos_ned_m[1] - 1.0) < 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gap_s", [0.0, 0.1])
 def test_two_lost_rotors_still_terminate(gap_s):
     """Two adjacent rotors (the second after the first was detected, or at once): no

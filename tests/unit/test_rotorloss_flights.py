@@ -28,6 +28,7 @@ def _case(name: str, rotor: int, t_fault: float | None = None):
     return replace(sc, rotor_failures=(RotorFailure(rotor, t_fault or t_s),)), traj
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rotor", [1, 2, 3, 4])
 @pytest.mark.parametrize("name", ["hover", "helix", "line"])
 def test_detected_recovered_and_landed(name: str, rotor: int) -> None:
@@ -40,6 +41,7 @@ def test_detected_recovered_and_landed(name: str, rotor: int) -> None:
     assert r.success
 
 
+@pytest.mark.slow
 def test_lands_at_home_or_an_offboard_point() -> None:
     sc, _ = _case("hover", 1)
     home = fly(sc, C, V, land_at=LandAt.HOME, seed=1)
@@ -47,6 +49,7 @@ def test_lands_at_home_or_an_offboard_point() -> None:
     assert home.success and point.success
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rotor", [1, 2, 3, 4])
 def test_nominal_cascade_alone_loses_the_vehicle(rotor: int) -> None:
     sc, _ = _case("hover", rotor)
@@ -55,6 +58,7 @@ def test_nominal_cascade_alone_loses_the_vehicle(rotor: int) -> None:
     assert r.status in ("over-tilt", "ground-crash") and not r.landed
 
 
+@pytest.mark.slow
 def test_no_detection_in_nominal_flight_or_under_a_force_pulse() -> None:
     helix = replace(load_scenario("rotor-loss-helix"), rotor_failures=())
     assert fly(helix, C, V, max_s=12.0).detected_rotor == 0

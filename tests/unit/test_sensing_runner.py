@@ -23,6 +23,7 @@ CASES = [("paper-disturbance", "default"), ("paper-nominal", "default"),
          ("paper-nominal", "paper")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("case", "controller"), CASES)
 def test_ideal_is_bit_identical_to_the_true_state_path(case, controller):
     sc = replace(load_scenario(case), duration_s=25.0)
@@ -33,6 +34,7 @@ def test_ideal_is_bit_identical_to_the_true_state_path(case, controller):
         assert r.estimation is None and r.sensors == "ideal"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("suite", "rmse_m", "est_m"), [("mocap", 0.005, 0.002),
                                                         ("gps", 0.10, 0.08)])
 def test_short_flight_on_each_preset(suite, rmse_m, est_m):
@@ -44,6 +46,7 @@ def test_short_flight_on_each_preset(suite, rmse_m, est_m):
     assert r.to_json()["sensors"] == suite and r.est_log is not None
 
 
+@pytest.mark.slow
 def test_same_seed_same_flight():
     sc = replace(load_scenario("paper-nominal"), duration_s=3.0)
     a = run(sc, load_controller("default"), load_vehicle(), sensors=load_suite("gps"))

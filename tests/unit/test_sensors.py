@@ -52,6 +52,7 @@ def test_white_noise_density_recovered_by_allan_deviation():
             assert n_a == pytest.approx(4e-3, rel=0.1)
 
 
+@pytest.mark.slow
 def test_white_noise_density_recovered_by_psd():
     # One-sided PSD of discrete white noise with sigma = N sqrt(fs) is 2 N^2 (Welch average).
     from scipy.signal import welch
@@ -62,6 +63,7 @@ def test_white_noise_density_recovered_by_psd():
     assert math.sqrt(np.mean(pxx[10:-10]) / 2.0) == pytest.approx(3.4e-4, rel=0.05)
 
 
+@pytest.mark.slow
 def test_bias_random_walk_recovered_by_allan_deviation():
     # Allan deviation of a rate random walk K: sigma(tau) = K sqrt(tau / 3).
     p = ImuParams(rate_hz=100, gyro_bias_rw_rad_s2_rthz=4e-5, accel_bias_rw_m_s3_rthz=6e-3)

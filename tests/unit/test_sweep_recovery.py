@@ -61,6 +61,7 @@ def test_summary_counts_success_detection_and_false_detections() -> None:
     assert s.to_json()["nominal_exits"] == {"over-tilt": 3}
 
 
+@pytest.mark.slow
 def test_a_recovery_sweep_flight_recovers_and_the_nominal_cascade_does_not(tmp_path: Path
                                                                             ) -> None:
     (tmp_path / "s.toml").write_text(SPEC)

@@ -8,6 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from sitl.runner import Metrics
 from sitl.scenario import load_scenario
@@ -75,6 +76,7 @@ def test_base_scenario_path_is_relative_to_the_spec(tmp_path: Path) -> None:
     assert spec.scenarios[0] == load_scenario(str(tmp_path / "short.toml"))
 
 
+@pytest.mark.slow
 def test_every_flight_once_in_order_whatever_the_chunk_size(tmp_path: Path) -> None:
     spec = _spec(tmp_path)
     a = run_sweep(spec, workers=0, engine="reference")

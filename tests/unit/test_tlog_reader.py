@@ -28,6 +28,7 @@ def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[Protocol, Path]:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("proto", list(Protocol))
 def test_generated_flight_is_field_exact(flights: dict[Protocol, Path], proto: Protocol) -> None:
     log = read_tlog(flights[proto])
@@ -93,6 +94,7 @@ def _corrupt(data: bytes, rng: np.random.Generator, n_ops: int) -> bytes:
     return bytes(buf)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(12))
 def test_corrupted_logs_match_pymavlink_message_for_message(
         flights: dict[Protocol, Path], tmp_path: Path, seed: int) -> None:

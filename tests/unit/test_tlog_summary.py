@@ -22,6 +22,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_summary_of_synthetic_px4_flight(flight: Path) -> None:
     s = summarize(read_tlog(flight))
     ref = pymavlink_counts(flight)
