@@ -26,17 +26,8 @@ import numpy as np
 from flightcore.config import ControllerConfig
 from flightcore.params import VehicleParams
 from sitl.plant import SafetyLimits
-from sitl.runner import (
-    DEFAULT_LIMITS,
-    LOG_COLUMNS,
-    Engine,
-    Metrics,
-    RunResult,
-    _metrics,
-    fast_supports,
-    resolve_engine,
-    run,
-)
+from sitl.results import LOG_COLUMNS, Metrics, RunResult, metrics_of
+from sitl.runner import DEFAULT_LIMITS, Engine, fast_supports, resolve_engine, run
 from sitl.scenario import Scenario
 
 
@@ -115,7 +106,7 @@ def run_batch_logs(scenarios: Sequence[Scenario], config: ControllerConfig,
         for j, (i, sc) in enumerate(zip(group, scs, strict=True)):
             li = log[j, :int(p.acc[j, lay.AC_N_ALL])].copy()
             log_dt = int(p.sp[j, lay.SP_POS_EVERY]) * p.pp[j, lay.PP_DT]
-            m = _metrics(li, sc, fe.status_of(p, j), fe.sim_time_s(p, j), wall, log_dt,
+            m = metrics_of(li, sc, fe.status_of(p, j), fe.sim_time_s(p, j), wall, log_dt,
                          fe.saturation_s(p, j))
             if sp is None:
                 out[i] = RunResult(sc.name, config.kind.value, li, m)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from sitl.runner import RunResult
+from sitl.results import RunResult
 
 
 def _pyplot() -> Any:  # lazy: matplotlib costs ~0.3 s to import

@@ -11,7 +11,7 @@ from flightcore.config import ControllerKind
 from flightcore.errors import FlightcoreError
 
 if TYPE_CHECKING:
-    from sitl.runner import RunResult
+    from sitl.results import RunResult
 
 PAPER_CASES = ("paper-nominal", "paper-disturbance", "paper-plus10", "paper-minus10")
 CONTROLLERS = tuple(k.value for k in ControllerKind)
@@ -195,7 +195,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 def _write_series(result: RunResult, stem: Path, fmt: str) -> Path:
     """The run's log as ``stem.csv`` or ``stem.parquet`` (columns as ``LOG_COLUMNS``, SI)."""
-    from sitl.runner import LOG_COLUMNS
+    from sitl.results import LOG_COLUMNS
 
     if fmt == "parquet":
         try:

@@ -33,7 +33,7 @@ from sitl.plant import ExitStatus, SafetyLimits
 from sitl.scenario import Scenario
 
 if TYPE_CHECKING:                      # sitl.runner imports this module lazily
-    from sitl.runner import Metrics, RunResult
+    from sitl.results import Metrics, RunResult
 
 CHUNK_STEPS = 2000
 """Most plant ticks per kernel call when some flight has turbulence (48 kB of noise each)."""
@@ -303,7 +303,7 @@ def run_one(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams
             controller_name: str | None, limits: SafetyLimits,
             trajectory: Trajectory | None) -> RunResult:
     """``sitl.runner.run`` on the compiled engine: the same RunResult (log and metrics)."""
-    from sitl.runner import LOG_COLUMNS, RunResult, _metrics
+    from sitl.results import LOG_COLUMNS, RunResult, metrics_of
 
     designed(config, scenario.vehicle(vehicle))            # gain design is not loop time
     warm()                                                 # nor compiling / cache loading
@@ -316,7 +316,7 @@ def run_one(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams
     rows = log[0, :int(p.acc[0, lay.AC_N_ALL])].copy()
     dt = p.pp[0, lay.PP_DT]
     pos_every = int(p.sp[0, lay.SP_POS_EVERY])
-    metrics = _metrics(rows, scenario, status_of(p, 0), sim_time_s(p, 0), wall,
+    metrics = metrics_of(rows, scenario, status_of(p, 0), sim_time_s(p, 0), wall,
                        pos_every * dt, saturation_s(p, 0))
     return RunResult(scenario.name, controller_name or config.kind.value, rows, metrics)
 
@@ -324,10 +324,10 @@ def run_one(scenario: Scenario, config: ControllerConfig, vehicle: VehicleParams
 def metrics(p: Packed, i: int, wall_s: float) -> Metrics:
     """``sitl.runner.Metrics`` of flight ``i`` from the accumulators (no log needed).
 
-    Same definitions as ``sitl.runner._metrics``; the sums run in tick order where numpy sums
+    Same definitions as ``sitl.results.metrics_of``; the sums run in tick order where numpy sums
     pairwise, so RMSEs can differ from the log-based ones in the last bits.
     """
-    from sitl.runner import Metrics
+    from sitl.results import Metrics
 
     acc = p.acc[i]
     nan = math.nan

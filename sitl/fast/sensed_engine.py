@@ -171,7 +171,7 @@ def run_one_sensed(scenario: Scenario, config: ControllerConfig, vehicle: Vehicl
                    suite: SensorSuite, *, controller_name: str | None, limits: SafetyLimits,
                    trajectory: Trajectory | None):
     """``sitl.runner.run`` with a sensor suite, on the compiled engine: the same RunResult."""
-    from sitl.runner import LOG_COLUMNS, RunResult, _metrics
+    from sitl.results import LOG_COLUMNS, RunResult, metrics_of
 
     fe.designed(config, scenario.vehicle(vehicle))
     warm_sensed()
@@ -184,7 +184,7 @@ def run_one_sensed(scenario: Scenario, config: ControllerConfig, vehicle: Vehicl
     wall = time.perf_counter() - wall0
     rows = log[0, :int(p.acc[0, lay.AC_N_ALL])].copy()
     dt = p.pp[0, lay.PP_DT]
-    metrics = _metrics(rows, scenario, fe.status_of(p, 0), fe.sim_time_s(p, 0), wall,
+    metrics = metrics_of(rows, scenario, fe.status_of(p, 0), fe.sim_time_s(p, 0), wall,
                        int(p.sp[0, lay.SP_POS_EVERY]) * dt, fe.saturation_s(p, 0))
     elog = est_log(sp, 0)
     return RunResult(scenario.name, controller_name or config.kind.value, rows, metrics,

@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from sitl.runner import Metrics
+from sitl.results import Metrics
 from sitl.scenario import Scenario
 from sitl.sweep.chunks import FlightResult
 from sitl.sweep.recovery_hook import RecoverySummary, recovery_columns, recovery_summary

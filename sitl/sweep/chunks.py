@@ -15,7 +15,7 @@ from typing import Any
 
 from flightcore.config import ControllerConfig
 from flightcore.params import VehicleParams
-from sitl.runner import Metrics
+from sitl.results import Metrics
 from sitl.scenario import Scenario
 from sitl.sweep.sample import Flight
 

@@ -23,7 +23,7 @@ import numpy as np
 from flightcore.config import ControllerConfig
 from flightcore.params import VehicleParams
 from sitl.recovery import FAST_LINE, RecoveryResult, fly
-from sitl.runner import Metrics
+from sitl.results import Metrics
 from sitl.sweep.sample import Flight
 
 RECOVER_MAX_S = 45.0       # a failure flight: the fault, the recovery and the landing [s]

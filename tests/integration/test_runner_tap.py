@@ -11,7 +11,8 @@ from typing import Any
 def test_every_outgoing_message_reaches_the_taps() -> None:
     from bridge.runner import Runner
     from tests.conftest import free_udp_port
-    from tools.sitl_cli import build_options, register
+    from tools.sitl_cli import register
+    from tools.sitl_setup import build_options
 
     p = argparse.ArgumentParser()
     register(p.add_subparsers())

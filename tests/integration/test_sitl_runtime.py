@@ -87,7 +87,8 @@ def test_a_handler_bug_does_not_stop_the_vehicle(monkeypatch) -> None:
     from bridge import handlers
     from bridge.runner import Runner
     from tests.conftest import free_udp_port
-    from tools.sitl_cli import build_options, register
+    from tools.sitl_cli import register
+    from tools.sitl_setup import build_options
 
     def boom(v, msg, link) -> None:
         raise RuntimeError("injected bug")

@@ -13,7 +13,8 @@ import pytest
 
 from flightcore.config import load_controller
 from flightcore.params import load_vehicle
-from sitl.runner import RunResult, run
+from sitl.results import RunResult
+from sitl.runner import run
 from sitl.scenario import load_scenario
 
 V = load_vehicle()

@@ -7,7 +7,8 @@ import argparse
 import pytest
 
 from flightcore.errors import FlightcoreError
-from tools.sitl_cli import build_options, register
+from tools.sitl_cli import register
+from tools.sitl_setup import build_options
 
 
 def _parse(*argv: str) -> argparse.Namespace:

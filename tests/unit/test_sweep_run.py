@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sitl.runner import Metrics
+from sitl.results import Metrics
 from sitl.scenario import load_scenario
 from sitl.sweep.aggregate import (
     METRIC_COLUMNS,

@@ -68,7 +68,7 @@ def _offset_remote(text: str | None, k: int) -> str | None:
 def vehicle_argv(args: argparse.Namespace, k: int, stats_path: Path) -> tuple[int, list[str]]:
     """(sysid, ``sitl`` arguments) of vehicle ``k`` of the group described by ``args``."""
     from bridge.geo import Geo, to_geo
-    from tools.sitl_cli import API_BIND, API_REMOTE, GCS_BIND, GCS_REMOTE
+    from tools.sitl_setup import API_BIND, API_REMOTE, GCS_BIND, GCS_REMOTE
 
     n = args.instance + k
     sysid = (1 + n) if args.sysid is None else args.sysid + k
@@ -94,7 +94,7 @@ def vehicle_argv(args: argparse.Namespace, k: int, stats_path: Path) -> tuple[in
 
 def plan_group(args: argparse.Namespace, workdir: Path) -> list[VehiclePlan]:
     """Every vehicle's command line; FlightcoreError on bad values (checked like one vehicle)."""
-    from tools.sitl_cli import build_mqtt, build_options
+    from tools.sitl_setup import build_mqtt, build_options
 
     count = args.count
     if not 1 <= count <= MAX_COUNT:

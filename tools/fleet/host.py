@@ -36,7 +36,7 @@ def member_options(args: argparse.Namespace) -> list[tuple[Any, Any]]:
     """(RunnerOptions, MQTT options or None) of each vehicle of this process."""
     from tools.cli import build_parser
     from tools.fleet.group import vehicle_argv
-    from tools.sitl_cli import build_mqtt, build_options
+    from tools.sitl_setup import build_mqtt, build_options
 
     start, count = parse_members(args.members)
     parser = build_parser()
@@ -52,7 +52,7 @@ def run_host(args: argparse.Namespace) -> int:
     from bridge.fleet_host import FleetHost
     from bridge.mqtt_vehicle import MqttGroup
     from tools.fleet.group import die_with_supervisor
-    from tools.sitl_cli import make_mqtt
+    from tools.sitl_setup import make_mqtt
 
     die_with_supervisor()
     members = member_options(args)

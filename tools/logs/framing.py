@@ -21,7 +21,6 @@ which then starts again at offset 0. We emulate that too (:func:`mmap_index_call
 
 from __future__ import annotations
 
-import mmap
 import struct
 from array import array
 from collections.abc import Callable
@@ -30,13 +29,13 @@ from enum import IntEnum
 
 import numpy as np
 
-V1, V2 = 0xFE, 0xFD
+from tools.logs.wire import V1, V2, ByteSource
+
 RESYNC_WINDOW_S = 3 * 24 * 60 * 60    # pymavlink's scan_timestamp plausibility window
 _CHUNK = 1 << 20                      # bytes between progress callbacks
 
 _BE_U64 = struct.Struct(">Q")
 
-ByteSource = bytes | bytearray | memoryview | mmap.mmap
 FrameOracle = Callable[[bytes], bool]        # True when a frame decodes (not BAD_DATA)
 ProgressFn = Callable[[int, int], None]      # (bytes done, bytes total)
 

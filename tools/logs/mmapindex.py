@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tools.logs.framing import V1, V2, ByteSource
+from tools.logs.wire import V1, V2, ByteSource
 
 
 def _record_layout(arr: np.ndarray, fast_off: np.ndarray) -> tuple[np.ndarray, np.ndarray,
