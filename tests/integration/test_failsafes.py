@@ -7,168 +7,37 @@ machine (vehicle time runs at wall speed; every deadline is several times the ex
 from __future__ import annotations
 
 import math
-import select
-import struct
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
 
 import pytest
 from pymavlink import mavutil
 
 from tests.conftest import STARTUP_S
-from tests.integration.sitl_harness import LOCALHOST, SitlVehicle, ned_offset_to_latlon
+from tests.integration.gcs_client import (
+    HOLD,
+    LAND,
+    MAIN_OFFBOARD,
+    OFFBOARD,
+    RTL,
+    SYSID,
+    TERMINATION,
+    GcsClient,
+)
+from tests.integration.sitl_harness import SitlVehicle, ned_offset_to_latlon
 
 mavlink = mavutil.mavlink
-SYSID = 1
 ZURICH = (47.397742, 8.545594)
-INT_PARAMS = {"NAV_DLL_ACT", "COM_DL_LOSS_T", "GF_ACTION", "COM_LOW_BAT_ACT", "COM_OBL_RC_ACT",
-              "CBRK_FLIGHTTERM", "FD_FAIL_R", "FD_FAIL_P", "SYS_FAILURE_EN", "NAV_RCL_ACT"}
-MAIN_AUTO, MAIN_OFFBOARD, MAIN_TERMINATION = 4, 6, 10
-SUB_LOITER, SUB_RTL, SUB_LAND = 3, 5, 6
+INT_PARAMS = frozenset({"NAV_DLL_ACT", "COM_DL_LOSS_T", "GF_ACTION", "COM_LOW_BAT_ACT",
+                        "COM_OBL_RC_ACT", "CBRK_FLIGHTTERM", "FD_FAIL_R", "FD_FAIL_P",
+                        "SYS_FAILURE_EN", "NAV_RCL_ACT"})
 
 
-def mode_of(custom_mode: int) -> tuple[int, int]:
-    main = (custom_mode >> 16) & 0xFF
-    return main, (custom_mode >> 24) & 0xFF if main == MAIN_AUTO else 0
-
-
-HOLD, RTL, LAND = (MAIN_AUTO, SUB_LOITER), (MAIN_AUTO, SUB_RTL), (MAIN_AUTO, SUB_LAND)
-OFFBOARD, TERMINATION = (MAIN_OFFBOARD, 0), (MAIN_TERMINATION, 0)
-
-
-class Gcs:
-    """A pymavlink client on the vehicle's API link that keeps its own periodic traffic going
-    (GCS HEARTBEAT at 1 Hz, offboard setpoints at 20 Hz) while it waits."""
+class Gcs(GcsClient):
+    """The shared GCS client with this file's flows (ready, takeoff, offboard)."""
 
     def __init__(self, vehicle: SitlVehicle) -> None:
-        self.v = vehicle
-        self.conn = mavutil.mavlink_connection(f"udpin:{LOCALHOST}:{vehicle.ports.api_remote}",
-                                               source_system=255, source_component=190,
-                                               dialect="common")
-        self.texts: list[str] = []
-        self.modes: list[tuple[int, int]] = []         # every mode HEARTBEAT showed, in order
-        self.last: dict[str, Any] = {}
-        self.heartbeats = True
-        self.setpoint: tuple[float, float, float] | None = None
-        self._next_hb = 0.0
-        self._next_sp = 0.0
-        self.acks: list[Any] = []
-        self.params: dict[str, float] = {}
-
-    # ------------------------------------------------------------ receive and keep sending
-    def pump(self, timeout_s: float = 0.05) -> None:
-        now = time.monotonic()
-        if self.heartbeats and now >= self._next_hb:
-            self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
-                                         0, 0, mavlink.MAV_STATE_ACTIVE)
-            self._next_hb = now + 1.0
-        if self.setpoint is not None and now >= self._next_sp:
-            n, e, d = self.setpoint
-            self.conn.mav.set_position_target_local_ned_send(
-                0, SYSID, 1, mavlink.MAV_FRAME_LOCAL_NED, 0x0DF8, n, e, d, 0, 0, 0, 0, 0, 0,
-                0, 0)
-            self._next_sp = now + 0.05
-        select.select([self.conn.port], [], [], timeout_s)
-        while (m := self.conn.recv_match(blocking=False)) is not None:
-            if m.get_srcSystem() != SYSID:
-                continue
-            kind = m.get_type()
-            self.last[kind] = m
-            if kind == "STATUSTEXT":
-                self.texts.append(m.text)
-            elif kind == "HEARTBEAT" and m.get_srcComponent() == 1:
-                mode = mode_of(m.custom_mode)
-                if not self.modes or self.modes[-1] != mode:
-                    self.modes.append(mode)
-            elif kind == "COMMAND_ACK":
-                self.acks.append(m)
-            elif kind == "PARAM_VALUE":
-                self.params[m.param_id] = m.param_value if m.param_type != \
-                    mavlink.MAV_PARAM_TYPE_INT32 else struct.unpack(
-                        "<i", struct.pack("<f", m.param_value))[0]
-
-    def wait(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not cond():
-            if time.monotonic() > deadline:
-                self.v.check_alive()
-                raise AssertionError(f"timed out after {timeout_s} s waiting for {what}; mode "
-                                     f"{self.mode()}, texts {self.texts[-12:]}")
-            self.pump()
-
-    def sleep(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.pump()
-
-    # ------------------------------------------------------------ state
-    def mode(self) -> tuple[int, int]:
-        hb = self.last.get("HEARTBEAT")
-        return mode_of(hb.custom_mode) if hb is not None else (0, 0)
-
-    def system_status(self) -> int:
-        return self.last["HEARTBEAT"].system_status
-
-    def armed(self) -> bool:
-        hb = self.last.get("HEARTBEAT")
-        return hb is not None and bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-
-    def pos(self) -> tuple[float, float, float]:
-        p = self.last["LOCAL_POSITION_NED"]
-        return (p.x, p.y, p.z)
-
-    def said(self, text: str) -> bool:
-        return any(text in t for t in self.texts)
-
-    def wait_text(self, text: str, timeout_s: float) -> None:
-        self.wait(lambda: self.said(text), timeout_s, f"STATUSTEXT {text!r}")
-
-    def wait_mode(self, mode: tuple[int, int], timeout_s: float) -> None:
-        self.wait(lambda: self.mode() == mode, timeout_s, f"mode {mode}")
-
-    def wait_seen(self, mode: tuple[int, int], timeout_s: float) -> None:
-        """Wait until HEARTBEAT has shown ``mode`` (now or since the last ``wait_seen``)."""
-        self.wait(lambda: mode in self.modes, timeout_s, f"mode {mode} seen")
-        del self.modes[:self.modes.index(mode)]
-
-    # ------------------------------------------------------------ send
-    def command(self, cmd: int, *params: float, timeout_s: float = 10.0) -> int:
-        p = [*params, *([0.0] * (7 - len(params)))]
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            self.acks.clear()
-            self.conn.mav.command_long_send(SYSID, 1, cmd, 0, *p)
-            resend = time.monotonic() + 1.0
-            while time.monotonic() < min(resend, deadline):
-                self.pump()
-                for a in self.acks:
-                    if a.command == cmd:
-                        return int(a.result)
-        raise AssertionError(f"no COMMAND_ACK for {cmd}")
-
-    def accept(self, cmd: int, *params: float) -> None:
-        result = self.command(cmd, *params)
-        assert result == mavlink.MAV_RESULT_ACCEPTED, (cmd, params, result, self.texts[-8:])
-
-    def set_param(self, name: str, value: float) -> None:
-        """PARAM_SET as MAVSDK does it (INT32 bytewise), until PARAM_VALUE echoes it."""
-        if name in INT_PARAMS:
-            wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
-            ptype = mavlink.MAV_PARAM_TYPE_INT32
-        else:
-            wire, ptype = float(value), mavlink.MAV_PARAM_TYPE_REAL32
-        self.params.pop(name, None)
-        deadline = time.monotonic() + 10.0
-        while name not in self.params and time.monotonic() < deadline:
-            self.conn.mav.param_set_send(SYSID, 1, name.encode(), wire, ptype)
-            self.sleep(0.3)
-        assert math.isclose(self.params.get(name, math.nan), value, rel_tol=1e-6), \
-            (name, value, self.params.get(name))
-
-    def set_mode(self, main: int, sub: int = 0) -> int:
-        return self.command(mavlink.MAV_CMD_DO_SET_MODE,
-                            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+        super().__init__(vehicle, INT_PARAMS)
 
     # ------------------------------------------------------------ flows
     def ready(self) -> None:
@@ -193,9 +62,6 @@ class Gcs:
         assert self.set_mode(MAIN_OFFBOARD) == mavlink.MAV_RESULT_ACCEPTED, self.texts[-5:]
         self.wait_mode(OFFBOARD, 10.0)
 
-    def close(self) -> None:
-        self.conn.close()
-
 
 @pytest.fixture
 def fly() -> Iterator[Callable[..., Gcs]]:
@@ -204,7 +70,7 @@ def fly() -> Iterator[Callable[..., Gcs]]:
 
     def start(*extra: str) -> Gcs:
         v = SitlVehicle(extra_args=list(extra))
-        v.start(timeout_s=60.0)
+        v.start()
         g = Gcs(v)
         started.append((v, g))
         g.wait(lambda: "HEARTBEAT" in g.last, 20.0, "first HEARTBEAT")

@@ -11,162 +11,29 @@ bound of the true delay). Waits are bounded with margins for a loaded 2-core mac
 from __future__ import annotations
 
 import math
-import select
-import struct
-import time
-from collections.abc import Callable, Iterator
-from typing import Any
+from collections.abc import Iterator
 
 import pytest
 from pymavlink import mavutil
 
-from tests.integration.sitl_harness import LOCALHOST, SitlVehicle
+from tests.integration.gcs_client import (
+    HOLD,
+    LAND,
+    MAIN_AUTO,
+    MAIN_OFFBOARD,
+    OFFBOARD,
+    GcsClient,
+)
+from tests.integration.sitl_harness import SitlVehicle
 
 mavlink = mavutil.mavlink
-SYSID = 1
-INT_PARAMS = {"SYS_FAILURE_EN", "COM_ACT_FAIL_ACT"}
-MAIN_AUTO, MAIN_OFFBOARD = 4, 6
-HOLD, LAND, OFFBOARD = (MAIN_AUTO, 3), (MAIN_AUTO, 6), (MAIN_OFFBOARD, 0)
-
-
-def mode_of(custom_mode: int) -> tuple[int, int]:
-    main = (custom_mode >> 16) & 0xFF
-    return main, (custom_mode >> 24) & 0xFF if main == MAIN_AUTO else 0
-
-
-class Client:
-    """API-link client: GCS HEARTBEAT at 1 Hz, offboard position setpoints at 20 Hz, and a
-    record of what the vehicle said, with the vehicle time (ATTITUDE) around each message."""
-
-    def __init__(self, vehicle: SitlVehicle) -> None:
-        self.v = vehicle
-        self.conn = mavutil.mavlink_connection(f"udpin:{LOCALHOST}:{vehicle.ports.api_remote}",
-                                               source_system=255, source_component=190,
-                                               dialect="common")
-        self.last: dict[str, Any] = {}
-        self.texts: list[tuple[str, int]] = []       # (text, last ATTITUDE time_boot_ms)
-        self.modes: list[tuple[int, int]] = []
-        self.states: set[int] = set()
-        self.motors_unhealthy = False
-        self.acks: list[tuple[Any, int]] = []
-        self.params: dict[str, float] = {}
-        self.setpoint: tuple[float, float, float] | None = None
-        self.att_ms = 0
-        self._next_hb = self._next_sp = 0.0
-
-    def pump(self, timeout_s: float = 0.02) -> None:
-        now = time.monotonic()
-        if now >= self._next_hb:
-            self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
-                                         0, 0, mavlink.MAV_STATE_ACTIVE)
-            self._next_hb = now + 1.0
-        if self.setpoint is not None and now >= self._next_sp:
-            n, e, d = self.setpoint
-            self.conn.mav.set_position_target_local_ned_send(
-                0, SYSID, 1, mavlink.MAV_FRAME_LOCAL_NED, 0x0DF8, n, e, d, 0, 0, 0, 0, 0, 0,
-                0, 0)
-            self._next_sp = now + 0.05
-        select.select([self.conn.port], [], [], timeout_s)
-        while (m := self.conn.recv_match(blocking=False)) is not None:
-            if m.get_srcSystem() != SYSID:
-                continue
-            kind = m.get_type()
-            self.last[kind] = m
-            if kind == "ATTITUDE":
-                self.att_ms = m.time_boot_ms
-            elif kind == "STATUSTEXT":
-                self.texts.append((m.text, self.att_ms))
-            elif kind == "HEARTBEAT" and m.get_srcComponent() == 1:
-                self.states.add(m.system_status)
-                mode = mode_of(m.custom_mode)
-                if not self.modes or self.modes[-1] != mode:
-                    self.modes.append(mode)
-            elif kind == "SYS_STATUS":
-                self.motors_unhealthy |= not (m.onboard_control_sensors_health
-                                              & mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
-            elif kind == "COMMAND_ACK":
-                self.acks.append((m, self.att_ms))
-            elif kind == "PARAM_VALUE":
-                self.params[m.param_id] = m.param_value if m.param_type != \
-                    mavlink.MAV_PARAM_TYPE_INT32 else struct.unpack(
-                        "<i", struct.pack("<f", m.param_value))[0]
-
-    def wait(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not cond():
-            if time.monotonic() > deadline:
-                self.v.check_alive()
-                raise AssertionError(f"timed out after {timeout_s} s waiting for {what}; "
-                                     f"modes {self.modes[-4:]}, texts {self.texts[-10:]}")
-            self.pump()
-
-    def sleep(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.pump()
-
-    def mode(self) -> tuple[int, int]:
-        hb = self.last.get("HEARTBEAT")
-        return mode_of(hb.custom_mode) if hb is not None else (0, 0)
-
-    def armed(self) -> bool:
-        hb = self.last.get("HEARTBEAT")
-        return hb is not None and bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-
-    def pos(self) -> tuple[float, float, float]:
-        p = self.last["LOCAL_POSITION_NED"]
-        return (p.x, p.y, p.z)
-
-    def text_at(self, text: str) -> int | None:
-        return next((ms for t, ms in self.texts if text in t), None)
-
-    def command(self, cmd: int, *params: float, timeout_s: float = 10.0) -> tuple[int, int]:
-        """(MAV_RESULT, the last ATTITUDE time_boot_ms before the ACK arrived)."""
-        p = [*params, *([0.0] * (7 - len(params)))]
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            self.acks.clear()
-            self.conn.mav.command_long_send(SYSID, 1, cmd, 0, *p)
-            resend = time.monotonic() + 1.0
-            while time.monotonic() < min(resend, deadline):
-                self.pump()
-                for a, ms in self.acks:
-                    if a.command == cmd:
-                        return int(a.result), ms
-        raise AssertionError(f"no COMMAND_ACK for {cmd}")
-
-    def accept(self, cmd: int, *params: float) -> int:
-        result, ms = self.command(cmd, *params)
-        assert result == mavlink.MAV_RESULT_ACCEPTED, (cmd, params, result, self.texts[-8:])
-        return ms
-
-    def set_param(self, name: str, value: float) -> None:
-        if name in INT_PARAMS:
-            wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
-            ptype = mavlink.MAV_PARAM_TYPE_INT32
-        else:
-            wire, ptype = float(value), mavlink.MAV_PARAM_TYPE_REAL32
-        self.params.pop(name, None)
-        deadline = time.monotonic() + 10.0
-        while name not in self.params and time.monotonic() < deadline:
-            self.conn.mav.param_set_send(SYSID, 1, name.encode(), wire, ptype)
-            self.sleep(0.3)
-        assert math.isclose(self.params.get(name, math.nan), value, rel_tol=1e-6), name
-
-    def reset_record(self) -> None:
-        self.texts.clear()
-        self.modes = [self.mode()]
-        self.states.clear()
-        self.motors_unhealthy = False
-
-    def close(self) -> None:
-        self.conn.close()
+INT_PARAMS = frozenset({"SYS_FAILURE_EN", "COM_ACT_FAIL_ACT"})
 
 
 @pytest.fixture(scope="module")
-def client() -> Iterator[Client]:
+def client() -> Iterator[GcsClient]:
     with SitlVehicle() as v:
-        c = Client(v)
+        c = GcsClient(v, INT_PARAMS)
         try:
             c.accept(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 50_000.0)   # 20 Hz position
             c.accept(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 100_000.0)   # 10 Hz HEARTBEAT
@@ -182,7 +49,7 @@ def client() -> Iterator[Client]:
 
 
 @pytest.mark.parametrize("rotor", [1, 2, 3, 4])
-def test_rotor_lost_in_offboard_hover_lands_on_three(client: Client, rotor: int) -> None:
+def test_rotor_lost_in_offboard_hover_lands_on_three(client: GcsClient, rotor: int) -> None:
     """Hover in OFFBOARD, motor k off: detected within 0.2 s of vehicle time and announced
     ("Motor failure: Motor k ..."), three-rotor control, PX4's fd_motor_failure failsafe
     (COM_ACT_FAIL_ACT 2: Hold for COM_FAIL_ACT_T, then Land) with MAV_STATE_CRITICAL and
