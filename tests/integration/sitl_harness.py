@@ -96,6 +96,21 @@ class SitlPorts:
                 "--api-port", str(self.api), "--api-remote", f"{LOCALHOST}:{self.api_remote}"]
 
 
+def in_realtime_thread(fn: Any, *args: Any, timeout_s: float = 300.0) -> Any:
+    """``fn(*args)`` on a new thread at the clients' SCHED_FIFO priority (where permitted), as
+    ``flightcore fly --realtime`` runs: for a client flown from the test process itself, whose
+    own threads must stay at normal priority. Returns its result or raises its exception."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tools.fly_cli import RT_PRIORITY_CLIENT, enter_realtime
+
+    def run() -> Any:
+        enter_realtime(RT_PRIORITY_CLIENT)
+        return fn(*args)
+    with ThreadPoolExecutor(1) as pool:
+        return pool.submit(run).result(timeout_s)
+
+
 class SitlError(RuntimeError):
     """The vehicle did not start, or died; the message carries its output."""
 

@@ -9,22 +9,29 @@ from __future__ import annotations
 
 import pytest
 
-from tests.integration.pymavlink_client import PymavlinkClient, fly_helix, takeoff
-from tests.integration.sitl_harness import SitlVehicle
+from tests.integration.pymavlink_client import HelixResult, PymavlinkClient, fly_helix, takeoff
+from tests.integration.sitl_harness import SitlVehicle, in_realtime_thread
 
 pytestmark = [pytest.mark.interop, pytest.mark.slow]
 
 HELIX_S = 8.0
 
 
+def _fly(client: PymavlinkClient) -> HelixResult:
+    client.wait_heartbeat(10.0)
+    takeoff(client, 2.0)
+    return fly_helix(client, HELIX_S, rate_hz=50.0, bad_every=5)
+
+
 def test_pymavlink_flies_paper_helix_with_feed_forward() -> None:
-    vehicle = SitlVehicle()
+    # vehicle and script real time (SCHED_FIFO where permitted): the bounds below are in wall
+    # time, which a CPU hog beside normal-priority processes breaks (on a loaded 2-core
+    # machine the vehicle's 100 Hz LOCAL_POSITION_NED fell to 70 % without it)
+    vehicle = SitlVehicle(realtime=True)
     vehicle.start()
     client = PymavlinkClient(vehicle.ports.api_remote, vehicle.ports.sysid)
     try:
-        client.wait_heartbeat(10.0)
-        takeoff(client, 2.0)
-        result = fly_helix(client, HELIX_S, rate_hz=50.0, bad_every=5)
+        result = in_realtime_thread(_fly, client)
     except AssertionError as exc:
         raise AssertionError(f"{exc}\n{vehicle.output()}") from exc
     finally:
