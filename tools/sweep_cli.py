@@ -36,6 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="LocalCluster worker processes (default: the CPU count; unused with "
                         "--scheduler); 0 flies "
                         "everything in this process without Dask")
+    p.add_argument("--worker-wait", type=float, default=120.0, metavar="S",
+                   help="fail when the cluster has had no worker this long: none at the start, "
+                        "or all died (default %(default)g s)")
     p.add_argument("--chunk-size", type=int, default=None,
                    help="flights per task (default: the spec's; results never depend on it)")
     p.add_argument("--engine", choices=ENGINES, default="fast",
@@ -96,11 +99,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                                              for sc in spec.scenarios))
     if args.workers is not None and args.workers < 0:
         raise ConfigError(f"--workers must be >= 0, got {args.workers}")
+    if not 1.0 <= args.worker_wait <= 86_400.0:
+        raise ConfigError(f"--worker-wait must be 1..86400 s, got {args.worker_wait:g}")
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     total = spec.vehicles * len(spec.controllers)
     progress = None if args.no_progress else Progress(total)
     run = run_sweep(spec, workers=workers, scheduler=args.scheduler, engine=args.engine,
-                    on_done=progress)
+                    on_done=progress, worker_wait_s=args.worker_wait)
     summaries = summarize(run.results, spec.controllers, spec.worst)
     out = args.out if args.out is not None else Path("out") / "sweep" / spec.name
     out.mkdir(parents=True, exist_ok=True)

@@ -10,7 +10,7 @@ from flightcore.params import VehicleParams, load_vehicle
 from sitl.runner import resolve_engine
 from sitl.sweep.aggregate import sort_results
 from sitl.sweep.chunks import FlightResult, make_chunks
-from sitl.sweep.execute import OnDone, execute
+from sitl.sweep.execute import WAIT_FOR_WORKERS_S, OnDone, execute
 from sitl.sweep.sample import sample_flights
 from sitl.sweep.spec import SweepSpec
 
@@ -27,7 +27,8 @@ class SweepRun:
 
 def run_sweep(spec: SweepSpec, *, workers: int, scheduler: str | None = None,
               engine: str = "fast", vehicle: VehicleParams | None = None,
-              on_done: OnDone | None = None) -> SweepRun:
+              on_done: OnDone | None = None,
+              worker_wait_s: float = WAIT_FOR_WORKERS_S) -> SweepRun:
     """Sample and fly every flight of ``spec`` with each of its controllers.
 
     ``vehicle`` defaults to the shipped airframe, the one ``flightcore sim`` flies, so that a
@@ -42,6 +43,7 @@ def run_sweep(spec: SweepSpec, *, workers: int, scheduler: str | None = None,
                          vehicle or load_vehicle(), chunk_size=spec.chunk_size, engine=engine,
                          threads=None if in_process else 1, flight=spec.flight)
     t0 = time.perf_counter()
-    results = execute(chunks, workers=workers, scheduler=scheduler, on_done=on_done)
+    results = execute(chunks, workers=workers, scheduler=scheduler, on_done=on_done,
+                      worker_wait_s=worker_wait_s)
     wall = time.perf_counter() - t0
     return SweepRun(spec, tuple(sort_results(results, spec.controllers)), wall, len(chunks))

@@ -8,6 +8,7 @@ import json
 import shlex
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -112,6 +113,8 @@ def test_bad_input_is_one_line(tmp_path: Path) -> None:
     assert res.returncode == 2 and "paper-pm10" in res.stderr
     res = _flightcore("sweep", str(_write_spec(tmp_path)), "--workers", "-1")
     assert res.returncode == 2 and "--workers" in res.stderr
+    res = _flightcore("sweep", str(_write_spec(tmp_path)), "--worker-wait", "0")
+    assert res.returncode == 2 and "--worker-wait" in res.stderr
     res = _flightcore("sweep", str(spec.with_name("tiny.toml")), "--scheduler",
                       "tcp://127.0.0.1:9", "--workers", "0", timeout=180)
     assert res.returncode == 2 and "cannot reach the Dask scheduler" in res.stderr
@@ -180,6 +183,33 @@ def test_a_worker_killed_mid_sweep_loses_no_flight(tmp_path: Path) -> None:
     assert held, "the killed worker held no chunk: nothing was lost to recompute"
     assert len(done) == 16 and sum(done) == 16                # every chunk finished once
     assert deterministic(got.results) == deterministic(expected.results)
+
+
+@pytest.mark.slow
+def test_every_worker_dead_is_a_clear_error_not_a_hang(tmp_path: Path) -> None:
+    """The only worker dies mid-sweep and none comes back: the sweep fails, saying so and how
+    many flights finished, once --worker-wait has passed (Dask alone would wait forever)."""
+    from dataclasses import replace
+
+    from flightcore.errors import FlightcoreError
+    from sitl.sweep.campaign import run_sweep
+    from sitl.sweep.spec import load_spec
+
+    spec = replace(load_spec(str(_write_spec(tmp_path))), controllers=("default",),
+                   vehicles=8, chunk_size=1)
+    done: list[int] = []
+    with loopback_cluster(1, tmp_path / "dask") as cluster:
+        def on_done(n: int) -> None:
+            done.append(n)
+            if len(done) == 1:
+                cluster.kill_worker(0)
+        t0 = time.monotonic()
+        with pytest.raises(FlightcoreError, match="no worker for 3 s") as err:
+            run_sweep(spec, workers=0, scheduler=cluster.address, on_done=on_done,
+                      worker_wait_s=3.0)
+        waited = time.monotonic() - t0
+    assert f"{sum(done)} of 8 flights finished" in str(err.value), err.value
+    assert waited < 90.0, waited        # bounded: the worker wait plus Dask noticing the death
 
 
 def test_sweep_on_sensor_models_and_exact_replay(tmp_path: Path) -> None:
