@@ -79,6 +79,11 @@ class FleetHost:
             for r in self.runners:
                 r.shutdown()
             raise
+        # one control thread, so one stall watchdog (--watchdog-ms): the first vehicle's,
+        # reported in its stats for the whole host
+        self.watchdog = self.runners[0].watchdog
+        for r in self.runners[1:]:
+            r.watchdog = None
         v0 = self.runners[0].vehicle
         self.spread = max(1, v0.rates.position_every // v0.rates.attitude_every)
         for i, r in enumerate(self.runners):
@@ -104,6 +109,8 @@ class FleetHost:
         for r in self.runners:
             r.t_start, r.cpu_start = now, cpu
             r.gc_rec.install()
+        if self.watchdog is not None:
+            self.watchdog.start()
         io = threading.Thread(target=self._io_loop, name="fleet-io", daemon=True)
         io.start()
         self.threads.append(io)
@@ -155,11 +162,16 @@ class FleetHost:
         spread = self.spread
         # vehicle i first ticks on wake-up i mod spread (its phase), then whenever due
         due = [i % spread for i in range(len(runners))]
+        wd = self.watchdog
+        if wd is not None:
+            wd.control_tid = threading.get_native_id()
         perf = time.perf_counter
         t0 = perf()
         k = 0
         while not self.stop.is_set():
             deadline = t0 + k * period
+            if wd is not None:
+                wd.due = deadline
             sleep_until(deadline, spin)
             wake = perf()
             if self.reanchor:
@@ -167,6 +179,10 @@ class FleetHost:
                 for r in runners:
                     r.restart_health(wake)
             lateness = wake - deadline
+            if wd is not None:
+                wd.woke = deadline
+                if lateness > wd.bound_s:
+                    wd.woke_late(deadline, lateness)
             if lateness > STALL_S:         # frozen: vehicle time pauses (as Runner does)
                 for r in runners:
                     r.health.stall(lateness)
@@ -182,6 +198,8 @@ class FleetHost:
                 batch = r.step(deadline, start, start - deadline, period,
                                (k - i) % spread == 0)
                 due[i] = k + batch
+            if wd is not None:
+                wd.done = deadline
             k += 1
             self.sched.ticked(t0 + k * period)
 

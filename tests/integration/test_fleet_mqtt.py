@@ -91,6 +91,18 @@ def test_one_vehicle_dies_the_others_fly_on() -> None:
     assert v1["exits"] == [0] and v1["restarts"] == 0, v1
 
 
+def test_a_shared_process_has_one_stall_watchdog() -> None:
+    """``--watchdog-ms`` reaches the fleet host: its one control thread is watched (bound
+    0.02 ms: every tick counts as late), reported with the host's first vehicle."""
+    with FleetProc(2, ("--processes", "1", "--watchdog-ms", "0.02")) as fleet:
+        time.sleep(3.0)                  # the designs attach, the watchdog records ticks
+        stats = fleet.stop()
+    first, second = (v["stats"] for v in stats["vehicles"])
+    wd = first["watchdog"]
+    assert wd["bound_ms"] == 0.02 and wd["count"] > 0 and wd["stalls"], wd
+    assert "watchdog" not in second, second.keys()
+
+
 def test_broker_killed_and_restarted_mid_flight_loses_only_counted_messages() -> None:
     require_mosquitto()
     port = free_tcp_port()

@@ -41,7 +41,8 @@ TAIL_LINES = 20
 PR_SET_PDEATHSIG = 1
 SUPERVISOR_ENV = "FLIGHTCORE_SUPERVISOR_PID"
 PASS_VALUES = ("bind", "speed", "controller", "attitude_hz", "position_hz", "spin_us",
-               "scenario", "signing_key", "mqtt", "mqtt_rate", "mqtt_queue", "duration")
+               "scenario", "signing_key", "mqtt", "mqtt_rate", "mqtt_queue", "duration",
+               "watchdog_ms")
 PASS_FLAGS = ("realtime", "commands")
 
 
