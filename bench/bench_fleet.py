@@ -206,6 +206,10 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
                   and worst_max <= base["max_us"] + MAX_MARGIN_US
                   and misses <= (base["overrun_fraction"] + 0.001) * wakeups)
     mq = [v.get("mqtt") or {} for v in vehicles]
+    causes: dict[str, int] = {}              # --watchdog-ms: late ticks by cause, every host
+    for v in vehicles:
+        for cause, n in (v.get("watchdog") or {}).get("causes", {}).items():
+            causes[cause] = causes.get(cause, 0) + n
     return {
         "count": count, "mqtt": mqtt, "holds": holds, "holds_vs_floor": near_floor, "armed": armed,
         "boot_s": round(boot_s, 1),
@@ -227,6 +231,7 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
         "latency_p50_ms": round(_pct(lat, 0.5) * 1e3, 2) if lat else None,
         "latency_p99_ms": round(_pct(lat, 0.99) * 1e3, 2) if lat else None,
         "loadavg_1m": round(load[0], 2), "hold_s": hold_s,
+        "late_tick_causes": causes,
     }
 
 
@@ -245,6 +250,9 @@ def main(argv: list[str] | None = None) -> None:
                          "their priority, as bench loop measures the reliability bound")
     ap.add_argument("--processes", type=int, default=None,
                     help="vehicle processes (sitl --processes; default one per CPU)")
+    ap.add_argument("--watchdog-ms", type=float, default=None, metavar="MS",
+                    help="the hosts' stall watchdog at this bound: late ticks by cause (gil, "
+                         "cpu, timer, gc, work) in each step's late_tick_causes")
     ap.add_argument("--floor", type=float, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args([] if argv is None else argv)
     if args.floor is not None:
@@ -267,6 +275,8 @@ def main(argv: list[str] | None = None) -> None:
     extra: tuple[str, ...] = ("--realtime",) if args.realtime else ()
     if args.processes is not None:
         extra += ("--processes", str(args.processes))
+    if args.watchdog_ms is not None:
+        extra += ("--watchdog-ms", str(args.watchdog_ms))
     with Mosquitto() as mq:
         alone = run_step(1, args.hold, mq.port, args.armed, mqtt=False, extra_args=extra)
         print(f"  baseline: 1 vehicle without MQTT: CPU {alone['cpu_per_vehicle_pct']} %, "
@@ -310,7 +320,8 @@ def _line(s: dict[str, Any]) -> str:
             f"ticks, CPU {s['cpu_per_vehicle_pct']} %/vehicle ({s['cpu_vs_alone']}x one "
             f"vehicle without MQTT; {s['cpu_total_pct']} % total), "
             f"MQTT latency p50 {s['latency_p50_ms']} ms p99 {s['latency_p99_ms']} ms "
-            f"(n={s['latency_n']}), boot {s['boot_s']} s, load {s['loadavg_1m']}")
+            f"(n={s['latency_n']}), boot {s['boot_s']} s, load {s['loadavg_1m']}"
+            + (f", late ticks by cause {s['late_tick_causes']}" if s["late_tick_causes"] else ""))
 
 
 if __name__ == "__main__":
