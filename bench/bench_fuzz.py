@@ -356,10 +356,41 @@ def extra_clients(port: int, n: int, stop: threading.Event, sent: list[int]) -> 
             s.close()
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def _free_ports(n: int) -> list[int]:
+    """``n`` different UDP ports on 127.0.0.1, free right now (held open together)."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    try:
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+        return [int(s.getsockname()[1]) for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+def _start_vehicle(api_remote: int, gcs_remote: int, stats: Path,
+                   heard: Callable[[], bool]) -> tuple[subprocess.Popen[str], int, int]:
+    """The vehicle on free ports: (process, api port, gcs port), once ``heard()`` (its first
+    heartbeat) or after 60 s. A port picked free can be taken before the vehicle binds it
+    (other processes on the machine): on "cannot bind the links" it starts again on fresh
+    ports, up to three times."""
+    for attempt in range(3):
+        api_port, gcs_port = _free_ports(2)
+        cmd = [sys.executable, "-m", "tools.cli", "sitl", "--realtime", "--api-port",
+               str(api_port), "--api-remote", f"127.0.0.1:{api_remote}", "--gcs-port",
+               str(gcs_port), "--gcs-remote", f"127.0.0.1:{gcs_remote}", "--stats-json",
+               str(stats), "--watchdog-ms", "3"]
+        proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        end = time.monotonic() + 60.0
+        while proc.poll() is None and not heard() and time.monotonic() < end:
+            time.sleep(0.02)
+        if proc.poll() is None:
+            return proc, api_port, gcs_port
+        _, err = proc.communicate()
+        if "cannot bind the links" not in err or attempt == 2:
+            raise RuntimeError(f"flightcore sitl exited with {proc.returncode}: {err[-2000:]}")
+    raise AssertionError("unreachable")
 
 
 def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
@@ -367,15 +398,10 @@ def fly(kind: str, seconds: float, datagrams: int, tmp: Path, seed: int = 1,
     """One circle flight under ``kind`` of hostile load; returns its figures."""
     from pymavlink.dialects.v20 import common as mav
     api, gcs = Flyer(), Client()
-    api_port, gcs_port = _free_port(), _free_port()
     stats = tmp / f"stats-{kind}.json"
-    cmd = [sys.executable, "-m", "tools.cli", "sitl", "--realtime", "--api-port",
-           str(api_port), "--api-remote", f"127.0.0.1:{api.port}", "--gcs-port",
-           str(gcs_port), "--gcs-remote", f"127.0.0.1:{gcs.port}", "--stats-json", str(stats),
-           "--watchdog-ms", "3"]
     floors = start_floors(500.0, tmp, kind) if floor else []
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc, api_port, gcs_port = _start_vehicle(api.port, gcs.port, stats,
+                                              lambda: api.first_hb is not None)
     stop, hostile_stop = threading.Event(), threading.Event()
     sent = [[0], [0]]
     gens = [Hostile(seed), Hostile(seed + 1)]

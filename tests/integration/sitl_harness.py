@@ -34,6 +34,7 @@ REPO = Path(__file__).resolve().parents[2]
 VENV_BIN = Path(sys.executable).parent
 READY_RE = re.compile(r"flightcore sitl: ready sysid=(\d+) gcs=(\S+)->(\S+) api=(\S+)->(\S+)")
 LOCALHOST = "127.0.0.1"
+BIND_ATTEMPTS = 3            # vehicle starts on fresh ports after "cannot bind the links"
 
 
 def free_udp_port() -> int:
@@ -172,7 +173,27 @@ class SitlVehicle:
         return cmd
 
     def start(self, timeout_s: float = STARTUP_S) -> SitlVehicle:
-        """Spawn the vehicle and wait (at most ``timeout_s``) for its ready line."""
+        """Spawn the vehicle and wait (at most ``timeout_s``) for its ready line.
+
+        A port picked free can be taken by another process before the vehicle binds it (the
+        suite runs several test processes at once): when the vehicle reports "cannot bind the
+        links" it is started again on fresh ``gcs``/``api`` ports (the ports it binds; the
+        remote ports belong to the test's clients), up to BIND_ATTEMPTS times."""
+        for attempt in range(BIND_ATTEMPTS):
+            try:
+                return self._start_once(timeout_s)
+            except SitlError as exc:
+                if "cannot bind the links" not in str(exc) or attempt == BIND_ATTEMPTS - 1:
+                    raise
+                g, a = distinct_free_ports(2)
+                self.ports = SitlPorts(g, self.ports.gcs_remote, a, self.ports.api_remote,
+                                       self.ports.sysid)
+                self._out.clear()
+                self._err.clear()
+                self._threads.clear()
+        raise AssertionError("unreachable")
+
+    def _start_once(self, timeout_s: float) -> SitlVehicle:
         if self.stats_json:
             self._tmpdir = tempfile.TemporaryDirectory(prefix="fc-sitl-")
         env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -190,6 +211,8 @@ class SitlVehicle:
                 what = (f"exited with code {self.proc.returncode}"
                         if self.proc.poll() is not None else f"not ready after {timeout_s} s")
                 self.kill()
+                for t in self._threads:             # all its output, for the message
+                    t.join(2.0)
                 raise SitlError(f"flightcore sitl {what}\n{self.output()}")
         return self
 
