@@ -62,7 +62,7 @@ class RunResult:
 
 
 def metrics_of(log: np.ndarray, sc: Scenario, status: ExitStatus, sim_time: float, wall: float,
-             log_dt: float, saturation_s: float) -> Metrics:
+               log_dt: float, saturation_s: float) -> Metrics:
     """Summary numbers of a run's ``log`` (columns as LOG_COLUMNS) against ``sc``'s
     reference and pulses."""
     t = log[:, 0]

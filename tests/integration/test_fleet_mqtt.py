@@ -94,8 +94,18 @@ def test_one_vehicle_dies_the_others_fly_on() -> None:
 def test_a_shared_process_has_one_stall_watchdog() -> None:
     """``--watchdog-ms`` reaches the fleet host: its one control thread is watched (bound
     0.02 ms: every tick counts as late), reported with the host's first vehicle."""
+    from pymavlink import mavutil
+
+    from tests.conftest import STARTUP_S
     with FleetProc(2, ("--processes", "1", "--watchdog-ms", "0.02")) as fleet:
-        time.sleep(3.0)                  # the designs attach, the watchdog records ticks
+        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{fleet.gcs_remote}")
+        try:      # HOME_POSITION: vehicle 1's design is done, its loop health (and the
+            # watchdog) record from then on
+            home = gcs.recv_match(type="HOME_POSITION", blocking=True, timeout=STARTUP_S)
+        finally:
+            gcs.close()
+        assert home is not None, fleet.output()
+        time.sleep(2.0)                  # the watchdog records ticks
         stats = fleet.stop()
     first, second = (v["stats"] for v in stats["vehicles"])
     wd = first["watchdog"]
