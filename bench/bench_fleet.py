@@ -46,12 +46,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bridge.realtime import RT_PRIORITY_CONTROL, set_fifo
+
 REPO = Path(__file__).resolve().parents[1]
 FLOOR_HZ = 500
 DEFAULT_COUNTS = (1, 5, 10, 15, 20, 25, 30)
 P99_BOUND_US = 1000.0
 MAX_MARGIN_US = 1000.0
-RT_PRIORITY = 20             # the vehicles' control loops with --realtime (bridge.runner)
 
 
 def floor_loop(seconds: float, hz: int = FLOOR_HZ, realtime: bool = False
@@ -59,8 +60,7 @@ def floor_loop(seconds: float, hz: int = FLOOR_HZ, realtime: bool = False
     """Wake-up lateness of a bare absolute-deadline sleep loop (the OS floor) [us]; with
     ``realtime`` at the vehicles' SCHED_FIFO priority (as ``bench loop`` runs its floor)."""
     if realtime:
-        with contextlib.suppress(OSError, AttributeError):
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
+        set_fifo(RT_PRIORITY_CONTROL)      # the vehicles' control loops' priority
     period = 1.0 / hz
     lat = []
     t0 = time.perf_counter()

@@ -35,6 +35,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bridge.realtime import RT_PRIORITY_CONTROL, set_fifo
+
 REPO = Path(__file__).resolve().parents[1]
 FLOOR_LATE_S = 0.001          # floor wake-ups later than this are kept as "host was busy" marks
 WATCHDOG_MS = 1.0
@@ -53,10 +55,7 @@ def floor_loop(rate_hz: float, out: Path, realtime: bool, cpu: int | None = None
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {cpu})
     if realtime:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
-        except (AttributeError, OSError):
-            realtime = False
+        realtime = not set_fifo(RT_PRIORITY_CONTROL)      # the vehicle loop's priority
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     period = 1.0 / rate_hz

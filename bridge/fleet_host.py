@@ -41,12 +41,12 @@ from typing import Any
 
 from bridge.design_pool import DesignPool, TickSchedule
 from bridge.health import HealthReport
+from bridge.realtime import RT_PRIORITY_CONTROL, RT_PRIORITY_IO, OverrunGuard
 from bridge.runner import (
-    RT_PRIORITY_CONTROL,
-    RT_PRIORITY_IO,
     STALL_S,
     Runner,
     RunnerOptions,
+    leave_realtime,
     sleep_until,
 )
 
@@ -97,6 +97,9 @@ class FleetHost:
         self.threads: list[threading.Thread] = []
         self.rt_control = False
         self.rt_io = False
+        self.io_tid: int | None = None
+        self.overrun = OverrunGuard()       # rule 2 of bridge.realtime, as Runner
+        self.rt_left = ""
 
     @property
     def ready_lines(self) -> list[str]:
@@ -147,7 +150,8 @@ class FleetHost:
         for r in self.runners:
             s = r.stats()
             s["sysid"] = r.opts.setup.sysid
-            s["realtime"] = {"control": self.rt_control, "io": self.rt_io}
+            s["realtime"] = {"control": self.rt_control, "io": self.rt_io,
+                             "left": self.rt_left}
             s["host_vehicles"] = len(self.runners)
             out.append(s)
         return out
@@ -172,13 +176,17 @@ class FleetHost:
             deadline = t0 + k * period
             if wd is not None:
                 wd.due = deadline
-            sleep_until(deadline, spin)
+            slept = sleep_until(deadline, spin)
             wake = perf()
             if self.reanchor:
                 self.reanchor = False
                 for r in runners:
                     r.restart_health(wake)
             lateness = wake - deadline
+            if self.overrun.overran(slept, wake) and self.rt_control:
+                self.rt_left = leave_realtime("flightcore sitl (fleet host)", lateness,
+                                              self.io_tid)
+                self.rt_control = self.rt_io = False
             if wd is not None:
                 wd.woke = deadline
                 if lateness > wd.bound_s:
@@ -205,6 +213,7 @@ class FleetHost:
 
     # ------------------------------------------------------------------ I/O thread
     def _io_loop(self) -> None:
+        self.io_tid = threading.get_native_id()
         self.rt_io = self.runners[0]._realtime(RT_PRIORITY_IO)
         owner: dict[Any, tuple[Runner, int]] = {}
         for r in self.runners:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import os
 import threading
 import uuid
 from dataclasses import dataclass, replace
@@ -25,6 +24,7 @@ from bridge.mqtt_options import BridgeOptions, MqttBridgeError
 from bridge.mqtt_queue import DropOldestQueue, RateLimiter
 from bridge.mqtt_reader import Sample
 from bridge.mqtt_tap import TapReader
+from bridge.realtime import set_fifo
 from bridge.streams import LinkKind
 
 log = logging.getLogger("flightcore.mqtt")
@@ -227,9 +227,5 @@ class MqttGroup:
 
 def _realtime(priority: int) -> None:
     """SCHED_FIFO ``priority`` for the calling thread (0: leave it alone)."""
-    if priority <= 0:
-        return
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError):
+    if priority > 0 and set_fifo(priority):
         log.warning("MQTT thread: no real-time priority (normal scheduler)")

@@ -29,6 +29,15 @@ from bridge.design_pool import DesignPool, TickSchedule
 from bridge.geo import Geo
 from bridge.health import HealthMonitor, HealthReport
 from bridge.link import Addr, Link
+from bridge.realtime import (
+    RT_OVERRUN_S,
+    RT_PRIORITY_CONTROL,
+    RT_PRIORITY_IO,
+    RT_PRIORITY_WATCHDOG,
+    OverrunGuard,
+    set_fifo,
+    set_normal,
+)
 from bridge.streams import BUILDERS, LinkKind
 from bridge.tlog import TlogWriter
 from bridge.vehicle import Out, StreamAction, Vehicle, VehicleSetup
@@ -40,10 +49,6 @@ SETPOINT_BURST_MAX = 16        # setpoints kept between two ticks (oldest droppe
 SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET",
                             "SET_POSITION_TARGET_GLOBAL_INT"})
 SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
-RT_PRIORITY_CONTROL = 20      # SCHED_FIFO priorities (the loops sleep nearly all the time)
-RT_PRIORITY_IO = 10
-RT_PRIORITY_MQTT = 5          # the in-process MQTT publishers (they take the GIL too)
-RT_PRIORITY_WATCHDOG = 30     # wakes only when the loop is already late
 IO_GUARD_S = 0.0005            # I/O work stops this long before a control deadline (GIL free)
 IO_WAIT_MAX_S = 0.02           # longest the I/O thread waits for a tick that does not come
 GC_YOUNG = 700                 # collect the young generation after this many allocations
@@ -126,6 +131,9 @@ class Runner:
         self.reanchor = False
         self.clock_ref = (time.perf_counter(), 0.0)
         self.rt_io = False
+        self.io_tid: int | None = None      # the I/O thread's native id, once it runs
+        self.overrun = OverrunGuard()       # the loop gives the CPU back when it cannot keep up
+        self.rt_left = ""                   # why it did ("" while it has not)
         self.cpu_s = 0.0
         self.gc_rec = GcRecorder()
         self.watchdog = (Watchdog(opts.watchdog_ms * 1e-3, self.gc_rec,
@@ -208,7 +216,8 @@ class Runner:
                            else {"path": self.opts.log_path, "error": self.tlog_error})
         out["handler_errors"] = self.errors
         out["boot_s"] = self.boot_s
-        out["realtime"] = {"control": self.rt_control, "io": self.rt_io}
+        out["realtime"] = {"control": self.rt_control, "io": self.rt_io,
+                           "left": self.rt_left}
         out["gc"] = self.gc_rec.to_json()
         out["miss_windows"] = [(t, t + d) for t, d in zip(self.health.miss_at,
                                                           self.health.miss_late, strict=True)]
@@ -230,15 +239,13 @@ class Runner:
         """The design pool's helper threads in this process take the GIL to pass calls and
         results: with --realtime they run real time like the loop (a normal-priority thread
         preempted while holding the GIL stalls the loop until it runs again)."""
-        if not self.opts.realtime or not hasattr(os, "sched_setscheduler"):
+        if not self.opts.realtime:
             return
         for th in threading.enumerate():
             helper = type(th).__name__ == "_ExecutorManagerThread" or \
                 th.name == "QueueFeederThread"
             if helper and th.native_id is not None:
-                with contextlib.suppress(OSError):
-                    os.sched_setscheduler(th.native_id, os.SCHED_FIFO,
-                                          os.sched_param(RT_PRIORITY_IO))
+                set_fifo(RT_PRIORITY_IO, th.native_id)
 
     def _attach(self, cascade: Any) -> None:
         """Control thread: the vehicle gets its cascade; loop health is measured from here."""
@@ -287,13 +294,12 @@ class Runner:
     # ------------------------------------------------------------------ control thread
     def _realtime(self, priority: int) -> bool:
         """SCHED_FIFO for the calling thread when allowed (else the normal scheduler)."""
-        if not self.opts.realtime or not hasattr(os, "sched_setscheduler"):
-            return False
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        except (OSError, PermissionError):
-            return False
-        return True
+        return self.opts.realtime and not set_fifo(priority)
+
+    def leave_realtime(self, lateness_s: float) -> None:
+        """Control thread: the loop overran (``OverrunGuard``); give the CPU back."""
+        self.rt_left = leave_realtime("flightcore sitl", lateness_s, self.io_tid)
+        self.rt_control = self.rt_io = False
 
     def _control_loop(self) -> None:
         self.rt_control = self._realtime(RT_PRIORITY_CONTROL)
@@ -311,13 +317,15 @@ class Runner:
             deadline = t0 + k * period
             if wd is not None:
                 wd.due = deadline
-            sleep_until(deadline, spin)
+            slept = sleep_until(deadline, spin)
             wake = perf()
             if self.reanchor:      # steady state starts now (after design and GC freeze)
                 self.reanchor = False
                 t0, k, deadline = wake, 0, wake
                 self.restart_health(wake)
             lateness = wake - deadline
+            if self.overrun.overran(slept, wake) and self.rt_control:
+                self.leave_realtime(lateness)
             if wd is not None:
                 wd.woke = deadline
                 if lateness > wd.bound_s:
@@ -404,6 +412,7 @@ class Runner:
 
     # ------------------------------------------------------------------ I/O thread
     def _io_loop(self) -> None:
+        self.io_tid = threading.get_native_id()
         self.rt_io = self._realtime(RT_PRIORITY_IO)
         links = self.links
         socks: list[Any] = [*links, self.wake_r]
@@ -557,15 +566,31 @@ class Runner:
                 self.errors += 1
 
 
-def sleep_until(deadline: float, spin_s: float = 0.0) -> None:
-    """Sleep until perf_counter ``deadline``, busy-waiting its last ``spin_s`` seconds."""
+def sleep_until(deadline: float, spin_s: float = 0.0) -> bool:
+    """Sleep until perf_counter ``deadline``, busy-waiting its last ``spin_s`` seconds.
+    Returns whether it waited at all (False: the deadline had passed)."""
     perf = time.perf_counter
     now = perf()
-    if now < deadline:
-        if deadline - now > spin_s:
-            time.sleep(deadline - now - spin_s)
-        while perf() < deadline:
-            pass
+    if now >= deadline:
+        return False
+    if deadline - now > spin_s:
+        time.sleep(deadline - now - spin_s)
+    while perf() < deadline:
+        pass
+    return True
+
+
+def leave_realtime(who: str, lateness_s: float, io_tid: int | None) -> str:
+    """Control thread, rule 2 of ``bridge.realtime``: the loop has overrun its period for
+    ``RT_OVERRUN_S``; it and the I/O thread ``io_tid`` run at the normal policy from now on,
+    so the machine (and the vehicle's own clients) are not starved. Returns the reason."""
+    set_normal()
+    if io_tid is not None:
+        set_normal(io_tid)
+    reason = (f"the control loop had not slept for {RT_OVERRUN_S:g} s ({lateness_s * 1e3:.1f} "
+              "ms behind): it cannot keep its period, normal priority from now on")
+    print(f"{who}: leaving SCHED_FIFO: {reason}", file=sys.stderr, flush=True)
+    return reason
 
 
 def _fmt(addr: Addr) -> str:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import os
 import sys
 import threading
 import time
@@ -22,6 +21,8 @@ import traceback
 from collections import deque
 from dataclasses import asdict, dataclass, field
 from typing import Any
+
+from bridge.realtime import set_fifo
 
 MAX_STALLS = 50                # stalls recorded with their stacks
 MAX_KEPT = 20_000              # stalls recorded at all (later ones only counted)
@@ -196,9 +197,8 @@ class Watchdog:
         self.active = True
 
     def _run(self) -> None:
-        if self.rt_priority > 0 and hasattr(os, "sched_setscheduler"):
-            with contextlib.suppress(OSError):
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+        if self.rt_priority > 0:
+            set_fifo(self.rt_priority)
         perf = time.perf_counter
         while not self.stop.is_set():
             due = self.due

@@ -10,6 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from bridge.realtime import single_threaded_blas
+
+single_threaded_blas()      # as the flightcore command: the tests' clients run real time too
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 IN_CI = bool(os.environ.get("FLIGHTCORE_REQUIRE_REAL_CLIENTS"))

@@ -13,6 +13,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from bridge.realtime import leave_inherited, single_threaded_blas
 from flightcore.errors import FlightcoreError
 
 COMMAND_MODULES: tuple[str, ...] = (
@@ -46,6 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; user errors print one line on stderr and return exit code 2."""
+    single_threaded_blas()               # before NumPy is imported (bridge.realtime, rule 1)
+    note = leave_inherited()
+    if note:
+        print(f"flightcore: {note}", file=sys.stderr)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -9,11 +9,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bridge.realtime import RT_PRIORITY_CLIENT, set_fifo
 from flightcore.errors import ConfigError
 
-# SCHED_FIFO priority of a --realtime fly/companion process: below the --realtime vehicle's I/O
-# (10) and control (20) threads on a shared machine, above every normal-priority process
-RT_PRIORITY_CLIENT = 8
 TRAJ_HELP = ("paper-helix, circle, figure-eight, square, hover, line, or a .csv/.json file of "
              "timed waypoints (t, north, east, down[, yaw] in s, m, rad; relative to the "
              "takeoff point on the ground; minimum-jerk between them)")
@@ -162,25 +160,12 @@ def start_flight_process(args: argparse.Namespace) -> None:
     """Signals that land the vehicle, and ``--realtime``: call before any thread starts
     (threads inherit the scheduling policy of the thread that creates them)."""
     sigterm_as_interrupt()
-    if getattr(args, "realtime", False):
-        refused = enter_realtime(RT_PRIORITY_CLIENT)
+    if args.realtime:
+        refused = set_fifo(RT_PRIORITY_CLIENT, inherit=True)    # its helper threads too
         if refused:
             print(f"flightcore: --realtime not granted ({refused}); normal priority",
                   file=sys.stderr)
 
-
-def enter_realtime(priority: int) -> str:
-    """SCHED_FIFO at ``priority`` for the calling thread and every thread it starts later;
-    "" when granted, else the reason."""
-    import os
-
-    if not hasattr(os, "sched_setscheduler"):
-        return "no SCHED_FIFO on this system"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except OSError as exc:
-        return exc.strerror or str(exc)
-    return ""
 
 
 def register(subparsers: Any) -> None:

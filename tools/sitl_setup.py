@@ -132,7 +132,7 @@ def make_mqtt(runner: Any, opts: Any) -> Any:
                         format="flightcore sitl: mqtt: %(message)s")
     for noisy in ("mqtt", "aiomqtt", "paho"):
         logging.getLogger(noisy).setLevel(logging.ERROR)
-    from bridge.runner import RT_PRIORITY_MQTT
+    from bridge.realtime import RT_PRIORITY_MQTT
     publisher = VehicleMqtt(opts, runner.inbox,
                             rt_priority=RT_PRIORITY_MQTT if runner.opts.realtime else 0)
     runner.on_send.append(publisher.on_send)

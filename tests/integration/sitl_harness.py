@@ -103,10 +103,10 @@ def in_realtime_thread(fn: Any, *args: Any, timeout_s: float = 300.0) -> Any:
     own threads must stay at normal priority. Returns its result or raises its exception."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from tools.fly_cli import RT_PRIORITY_CLIENT, enter_realtime
+    from bridge.realtime import RT_PRIORITY_CLIENT, set_fifo
 
     def run() -> Any:
-        enter_realtime(RT_PRIORITY_CLIENT)
+        set_fifo(RT_PRIORITY_CLIENT, inherit=True)       # as fly --realtime
         return fn(*args)
     with ThreadPoolExecutor(1) as pool:
         return pool.submit(run).result(timeout_s)

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import pytest
 
+from bridge.realtime import RT_PRIORITY_CLIENT, set_fifo
 from tests.conftest import REPO, require_tool
 from tests.integration.sitl_harness import (
     LOCALHOST,
@@ -33,7 +34,6 @@ from tests.integration.sitl_harness import (
     mavproxy_path,
 )
 from tests.integration.test_fly_sitl import Monitor, vehicle
-from tools.fly_cli import RT_PRIORITY_CLIENT
 
 pytestmark = pytest.mark.slow
 DATA = REPO / "tests" / "data"
@@ -56,8 +56,7 @@ def socat(*addresses: str) -> Iterator[subprocess.Popen[bytes]]:
     assert exe is not None
     proc = subprocess.Popen([exe, *addresses], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
-    with contextlib.suppress(OSError, AttributeError):
-        os.sched_setscheduler(proc.pid, os.SCHED_FIFO, os.sched_param(RT_PRIORITY_CLIENT))
+    set_fifo(RT_PRIORITY_CLIENT, proc.pid)
     try:
         yield proc
     finally:

@@ -26,12 +26,12 @@ from typing import Any
 import pytest
 
 from bridge.modes import px4_custom_mode
+from bridge.realtime import RT_PRIORITY_CLIENT, set_fifo
 from tests.conftest import REPO
 from tests.integration.sitl_harness import LOCALHOST, SitlVehicle, distinct_free_ports
 from tools.fly.commander import Commander, FlightResult, FlyOptions
 from tools.fly.plan import TrajectorySpec, YawMode, resolve
 from tools.fly.urls import parse_url
-from tools.fly_cli import RT_PRIORITY_CLIENT, enter_realtime
 
 pytestmark = pytest.mark.slow
 DATA = REPO / "tests" / "data"
@@ -97,7 +97,7 @@ def vehicle(realtime: bool = True) -> Iterator[tuple[SitlVehicle, Monitor]]:
 
 
 def _fly_in_process(name: str, tmp: Path, **spec: Any) -> tuple[FlightResult, bool]:
-    enter_realtime(RT_PRIORITY_CLIENT)      # this pool thread and the commander's threads
+    set_fifo(RT_PRIORITY_CLIENT, inherit=True)     # this thread and the commander's threads
     with vehicle() as (v, mon):
         shape = resolve(TrajectorySpec(name, **spec))
         opts = FlyOptions(parse_url(f"udpin:{LOCALHOST}:{v.ports.api_remote}"),
