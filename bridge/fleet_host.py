@@ -175,7 +175,7 @@ class FleetHost:
         while not self.stop.is_set():
             deadline = t0 + k * period
             if wd is not None:
-                wd.due = deadline
+                wd.arm(deadline)
             slept = sleep_until(deadline, spin)
             wake = perf()
             if self.reanchor:

@@ -181,7 +181,7 @@ class Runner:
         for th in self.threads:
             th.join(timeout=5.0)
         if self.watchdog is not None:
-            self.watchdog.stop.set()
+            self.watchdog.close()
         self.gc_rec.remove()
         self.designs.shutdown()
         self.wall_s = time.perf_counter() - self.t_start
@@ -316,7 +316,7 @@ class Runner:
         while not self.stop.is_set():
             deadline = t0 + k * period
             if wd is not None:
-                wd.due = deadline
+                wd.arm(deadline)
             slept = sleep_until(deadline, spin)
             wake = perf()
             if self.reanchor:      # steady state starts now (after design and GC freeze)

@@ -1,19 +1,24 @@
 """Stall watchdog of the real-time loop: who held the process when a control tick was late.
 
-A thread that sleeps until each control deadline plus ``bound_s``; if the control thread has
-not woken for that deadline by then, it records a ``Stall``: every thread's Python stack
+A thread blocked on a one-shot kernel timer (``DeadlineTimer``, Linux timerfd) that the
+control thread re-arms at each deadline for deadline + ``bound_s``: a tick finished in time
+re-arms it before it fires, so the watchdog sleeps (without the GIL) through ticks that are on
+time and wakes only for a late one. Then it records a ``Stall``: every thread's Python stack
 (``sys._current_frames``), the Linux state of the control thread (``R`` = runnable, waiting
 for a CPU: the host or another process has it; ``S`` = asleep on a futex after its deadline:
 waiting for the GIL, held by the thread whose stack is shown) and its run-queue delay over the
 stall (``/proc/self/task/TID/schedstat``), plus every cyclic-GC pass (``gc.callbacks``) that
-overlapped it. The watchdog costs one short wake-up per late tick only: it sleeps through
-ticks that are on time.
+overlapped it. It costs the loop one system call per tick (``arm``) and one wake-up per late
+tick. (The first version slept to each deadline + bound in Python and polled: three GIL
+wake-ups per tick, which tripled a vehicle's CPU and perturbed what it watched.)
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import gc
+import os
 import sys
 import threading
 import time
@@ -167,11 +172,63 @@ class GcRecorder:
                 "counts": list(gc.get_count()), "tracked_young": len(gc.get_objects(0))}
 
 
+CLOCK_MONOTONIC = 1             # time.perf_counter's clock on Linux
+TFD_CLOEXEC = 0o2000000
+TFD_TIMER_ABSTIME = 1
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = (("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long))
+
+
+class _Itimerspec(ctypes.Structure):
+    _fields_ = (("it_interval", _Timespec), ("it_value", _Timespec))
+
+
+class DeadlineTimer:
+    """A one-shot kernel timer on ``time.perf_counter``'s clock (Linux ``timerfd``).
+
+    ``arm(t_s)`` (any thread, a ~1 us system call that keeps the GIL) sets it to fire at
+    ``t_s``, replacing the previous time; ``wait()`` blocks without the GIL until it fires."""
+
+    def __init__(self) -> None:
+        if not sys.platform.startswith("linux"):
+            raise OSError("the stall watchdog needs Linux (timerfd)")
+        libc = ctypes.CDLL(None, use_errno=True)
+        self.fd = int(libc.timerfd_create(CLOCK_MONOTONIC, TFD_CLOEXEC))
+        if self.fd < 0:
+            err = ctypes.get_errno()
+            raise OSError(err, f"timerfd_create: {os.strerror(err)}")
+        settime = ctypes.PyDLL(None).timerfd_settime      # PyDLL: the caller keeps the GIL
+        settime.argtypes = (ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p)
+        settime.restype = ctypes.c_int
+        self._settime = settime
+        self._spec = _Itimerspec()
+        self._ptr = ctypes.addressof(self._spec)
+
+    def arm(self, t_s: float) -> None:
+        """Fire at ``time.perf_counter()`` time ``t_s`` [s] (once)."""
+        sec = int(t_s)
+        value = self._spec.it_value
+        value.tv_sec = sec
+        value.tv_nsec = max(1, int((t_s - sec) * 1e9))      # 0/0 would disarm it
+        self._settime(self.fd, TFD_TIMER_ABSTIME, self._ptr, None)
+
+    def wait(self) -> None:
+        """Block until the armed time has passed."""
+        with contextlib.suppress(OSError):
+            os.read(self.fd, 8)
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            os.close(self.fd)
+
+
 class Watchdog:
-    """Watches a control loop that publishes ``due`` (the deadline it sleeps toward), ``woke``
-    (the last deadline it woke for) and ``done`` (the last deadline whose tick finished), all
-    on ``time.perf_counter`` [s]. A tick not finished ``bound_s`` after its deadline is a stall,
-    whether the thread woke late or was held up in the tick."""
+    """Watches a control loop that calls ``arm(deadline)`` before it sleeps toward a deadline
+    and publishes ``woke`` (the last deadline it woke for) and ``done`` (the last deadline
+    whose tick finished), all on ``time.perf_counter`` [s]. A tick not finished ``bound_s``
+    after its deadline is a stall, whether the thread woke late or was held up in the tick."""
 
     def __init__(self, bound_s: float, gc_rec: GcRecorder, rt_priority: int = 0) -> None:
         self.bound_s = bound_s
@@ -185,10 +242,26 @@ class Watchdog:
         self.count = 0
         self.active = False            # recording starts at reset() (steady state)
         self.stop = threading.Event()
+        self.timer: DeadlineTimer | None = None
         self.thread = threading.Thread(target=self._run, name="sitl-watchdog", daemon=True)
 
     def start(self) -> None:
+        self.timer = DeadlineTimer()
         self.thread.start()
+
+    def arm(self, deadline: float) -> None:
+        """Control thread, before it sleeps toward ``deadline``: the tick is due then."""
+        self.due = deadline
+        assert self.timer is not None, "arm() before start()"
+        self.timer.arm(deadline + self.bound_s)
+
+    def close(self) -> None:
+        """Stop the watchdog thread (it is blocked on the timer: fire it now)."""
+        self.stop.set()
+        if self.timer is not None:
+            self.timer.arm(time.perf_counter())
+            self.thread.join(timeout=1.0)
+            self.timer.close()
 
     def reset(self) -> None:
         """Forget stalls so far (start-up is not steady state)."""
@@ -200,21 +273,16 @@ class Watchdog:
         if self.rt_priority > 0:
             set_fifo(self.rt_priority)
         perf = time.perf_counter
+        timer = self.timer
+        assert timer is not None
         while not self.stop.is_set():
+            timer.wait()
             due = self.due
-            if due == float("inf"):
-                self.stop.wait(0.05)
-                continue
             t_check = due + self.bound_s
-            delay = t_check - perf()
-            if delay > 0:
-                self.stop.wait(delay)
-            if self.done >= due or self.due != due or not self.active:
-                # on time: wait for the next deadline to be published
-                while self.due == due and not self.stop.is_set():
-                    self.stop.wait(self.bound_s * 0.5)
-                continue
-            self._record(due, max(0.0, perf() - t_check))
+            now = perf()
+            if self.stop.is_set() or not self.active or self.done >= due or now < t_check:
+                continue          # finished meanwhile, or re-armed for a later deadline
+            self._record(due, now - t_check)
             while self.done < due and self.due == due and not self.stop.is_set():
                 self.stop.wait(0.0005)
             self._finish(due)

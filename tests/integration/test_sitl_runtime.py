@@ -169,3 +169,21 @@ def test_a_freeze_pauses_vehicle_time_instead_of_failing_offboard(tmp_path: Path
     assert hb is not None and hb.custom_mode == px4_custom_mode("OFFBOARD"), why
     assert hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED, why
     assert stats["stalls"] >= 1 and stats["vehicle"].get("offboard_loss", 0) == 0, why
+
+
+def test_the_stall_watchdog_records_late_ticks_and_stops_cleanly(tmp_path: Path) -> None:
+    """``--watchdog-ms``: the loop arms the watchdog's kernel timer at each deadline; with a
+    20 us bound every tick is late, so it records stalls (stacks, control-thread state), and a
+    SIGTERM still ends the process at once (the blocked watchdog is woken)."""
+    s = Sitl(tmp_path, "--watchdog-ms", "0.02")
+    try:
+        assert s.latest("HOME_POSITION") is not None     # design done: it records from here
+        time.sleep(2.0)
+        s.proc.send_signal(signal.SIGTERM)
+        _, err = s.proc.communicate(timeout=30)
+    finally:
+        s.conn.close()
+    assert s.proc.returncode == 0, err
+    wd = json.loads(s.stats.read_text())["watchdog"]
+    assert wd["bound_ms"] == 0.02 and wd["count"] > 0 and wd["stalls"], wd
+    assert wd["stalls"][0]["stacks"], wd["stalls"][0]
