@@ -209,7 +209,7 @@ class CompanionCommander(Commander):
             self.pilot.set_inner(gains)
         self.statustext(mav.MAV_SEVERITY_INFO, f"flightcore: {self.pilot.inner.describe()}")
 
-    def _check_link(self) -> None:
+    def check_link(self) -> None:
         """The fly checks, with a silent link handled as a safety stop (never fly's
         ask-to-land: the autopilot's own failsafe owns a lost companion link)."""
         s = self.streamer
@@ -219,7 +219,7 @@ class CompanionCommander(Commander):
             s.halt(Stop(StopReason.LINK_LOST, f"no message for {age:.1f} s"))
         if s.stop_reason is not None and not s.resumable(s.stop_reason):
             raise SafetyStopError(f"stopped streaming: {s.stop_reason.text()}")
-        super()._check_link()
+        super().check_link()
 
     def _hold_then_land(self) -> None:
         self.streamer.expect_offboard = False        # our own switch to HOLD is no takeover

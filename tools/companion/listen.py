@@ -125,7 +125,7 @@ class ListenCommander(CompanionCommander):
                       "link (Ctrl-C to stop)")
             armed_seen = False
             while True:
-                self._check_link()
+                self.check_link()
                 armed_seen |= self.link.tel.armed
                 if armed_seen and not self.link.tel.armed:
                     break                               # landed and disarmed: done

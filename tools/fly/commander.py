@@ -101,7 +101,8 @@ class Commander:
         print(text, file=self.out, flush=True)
 
     # -- telemetry helpers -----------------------------------------------------------------
-    def _pos(self) -> Vec3:
+    def position(self) -> Vec3:
+        """The vehicle's latest LOCAL_POSITION_NED [m] (LinkError before the first)."""
         m = self.link.tel.get("LOCAL_POSITION_NED")
         if m is None:
             raise LinkError("no LOCAL_POSITION_NED from the vehicle")
@@ -123,7 +124,8 @@ class Commander:
         except ValueError:
             return None
 
-    def _check_link(self) -> None:
+    def check_link(self) -> None:
+        """Raise if Ctrl-C was pressed, telemetry has stopped or the setpoint stream failed."""
         self.interrupts.check()             # a Ctrl-C whose KeyboardInterrupt was lost
         age = self.link.age_s()
         if age > self.opts.link_loss_s:
@@ -227,7 +229,7 @@ class Commander:
                                 + "; ".join(self._health_problems()))
             if self.link.tel.armed:
                 raise LinkError("vehicle is already armed: land and disarm it first")
-            self.ground = self._pos()
+            self.ground = self.position()
 
     def _home_amsl_m(self) -> float:
         home = self.link.tel.get("HOME_POSITION")
@@ -257,7 +259,7 @@ class Commander:
             deadline = t_cmd + alt / 0.5 + 15.0
             steady_since, seen_armed = math.inf, False
             while True:
-                self._check_link()
+                self.check_link()
                 m = link.tel.get("LOCAL_POSITION_NED")
                 now = time.monotonic()
                 at_alt = m is not None and abs(m.z - target_d) < 0.3 and abs(m.vz) < 0.3
@@ -288,7 +290,7 @@ class Commander:
 
     def _offboard_track(self) -> None:
         link = self.link
-        hover, yaw0 = self._pos(), self._yaw()
+        hover, yaw0 = self.position(), self._yaw()
         plan = self.plan = anchor(self.shape, hover, self.ground, self.yaw_mode)
         with self.phases.run(Phase.OFFBOARD, "streaming setpoints, switching to OFFBOARD"):
             self.streamer.start(self.hold_source(hover, yaw0))
@@ -307,7 +309,7 @@ class Commander:
             self.streamer.set_source(lambda now: source(now - t0))
             max_err, left_since = 0.0, math.inf
             while (t := time.monotonic() - t0) < total:
-                self._check_link()
+                self.check_link()
                 mode = link.tel.mode
                 left_since = min(left_since, t) if mode is not Px4Mode.OFFBOARD else math.inf
                 if t - left_since > 2.5:      # heartbeats (mode) come at 1 Hz
@@ -360,7 +362,7 @@ class Commander:
 
             self.streamer.set_source(source)
             while time.monotonic() - t0 < leg.duration_s + 0.5:
-                self._check_link()
+                self.check_link()
                 if self.link.tel.mode is not Px4Mode.OFFBOARD and time.monotonic() - t0 > 1.5:
                     raise LinkError(f"vehicle left OFFBOARD (now {self.link.mode_name()})")
                 time.sleep(0.05)
@@ -381,15 +383,15 @@ class Commander:
                 res = link.command(Cmd.NAV_LAND, check=False)
                 if res is not Result.ACCEPTED:
                     link.set_mode(Px4Mode.LAND)
-            height = max(self.ground[2] - self._pos()[2], 0.0)
+            height = max(self.ground[2] - self.position()[2], 0.0)
             deadline = time.monotonic() + height / 0.4 + 20.0
             landed_at, disarm_sent = math.inf, False
             while link.tel.armed:
-                self._check_link()
+                self.check_link()
                 now = time.monotonic()
                 ls = self._landed_state()
                 on_ground = ls is LandedState.ON_GROUND if ls is not None else (
-                    abs(self._pos()[2] - self.ground[2]) < 0.2)
+                    abs(self.position()[2] - self.ground[2]) < 0.2)
                 landed_at = min(landed_at, now) if on_ground else math.inf
                 if now - landed_at > 0.5 and not disarm_sent:   # down: disarm (PX4 would
                     disarm_sent = True                           # after COM_DISARM_LAND)
@@ -404,7 +406,7 @@ class Commander:
     def _recover_safely(self) -> None:
         """Hold and land after a failure; never leaves the stream running unobserved."""
         try:
-            self.streamer.set_source(self.hold_source(self._pos(), self._yaw()))
+            self.streamer.set_source(self.hold_source(self.position(), self._yaw()))
         except LinkError:
             self.streamer.stop()
         try:

@@ -12,20 +12,33 @@ from __future__ import annotations
 import math
 import queue
 import time
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 from tools.fly import px4
-from tools.fly.link import LinkError, PosSample
-from tools.fly.plan import anchor, sample_points
+from tools.fly.link import Link, LinkError, PosSample
+from tools.fly.plan import Plan, Shape, YawMode, anchor, sample_points
 from tools.fly.px4 import Cmd, Px4Mode
-from tools.fly.runtime import Phase
+from tools.fly.runtime import Phase, PhaseClock, Progress
 from tools.fly.tracking import ErrorStats, path_distance, stats
-
-if TYPE_CHECKING:
-    from tools.fly.commander import Commander
 
 EARTH_RADIUS_M = 6378137.0
 Vec3 = tuple[float, float, float]
+
+
+class Commander(Protocol):
+    """What a mission flight needs of ``tools.fly.commander.Commander`` (which calls it)."""
+
+    link: Link
+    phases: PhaseClock
+    progress: Progress
+    plan: Plan | None
+    ground: Vec3
+    shape: Shape
+    yaw_mode: YawMode
+
+    def position(self) -> Vec3: ...
+
+    def check_link(self) -> None: ...
 
 
 class Item(NamedTuple):
@@ -115,7 +128,7 @@ def _georef(cmdr: Commander) -> GeoRef:
 def fly_mission(cmdr: Commander) -> tuple[ErrorStats, dict[str, float]]:
     """Upload and fly the plan as a mission; returns cross-track error stats and extras."""
     link = cmdr.link
-    hover = cmdr._pos()
+    hover = cmdr.position()
     plan = cmdr.plan = anchor(cmdr.shape, hover, cmdr.ground, cmdr.yaw_mode)
     points = sample_points(plan)
     with cmdr.phases.run(Phase.UPLOAD, f"uploading {len(points)} waypoints"):
@@ -134,9 +147,9 @@ def fly_mission(cmdr: Commander) -> tuple[ErrorStats, dict[str, float]]:
         t0 = time.monotonic()
         max_err = 0.0
         while True:
-            cmdr._check_link()
+            cmdr.check_link()
             t = time.monotonic() - t0
-            pos = cmdr._pos()
+            pos = cmdr.position()
             err = path_distance(pos, polyline)
             max_err = max(max_err, err)
             cmdr.progress.update(f"{plan.label} (mission)", t, plan.duration_s, err, max_err)
