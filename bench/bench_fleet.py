@@ -1,14 +1,14 @@
 """How many real-time vehicles one machine carries: ``flightcore sitl --count N --mqtt``.
 
-For each N of a staircase: start N vehicles (default rates: 500 Hz loop, PX4 stream sets,
-MQTT on at 10 Hz per topic into a local mosquitto), wait until all are up, restart their
-loop-health record (SIGUSR1: boot is not steady state), hold ``--hold`` s while a bare 500 Hz
-sleep loop runs beside them (the OS timer floor, same run) and an MQTT subscriber stamps every
-ATTITUDE, then stop them and read each vehicle's loop health. N holds when every vehicle keeps
-the loop bound of the reliability work: jitter p99 <= 1 ms, max lateness <= the floor loop's
-max + 1 ms, no deadline miss. On a loaded machine, where the floor loop itself is late, a
-second verdict compares with the floor (p99 <= floor p99 + 1 ms, max <= floor max + 1 ms,
-deadline misses per wake-up <= the floor loop's overruns per period + 0.1 %).
+For each N of a staircase: start N vehicles (default rates: 500 Hz loop, PX4 stream sets, MQTT
+on at 10 Hz per topic into a local mosquitto), wait until all are up, restart their loop-health
+record (SIGUSR1: boot is not steady state), hold ``--hold`` s while a bare 500 Hz sleep loop
+runs beside them on every CPU (the OS timer floor, same run; the worst CPU's) and an MQTT
+subscriber stamps every ATTITUDE, then stop them and read each vehicle's loop health. N holds
+when every vehicle keeps the loop bound of the reliability work: jitter p99 <= 1 ms, max
+lateness <= the floor loop's max + 1 ms, no deadline miss. On a loaded machine, where the floor
+loop itself is late, a second verdict compares with the floor (p99 <= floor p99 + 1 ms, max <=
+floor max + 1 ms, deadline misses per wake-up <= the floor loop's overruns per period + 0.1 %).
 Reported per N: worst p99/max, misses, CPU per vehicle (% of one
 core, steady state, MQTT thread included) and the end-to-end telemetry latency from the moment
 the vehicle sends a state (the tap stamps it) to the MQTT subscriber, p50/p99.
@@ -55,10 +55,13 @@ P99_BOUND_US = 1000.0
 MAX_MARGIN_US = 1000.0
 
 
-def floor_loop(seconds: float, hz: int = FLOOR_HZ, realtime: bool = False
-               ) -> dict[str, float]:
+def floor_loop(seconds: float, hz: int = FLOOR_HZ, realtime: bool = False,
+               cpu: int | None = None) -> dict[str, float]:
     """Wake-up lateness of a bare absolute-deadline sleep loop (the OS floor) [us]; with
-    ``realtime`` at the vehicles' SCHED_FIFO priority (as ``bench loop`` runs its floor)."""
+    ``realtime`` at the vehicles' SCHED_FIFO priority (as ``bench loop`` runs its floor), on
+    CPU ``cpu`` only when given."""
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
     if realtime:
         set_fifo(RT_PRIORITY_CONTROL)      # the vehicles' control loops' priority
     period = 1.0 / hz
@@ -151,6 +154,18 @@ def wait_home_udp(port: int, timeout_s: float) -> bool:
     return False
 
 
+def floor_beside(hold_s: float, realtime: bool) -> list[dict[str, float]]:
+    """The floor loop on every CPU at once (pinned, one process each), for ``hold_s``: the
+    vehicle hosts run on every CPU, so the OS floor they are held to is every CPU's (one
+    unpinned floor loop samples one CPU at a time and misses what the other CPU's timer or
+    host did meanwhile), as ``bench loop`` runs its floor per CPU."""
+    cpus = sorted(os.sched_getaffinity(0))
+    procs = [subprocess.Popen([sys.executable, "-m", "bench.bench_fleet", "--floor", str(hold_s),
+                               "--floor-cpu", str(cpu), *(["--realtime"] if realtime else [])],
+                              stdout=subprocess.PIPE, text=True, cwd=REPO) for cpu in cpus]
+    return [json.loads(p.communicate(timeout=hold_s * 3 + 60)[0]) for p in procs]
+
+
 def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
              mqtt: bool = True, extra_args: tuple[str, ...] = ()) -> dict[str, Any]:
     """One N: start, settle, reset health, hold, stop; the step's numbers."""
@@ -180,10 +195,7 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
         fleet.proc.send_signal(signal.SIGUSR1)       # steady state from here
         time.sleep(0.2)
         tap.recording = True
-        floor = subprocess.run([sys.executable, "-m", "bench.bench_fleet", "--floor",
-                                str(hold_s), *(["--realtime"] if "--realtime" in extra else [])],
-                               capture_output=True, text=True, cwd=REPO,
-                               timeout=hold_s * 3 + 60)
+        floors = floor_beside(hold_s, "--realtime" in extra)
         tap.recording = False
         armed_now = sum(tap.armed.values())
         load = os.getloadavg()
@@ -191,7 +203,7 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
     finally:
         fleet.stop()
         tap.stop()
-    base = json.loads(floor.stdout)
+    base = {key: max(f[key] for f in floors) for key in floors[0]}
     vehicles = [v["stats"] for v in stats.get("vehicles", []) if v.get("stats")]
     lat = sorted(tap.lat)
     worst_p99 = max((v["jitter_p99_us"] for v in vehicles), default=math.nan)
@@ -217,6 +229,7 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
         "armed_at_end": armed_now,
         "jitter_p99_us_worst": round(worst_p99), "jitter_max_us_worst": round(worst_max),
         "floor_max_us": round(base["max_us"]), "floor_p99_us": round(base["p99_us"]),
+        "floor_max_us_by_cpu": [round(f["max_us"]) for f in floors],
         "deadline_misses": misses,
         "ticks": sum(v["ticks"] for v in vehicles),
         "miss_fraction_of_wakeups": round(misses / max(1, wakeups), 5),
@@ -254,9 +267,10 @@ def main(argv: list[str] | None = None) -> None:
                     help="the hosts' stall watchdog at this bound: late ticks by cause (gil, "
                          "cpu, timer, gc, work) in each step's late_tick_causes")
     ap.add_argument("--floor", type=float, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--floor-cpu", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args([] if argv is None else argv)
     if args.floor is not None:
-        print(json.dumps(floor_loop(args.floor, realtime=args.realtime)))
+        print(json.dumps(floor_loop(args.floor, realtime=args.realtime, cpu=args.floor_cpu)))
         return
     sys.path.insert(0, str(REPO))
     from tests.integration.test_mqtt_support import Mosquitto, mosquitto_path
