@@ -7,7 +7,10 @@ Results are put back in (controller, flight) order afterwards, so the arrival or
 matter.
 
 With no worker left (all dead, none come back) Dask would wait forever; after ``worker_wait_s``
-without a worker ``execute`` raises a FlightcoreError saying how many flights finished.
+without a worker ``execute`` raises a FlightcoreError saying how many flights finished. That
+includes a chunk that had finished on a worker that then died: its result lived there, so
+fetching it waits for a recomputation (it blocked forever once, on a loaded machine, when the
+worker died between the chunk's completion and the fetch).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from sitl.sweep.chunks import Chunk, FlightResult, run_chunk
 OnDone = Callable[[int], None]          # called with the number of flights just finished
 WAIT_FOR_WORKERS_S = 120.0
 POLL_S = 1.0                            # how often a waiting sweep checks for workers [s]
+RESULT_WAIT_S = 5.0                     # fetching a finished chunk's result from its worker [s]
 
 
 def execute(chunks: Sequence[Chunk], *, workers: int, scheduler: str | None = None,
@@ -72,11 +76,19 @@ def _run_on(client: Any, distributed: Any, chunks: Sequence[Chunk], done: OnDone
                                                      return_when="FIRST_COMPLETED")
             except TimeoutError:
                 finished = set()
+            got = 0
             for f in finished:
-                res = f.result()               # a chunk's exception is raised here
+                try:                           # a chunk's exception is raised here
+                    res = f.result(timeout=RESULT_WAIT_S)
+                except TimeoutError:
+                    # finished, but its result was on a worker that has died since: the
+                    # scheduler computes it again, so it is waited for again (with the rest)
+                    pending.add(f)
+                    continue
+                got += 1
                 out.extend(res)
                 done(len(res))
-            if finished or client.scheduler_info().get("workers"):
+            if got or client.scheduler_info().get("workers"):
                 alone_since = None
                 continue
             now = time.monotonic()

@@ -212,6 +212,36 @@ def test_every_worker_dead_is_a_clear_error_not_a_hang(tmp_path: Path) -> None:
     assert waited < 90.0, waited        # bounded: the worker wait plus Dask noticing the death
 
 
+@pytest.mark.slow
+def test_a_result_lost_with_its_worker_is_waited_for_not_hung_on(tmp_path: Path) -> None:
+    """Chunks that finished on the worker, which then dies before their results are fetched:
+    the results lived on that worker, so fetching one waits for a recomputation that needs a
+    worker (it blocked forever once under load). Now the wait is bounded like any other."""
+    from dataclasses import replace
+
+    from flightcore.errors import FlightcoreError
+    from sitl.sweep.campaign import run_sweep
+    from sitl.sweep.spec import load_spec
+
+    spec = replace(load_spec(str(_write_spec(tmp_path))), controllers=("default",),
+                   vehicles=8, chunk_size=1)
+    done: list[int] = []
+    with loopback_cluster(1, tmp_path / "dask") as cluster:
+        def on_done(n: int) -> None:
+            done.append(n)
+            if len(done) == 1:
+                time.sleep(8.0)        # the worker finishes more chunks meanwhile: the next
+            elif len(done) == 2:       # wait returns them together, and the worker dies
+                cluster.kill_worker(0)  # while the first of them is taken
+        t0 = time.monotonic()
+        with pytest.raises(FlightcoreError, match="no worker for 3 s") as err:
+            run_sweep(spec, workers=0, scheduler=cluster.address, on_done=on_done,
+                      worker_wait_s=3.0)
+        waited = time.monotonic() - t0
+    assert f"{sum(done)} of 8 flights finished" in str(err.value), err.value
+    assert waited < 120.0, waited
+
+
 def test_sweep_on_sensor_models_and_exact_replay(tmp_path: Path) -> None:
     # --sensors flies every flight on the sensor models and the estimator; a worst case's
     # scenario file carries the suite, so its printed command replays it bit for bit.
