@@ -185,10 +185,11 @@ def test_a_worker_killed_mid_sweep_loses_no_flight(tmp_path: Path) -> None:
     assert deterministic(got.results) == deterministic(expected.results)
 
 
-@pytest.mark.slow
-def test_every_worker_dead_is_a_clear_error_not_a_hang(tmp_path: Path) -> None:
-    """The only worker dies mid-sweep and none comes back: the sweep fails, saying so and how
-    many flights finished, once --worker-wait has passed (Dask alone would wait forever)."""
+def _sweep_losing_its_only_worker(tmp_path: Path, *, kill_at: int,
+                                  pause_s: float = 0.0) -> tuple[list[int], str, float]:
+    """Sweep 8 one-flight chunks on a one-worker cluster whose worker is killed when the
+    ``kill_at``-th result arrives (after a ``pause_s`` pause at the first); with a 3 s worker
+    wait. Returns the results' flight counts, the error's text and the time it took [s]."""
     from dataclasses import replace
 
     from flightcore.errors import FlightcoreError
@@ -202,13 +203,23 @@ def test_every_worker_dead_is_a_clear_error_not_a_hang(tmp_path: Path) -> None:
         def on_done(n: int) -> None:
             done.append(n)
             if len(done) == 1:
+                time.sleep(pause_s)
+            if len(done) == kill_at:
                 cluster.kill_worker(0)
         t0 = time.monotonic()
         with pytest.raises(FlightcoreError, match="no worker for 3 s") as err:
             run_sweep(spec, workers=0, scheduler=cluster.address, on_done=on_done,
                       worker_wait_s=3.0)
         waited = time.monotonic() - t0
-    assert f"{sum(done)} of 8 flights finished" in str(err.value), err.value
+    return done, str(err.value), waited
+
+
+@pytest.mark.slow
+def test_every_worker_dead_is_a_clear_error_not_a_hang(tmp_path: Path) -> None:
+    """The only worker dies mid-sweep and none comes back: the sweep fails, saying so and how
+    many flights finished, once --worker-wait has passed (Dask alone would wait forever)."""
+    done, message, waited = _sweep_losing_its_only_worker(tmp_path, kill_at=1)
+    assert f"{sum(done)} of 8 flights finished" in message, message
     assert waited < 90.0, waited        # bounded: the worker wait plus Dask noticing the death
 
 
@@ -216,29 +227,11 @@ def test_every_worker_dead_is_a_clear_error_not_a_hang(tmp_path: Path) -> None:
 def test_a_result_lost_with_its_worker_is_waited_for_not_hung_on(tmp_path: Path) -> None:
     """Chunks that finished on the worker, which then dies before their results are fetched:
     the results lived on that worker, so fetching one waits for a recomputation that needs a
-    worker (it blocked forever once under load). Now the wait is bounded like any other."""
-    from dataclasses import replace
-
-    from flightcore.errors import FlightcoreError
-    from sitl.sweep.campaign import run_sweep
-    from sitl.sweep.spec import load_spec
-
-    spec = replace(load_spec(str(_write_spec(tmp_path))), controllers=("default",),
-                   vehicles=8, chunk_size=1)
-    done: list[int] = []
-    with loopback_cluster(1, tmp_path / "dask") as cluster:
-        def on_done(n: int) -> None:
-            done.append(n)
-            if len(done) == 1:
-                time.sleep(8.0)        # the worker finishes more chunks meanwhile: the next
-            elif len(done) == 2:       # wait returns them together, and the worker dies
-                cluster.kill_worker(0)  # while the first of them is taken
-        t0 = time.monotonic()
-        with pytest.raises(FlightcoreError, match="no worker for 3 s") as err:
-            run_sweep(spec, workers=0, scheduler=cluster.address, on_done=on_done,
-                      worker_wait_s=3.0)
-        waited = time.monotonic() - t0
-    assert f"{sum(done)} of 8 flights finished" in str(err.value), err.value
+    worker (it blocked forever once under load). Now the wait is bounded like any other.
+    The 8 s pause lets the worker finish more chunks, so the next wait returns them together,
+    and the worker dies while the first of them is taken."""
+    done, message, waited = _sweep_losing_its_only_worker(tmp_path, kill_at=2, pause_s=8.0)
+    assert f"{sum(done)} of 8 flights finished" in message, message
     assert waited < 120.0, waited
 
 
