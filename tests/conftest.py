@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import tempfile
 from pathlib import Path
 
@@ -53,13 +52,6 @@ def realdata_dir(shared_dir: Path) -> Path:
     if not d.is_dir():
         pytest.skip("../shared/realdata is absent")
     return d
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that is free right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def pytest_sessionfinish(session: pytest.Session) -> None:

@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
-import random
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -22,29 +20,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tests.ports import port_blocks
+
 LOCALHOST = "127.0.0.1"
-
-
-def free_port_blocks(n: int, blocks: int = 4, tries: int = 200) -> tuple[int, ...]:
-    """``blocks`` bases, each starting ``n`` consecutive free UDP ports (all distinct)."""
-    rng = random.Random()
-    for _ in range(tries):
-        base = rng.randrange(20000, 60000 - blocks * (n + 10), 2)
-        bases = tuple(base + b * (n + 10) for b in range(blocks))
-        socks = []
-        try:
-            for b in bases:
-                for k in range(n):
-                    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                    socks.append(s)
-                    s.bind((LOCALHOST, b + k))
-            return bases
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError(f"no {blocks} blocks of {n} free UDP ports found")
 
 
 @dataclass
@@ -87,7 +65,7 @@ class FleetProc:
 
     def start(self) -> FleetProc:
         if not self.bases:
-            self.bases = free_port_blocks(self.count)
+            self.bases = port_blocks(self.count)
         self._tmp = tempfile.TemporaryDirectory(prefix="fleet-test-")
         self.stats_path = Path(self._tmp.name) / "fleet.json"
         self.proc = subprocess.Popen(self.command(), stdin=subprocess.DEVNULL,

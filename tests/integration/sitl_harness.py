@@ -17,7 +17,6 @@ import json
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -29,33 +28,13 @@ from pathlib import Path
 from typing import Any
 
 from tests.conftest import STARTUP_S
+from tests.ports import distinct_free_ports
 
 REPO = Path(__file__).resolve().parents[2]
 VENV_BIN = Path(sys.executable).parent
 READY_RE = re.compile(r"flightcore sitl: ready sysid=(\d+) gcs=(\S+)->(\S+) api=(\S+)->(\S+)")
 LOCALHOST = "127.0.0.1"
 BIND_ATTEMPTS = 3            # vehicle starts on fresh ports after "cannot bind the links"
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that is free right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((LOCALHOST, 0))
-        return int(s.getsockname()[1])
-
-
-def distinct_free_ports(n: int) -> tuple[int, ...]:
-    """``n`` different free UDP ports on 127.0.0.1 (held open together while picking)."""
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind((LOCALHOST, 0))
-            socks.append(s)
-        return tuple(int(s.getsockname()[1]) for s in socks)
-    finally:
-        for s in socks:
-            s.close()
 
 
 def mavsdk_available() -> bool:

@@ -30,10 +30,10 @@ from tests.conftest import REPO, require_tool
 from tests.integration.sitl_harness import (
     LOCALHOST,
     SitlVehicle,
-    distinct_free_ports,
     mavproxy_path,
 )
 from tests.integration.test_fly_sitl import Monitor, vehicle
+from tests.ports import distinct_free_ports
 
 pytestmark = pytest.mark.slow
 DATA = REPO / "tests" / "data"

@@ -20,7 +20,7 @@ from tests.integration.fleet_harness import FleetProc
 from tests.integration.test_mqtt_support import (
     Mosquitto,
     MqttTap,
-    free_tcp_port,
+    free_port,
     require_mosquitto,
     wait_until,
 )
@@ -115,7 +115,7 @@ def test_a_shared_process_has_one_stall_watchdog() -> None:
 
 def test_broker_killed_and_restarted_mid_flight_loses_only_counted_messages() -> None:
     require_mosquitto()
-    port = free_tcp_port()
+    port = free_port()
     mq = Mosquitto(port).start()
     try:
         with MqttTap(port, "kr/#") as tap, \
@@ -226,7 +226,8 @@ def test_mqtt_commands_are_off_by_default() -> None:
 def test_fly_sysid_on_a_link_two_vehicles_share() -> None:
     """Two vehicles send their API link to the same port; ``fly --sysid 2`` flies only
     sysid 2 (the other ignores setpoints and commands addressed to another system)."""
-    from tests.integration.sitl_harness import SitlPorts, SitlVehicle, distinct_free_ports
+    from tests.integration.sitl_harness import SitlPorts, SitlVehicle
+    from tests.ports import distinct_free_ports
     g1, r1, a1, g2, r2, a2, shared = distinct_free_ports(7)
     with SitlVehicle(SitlPorts(g1, r1, a1, shared, sysid=1)) as one, \
             SitlVehicle(SitlPorts(g2, r2, a2, shared, sysid=2)) as two:

@@ -12,13 +12,17 @@ import _thread
 import io
 import math
 import os
+import socket
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
-from tests.conftest import free_udp_port
+import pytest
+
+from tests.ports import free_port
 from tools.fly.commander import Commander, FlyOptions
+from tools.fly.link import LinkError, open_connection
 from tools.fly.plan import TrajectorySpec, YawMode, resolve
 from tools.fly.px4 import Px4Mode
 from tools.fly.report import to_json
@@ -143,7 +147,7 @@ def _fly(port: int, name: str, tmp_path: Path, **kw: Any) -> Commander:
 
 
 def test_full_sequence_records_tlog_and_tracks(tmp_path: Path) -> None:
-    port = free_udp_port()
+    port = free_port()
     cmdr = _fly(port, "circle", tmp_path)
     with FakePx4(port) as fake:
         result = cmdr.run()
@@ -163,7 +167,7 @@ def test_full_sequence_records_tlog_and_tracks(tmp_path: Path) -> None:
 
 
 def test_offboard_refused_lands_and_reports(tmp_path: Path) -> None:
-    port = free_udp_port()
+    port = free_port()
     cmdr = _fly(port, "hover", tmp_path)
     with FakePx4(port, reject_offboard=True) as fake:
         result = cmdr.run()
@@ -172,7 +176,7 @@ def test_offboard_refused_lands_and_reports(tmp_path: Path) -> None:
 
 
 def test_ctrl_c_during_tracking_holds_and_lands(tmp_path: Path) -> None:
-    port = free_udp_port()
+    port = free_port()
     cmdr = _fly(port, "circle", tmp_path, duration_s=30.0)
     with FakePx4(port) as fake:
         def interrupt() -> None:
@@ -189,7 +193,7 @@ def test_ctrl_c_during_tracking_holds_and_lands(tmp_path: Path) -> None:
 
 
 def test_link_loss_stops_the_stream_and_vehicle_failsafe_holds(tmp_path: Path) -> None:
-    port = free_udp_port()
+    port = free_port()
     cmdr = _fly(port, "circle", tmp_path, duration_s=30.0, link_loss_s=1.0)
     with FakePx4(port) as fake:
         def cut() -> None:
@@ -207,3 +211,16 @@ def test_link_loss_stops_the_stream_and_vehicle_failsafe_holds(tmp_path: Path) -
     assert not result.ok and "link lost" in result.reason
     assert fake.mode in (Px4Mode.LAND, Px4Mode.HOLD)
     assert not fake.armed and math.isclose(fake.pos[2], 0.0)
+
+
+def test_a_udpin_port_another_program_listens_on_is_refused() -> None:
+    """pymavlink's udpin binds with SO_REUSEADDR: without the check a second commander on a
+    port would share it with the listener already there and see its vehicle's telemetry."""
+    port = free_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
+        other.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)   # as pymavlink does
+        other.bind(("127.0.0.1", port))
+        with pytest.raises(LinkError, match="another program listens"):
+            open_connection(parse_url(f"udpin:127.0.0.1:{port}"), 255, 190)
+    conn = open_connection(parse_url(f"udpin:127.0.0.1:{port}"), 255, 190)   # free again
+    conn.close()

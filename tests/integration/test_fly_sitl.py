@@ -28,7 +28,8 @@ import pytest
 from bridge.modes import px4_custom_mode
 from bridge.realtime import RT_PRIORITY_CLIENT, set_fifo
 from tests.conftest import REPO
-from tests.integration.sitl_harness import LOCALHOST, SitlVehicle, distinct_free_ports
+from tests.integration.sitl_harness import LOCALHOST, SitlVehicle
+from tests.ports import distinct_free_ports
 from tools.fly.commander import Commander, FlightResult, FlyOptions
 from tools.fly.plan import TrajectorySpec, YawMode, resolve
 from tools.fly.urls import parse_url

@@ -14,14 +14,14 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO, STARTUP_S, free_udp_port, require_tool
+from tests.conftest import REPO, STARTUP_S, require_tool
 from tests.integration.test_mqtt_support import (
     PX4_AUTO_LOITER,
     BridgeProc,
     FakeVehicle,
     Mosquitto,
     MqttTap,
-    free_tcp_port,
+    free_port,
     require_mosquitto,
     wait_until,
 )
@@ -128,9 +128,9 @@ def test_types_filter_keeps_status(broker: Mosquitto, tap: MqttTap) -> None:
 
 
 def test_missing_broker_is_one_clear_error() -> None:
-    port = free_tcp_port()                               # nothing listens there
+    port = free_port()                               # nothing listens there
     proc = subprocess.run([sys.executable, "-m", "tools.cli", "mqtt", "--connect",
-                           f"udpin:127.0.0.1:{free_udp_port()}", "--broker",
+                           f"udpin:127.0.0.1:{free_port()}", "--broker",
                            f"127.0.0.1:{port}"], cwd=REPO, capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2, proc.stderr
@@ -142,7 +142,7 @@ def test_missing_broker_is_one_clear_error() -> None:
 
 def test_retry_waits_for_broker_and_survives_restart(tmp_path: Path) -> None:
     require_mosquitto()
-    port = free_tcp_port()
+    port = free_port()
     stats = tmp_path / "stats.json"
     with BridgeProc(f"127.0.0.1:{port}", "--retry", "--queue", "10", stats=stats) as bridge, \
             FakeVehicle(bridge.mav_port, attitude_hz=20.0):
@@ -240,13 +240,13 @@ def test_broker_credentials(tmp_path: Path) -> None:
     pw = tmp_path / "passwd"
     subprocess.run(["mosquitto_passwd", "-b", "-c", str(pw), "drone", "s3cret"], check=True,
                    capture_output=True, timeout=30)
-    port = free_tcp_port()
+    port = free_port()
     conf = tmp_path / "mosquitto.conf"
     conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous false\npassword_file {pw}\n"
                     "user root\n")
     with Mosquitto(port, conf) as mq:
         proc = subprocess.run([sys.executable, "-m", "tools.cli", "mqtt", "--connect",
-                               f"udpin:127.0.0.1:{free_udp_port()}", "--broker", mq.broker,
+                               f"udpin:127.0.0.1:{free_port()}", "--broker", mq.broker,
                                "--username", "drone", "--retry"], cwd=REPO,
                               capture_output=True, text=True, timeout=60,
                               env=dict(os.environ, FLIGHTCORE_MQTT_PASSWORD="nope"))

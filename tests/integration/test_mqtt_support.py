@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from bridge.modes import px4_custom_mode
-from tests.conftest import REPO, STARTUP_S, free_udp_port, require_tool
+from tests.conftest import REPO, STARTUP_S, require_tool
+from tests.ports import free_port
 
 LOCALHOST = "127.0.0.1"
 PX4_AUTO_LOITER = px4_custom_mode("AUTO.LOITER")
@@ -38,13 +39,6 @@ def require_mosquitto() -> str:
     require_tool(shutil.which("mosquitto") is not None or path is not None, "mosquitto")
     assert path is not None
     return path
-
-
-def free_tcp_port() -> int:
-    """A TCP port on 127.0.0.1 that is free right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((LOCALHOST, 0))
-        return int(s.getsockname()[1])
 
 
 def wait_until(pred: Callable[[], Any], timeout_s: float, what: str,
@@ -65,7 +59,7 @@ class Mosquitto:
 
     def __init__(self, port: int | None = None, config: Path | None = None) -> None:
         self.path = require_mosquitto()
-        self.port = port or free_tcp_port()
+        self.port = port or free_port()
         self.config = config           # a config file must hold its own "listener PORT ..."
         self.proc: subprocess.Popen[bytes] | None = None
 
@@ -282,7 +276,7 @@ class BridgeProc:
                  stats: Path | None = None, connect: str | None = None,
                  env: dict[str, str] | None = None) -> None:
         self.env = env or {}
-        self.mav_port = mav_port or free_udp_port()
+        self.mav_port = mav_port or free_port()
         self.stats_path = stats
         self.cmd = [sys.executable, "-m", "tools.cli", "mqtt", "--connect",
                     connect or f"udpin:{LOCALHOST}:{self.mav_port}", "--broker", broker,

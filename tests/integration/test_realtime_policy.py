@@ -62,10 +62,15 @@ def test_a_vehicle_started_by_a_real_time_client_runs_only_its_loops_real_time()
 
 
 def test_a_loop_that_cannot_keep_its_period_leaves_sched_fifo() -> None:
-    """At 100 x real time the 500 Hz attitude period is 20 us, shorter than one tick: the
-    loop never sleeps. After RT_OVERRUN_S it says so and runs at the normal policy, so the
-    machine is not starved (a SCHED_FIFO loop that never sleeps keeps a core to itself)."""
-    with SitlVehicle(realtime=True, extra_args=["--speed", "100"]) as v:
+    """Both loops at 1 kHz and 100 x real time: a 10 us period with a position step in every
+    tick, shorter than any tick, so the loop never sleeps. After RT_OVERRUN_S it says so and
+    runs at the normal policy, so the machine is not starved (a SCHED_FIFO loop that never
+    sleeps keeps a core to itself). (At the default rates, --speed 100 alone is not enough:
+    a vehicle at rest ticks a position period at once, 100 us, which its ~60 us idle tick keeps
+    up with once the controller is designed; the test passed only when the guard tripped
+    during the design, and failed under load when the design finished first.)"""
+    with SitlVehicle(realtime=True, extra_args=["--speed", "100", "--attitude-hz", "1000",
+                                                "--position-hz", "1000"]) as v:
         deadline = time.monotonic() + 60.0
         while "leaving SCHED_FIFO" not in v.output() and time.monotonic() < deadline:
             v.check_alive()

@@ -10,15 +10,15 @@ from typing import Any
 
 def test_every_outgoing_message_reaches_the_taps() -> None:
     from bridge.runner import Runner
-    from tests.conftest import free_udp_port
+    from tests.ports import free_port
     from tools.sitl_cli import register
     from tools.sitl_setup import build_options
 
     p = argparse.ArgumentParser()
     register(p.add_subparsers())
-    args = p.parse_args(["sitl", "--api-port", str(free_udp_port()), "--api-remote",
-                         f"127.0.0.1:{free_udp_port()}", "--gcs-port", str(free_udp_port()),
-                         "--gcs-remote", f"127.0.0.1:{free_udp_port()}"])
+    args = p.parse_args(["sitl", "--api-port", str(free_port()), "--api-remote",
+                         f"127.0.0.1:{free_port()}", "--gcs-port", str(free_port()),
+                         "--gcs-remote", f"127.0.0.1:{free_port()}"])
     r = Runner(build_options(args))
     seen: list[tuple[str, str]] = []
     lock = threading.Lock()

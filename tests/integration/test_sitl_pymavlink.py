@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from bridge.modes import px4_custom_mode
-from tests.conftest import REPO, STARTUP_S, free_udp_port
+from tests.conftest import REPO, STARTUP_S
+from tests.ports import free_port
 
 FLIGHTCORE = [sys.executable, "-m", "tools.cli"]
 NAN = math.nan
@@ -26,10 +27,10 @@ class Sitl:
 
     def __init__(self, tmp: Path, *extra: str) -> None:
         from pymavlink import mavutil
-        self.api_local = free_udp_port()          # where the vehicle sends API traffic
-        self.gcs_local = free_udp_port()
-        self.api_port = free_udp_port()
-        self.gcs_port = free_udp_port()
+        self.api_local = free_port()          # where the vehicle sends API traffic
+        self.gcs_local = free_port()
+        self.api_port = free_port()
+        self.gcs_port = free_port()
         self.tlog = tmp / "run.tlog"
         self.stats = tmp / "stats.json"
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.api_local}",

@@ -86,7 +86,7 @@ def test_a_handler_bug_does_not_stop_the_vehicle(monkeypatch) -> None:
 
     from bridge import handlers
     from bridge.runner import Runner
-    from tests.conftest import free_udp_port
+    from tests.ports import free_port
     from tools.sitl_cli import register
     from tools.sitl_setup import build_options
 
@@ -98,9 +98,9 @@ def test_a_handler_bug_does_not_stop_the_vehicle(monkeypatch) -> None:
     client.settimeout(0.5)
     p = argparse.ArgumentParser()
     register(p.add_subparsers())
-    args = p.parse_args(["sitl", "--api-port", str(free_udp_port()), "--api-remote",
+    args = p.parse_args(["sitl", "--api-port", str(free_port()), "--api-remote",
                          f"127.0.0.1:{client.getsockname()[1]}", "--gcs-port",
-                         str(free_udp_port()), "--gcs-remote", f"127.0.0.1:{free_udp_port()}"])
+                         str(free_port()), "--gcs-remote", f"127.0.0.1:{free_port()}"])
     r = Runner(build_options(args))
     r.start()
     try:

@@ -11,10 +11,23 @@ handler, and the flight loops' ``check()`` raises it again.
 from __future__ import annotations
 
 import signal
+from collections.abc import Iterator
 
 import pytest
 
 from tools.fly.runtime import InterruptLatch
+
+
+@pytest.fixture(autouse=True)
+def cli_sigint() -> Iterator[None]:
+    """SIGINT as the CLI installs it (``sigterm_as_interrupt``): a test process started in the
+    background by a non-interactive shell inherits SIGINT ignored, and these tests would then
+    test nothing (or the handler restored would be SIG_IGN)."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
 
 
 class _Finalizer:

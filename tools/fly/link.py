@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import os
 import queue
+import socket
 import struct
 import threading
 import time
@@ -332,6 +333,8 @@ def open_connection(ep: Endpoint, sysid: int, compid: int) -> Any:
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
+    if ep.transport is Transport.UDP_IN:
+        _refuse_a_shared_port(ep)
     try:
         kwargs: dict[str, Any] = {"source_system": sysid, "source_component": compid,
                                   "dialect": "common"}
@@ -342,6 +345,20 @@ def open_connection(ep: Endpoint, sysid: int, compid: int) -> Any:
         return mavutil.mavlink_connection(ep.pymavlink_device, **kwargs)
     except OSError as exc:
         raise LinkError(f"cannot open {ep}: {exc.strerror or exc}") from None
+
+
+def _refuse_a_shared_port(ep: Endpoint) -> None:
+    """LinkError when another program listens on ``ep``'s UDP port. pymavlink binds a udpin
+    port with SO_REUSEADDR, so a second listener would not fail: the two would share the
+    port and each see part of (or another vehicle's) telemetry. MAVSDK fails the bind there
+    too. Checked by binding without SO_REUSEADDR."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        try:
+            probe.bind((ep.host, ep.port))
+        except OSError as exc:
+            raise LinkError(f"cannot open {ep}: {exc.strerror or exc} (another program "
+                            "listens on this port; two listeners would share its "
+                            "messages)") from None
 
 
 def _result(value: int) -> Result:
