@@ -66,18 +66,21 @@ class Stall:
     def cause(self) -> str:
         """Best attribution: ``gc`` (a collector pass overlapped), ``gil`` (blocked on a futex
         after its deadline: waiting for the GIL another thread holds), ``cpu`` (runnable, no
-        CPU: other processes or the host), ``timer`` (still in its sleep after the deadline:
-        the kernel/host woke it late), or ``unknown``."""
+        CPU, most of the time until the tick ended: other threads, processes or the host),
+        ``timer`` (still in its sleep after the deadline: the kernel/host woke it late),
+        ``work`` (on a CPU: this tick, or the one before it still running, took longer than
+        the period), or ``unknown``. State R is running *or* runnable, so only the run-queue
+        share tells a long tick from CPU starvation (not measured: ``cpu``)."""
         if any(g.dur_s > 0.25 * self.overrun_s for g in self.gc):
             return "gc"
-        if self.cpu_wait_frac > 0.5 or self.control_state == "R":
+        if self.cpu_wait_frac > 0.5:
             return "cpu"
         if self.control_syscall in ("futex", "gil"):
             return "gil"
         if self.control_syscall == "sleep":
             return "timer"
-        if self.in_tick and self.control_syscall == "running":
-            return "work"
+        if self.control_state == "R" or self.control_syscall == "running":
+            return "work" if self.cpu_wait_frac <= 0.5 else "cpu"
         return "unknown"
 
     def to_json(self) -> dict[str, Any]:

@@ -20,6 +20,13 @@ def test_causes() -> None:
     assert _stall(control_state="S", control_syscall="futex", cpu_wait_frac=0.9).cause == "cpu"
     assert _stall(in_tick=True, control_state="S", control_syscall="running",
                   cpu_wait_frac=0.0).cause == "work"
+    # R is running or runnable: inside the tick it is the tick's own length unless it waited
+    assert _stall(in_tick=True, control_state="R", control_syscall="running",
+                  cpu_wait_frac=0.1).cause == "work"
+    assert _stall(in_tick=True, control_state="R", control_syscall="running",
+                  cpu_wait_frac=0.9).cause == "cpu"
+    assert _stall(control_state="R", control_syscall="running",      # the tick before overran
+                  cpu_wait_frac=0.0).cause == "work"
     gc_pass = GcPass(10.001, 0.006, 2, "sitl-io", 0)
     assert _stall(control_syscall="futex", gc=[gc_pass]).cause == "gc"
     assert _stall().to_json()["cause"] == "unknown"
