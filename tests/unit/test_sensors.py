@@ -40,6 +40,16 @@ def imu_series(p: ImuParams, n: int, seed: int = 3) -> tuple[np.ndarray, np.ndar
     return gyro, acc
 
 
+def test_gaussian_blocks_stream_does_not_depend_on_the_block_size():
+    """The refill size is a latency choice only (small blocks: no long refill in a tick)."""
+    big = GaussianBlocks(np.random.default_rng(11), models.IMU_NORMALS, rows=4096)
+    small = GaussianBlocks(np.random.default_rng(11), models.IMU_NORMALS, rows=7)
+    default = GaussianBlocks(np.random.default_rng(11), models.IMU_NORMALS)
+    for _ in range(5000):
+        row = big.next()
+        assert small.next() == row and default.next() == row
+
+
 def test_white_noise_density_recovered_by_allan_deviation():
     # Allan deviation of white rate noise N: sigma(tau) = N / sqrt(tau).
     p = ImuParams(rate_hz=1000, gyro_noise_rad_s_rthz=3.4e-4, accel_noise_m_s2_rthz=4e-3)
