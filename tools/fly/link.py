@@ -10,6 +10,7 @@ setpoint streamer thread and the main thread can both send. The tlog holds both 
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import queue
@@ -350,12 +351,14 @@ def open_connection(ep: Endpoint, sysid: int, compid: int) -> Any:
 def _refuse_a_shared_port(ep: Endpoint) -> None:
     """LinkError when another program listens on ``ep``'s UDP port. pymavlink binds a udpin
     port with SO_REUSEADDR, so a second listener would not fail: the two would share the
-    port and each see part of (or another vehicle's) telemetry. MAVSDK fails the bind there
-    too. Checked by binding without SO_REUSEADDR."""
+    port and each see part of (or another vehicle's) telemetry. Checked by binding without
+    SO_REUSEADDR; any other bind error is left to pymavlink's own open, which reports it."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         try:
             probe.bind((ep.host, ep.port))
         except OSError as exc:
+            if exc.errno != errno.EADDRINUSE:
+                return
             raise LinkError(f"cannot open {ep}: {exc.strerror or exc} (another program "
                             "listens on this port; two listeners would share its "
                             "messages)") from None
