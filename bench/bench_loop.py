@@ -10,9 +10,10 @@ vehicle's threads run (the floor figures are the worst over the CPUs). Prints th
 max lateness and the floor's, p99, deadline misses, and the misses attributable to the
 process. Misses are grouped into stall events (a stall and its catch-up ticks); an event is the
 host's when a floor wake-up was late by >= ``FLOOR_LATE_S`` within one period of it, or when
-the stall watchdog (``bridge.watchdog``) found the control thread runnable without a CPU or
-still asleep past its deadline; otherwise it is the process's own, listed with the watchdog's
-record (cause, thread state, system call, stacks).
+the stall watchdog (``bridge.watchdog``) found the control thread runnable without a CPU, its
+vCPU taken by the hypervisor (steal), or still asleep past its deadline; otherwise it is the
+process's own, listed with the watchdog's record (cause, thread state, system call, the
+kernel's account of the tick, stacks).
 
     .venv/bin/python -m bench loop                    # 20 s flight
     .venv/bin/python -m bench loop --json             # one JSON document
@@ -253,17 +254,19 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
     period = fly["control_period_us"] * 1e-6
     marks = sorted(fly.get("floor", {}).get("late_marks", []))
     stalls = {round(s["deadline_s"], 6): s for s in fly.get("watchdog", {}).get("stalls", [])}
-    host_causes = ("cpu", "timer")
-    events: list[list[Any]] = []                 # [start, end, [deadlines]]
-    for t0, t1 in sorted(fly["miss_windows"]):
+    host_causes = ("cpu", "timer", "steal")
+    events: list[list[Any]] = []                 # [start, end, [deadlines], [cpu s]]
+    for t0, t1, *cpu in sorted(fly["miss_windows"]):
+        c = cpu[0] if cpu else math.nan
         if events and t0 <= events[-1][1] + period:
             events[-1][1] = max(events[-1][1], t1)
             events[-1][2].append(t0)
+            events[-1][3].append(c)
         else:
-            events.append([t0, t1, [t0]])
+            events.append([t0, t1, [t0], [c]])
     out: dict[str, Any] = {"events": len(events), "seen_by_floor": 0, "host_by_watchdog": 0,
                            "process": 0, "process_events": 0, "process_misses": []}
-    for t0, t1, deadlines in events:
+    for t0, t1, deadlines, cpus in events:
         recs = [stalls[k] for k in (round(d, 6) for d in deadlines) if k in stalls]
         if any(m0 < t1 + period and m0 + ml > t0 - period for m0, ml in marks):
             out["seen_by_floor"] += len(deadlines)
@@ -276,8 +279,12 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
                 r = recs[0] if recs else {}
                 out["process_misses"].append({
                     "deadline_s": t0, "misses": len(deadlines), "late_to_end_us": (t1 - t0) * 1e6,
+                    "tick_cpu_us": [round(c * 1e6) if c == c else None for c in cpus[:8]],
                     "cause": r.get("cause"), "state": r.get("control_state"),
                     "syscall": r.get("control_syscall"), "in_tick": r.get("in_tick"),
+                    **{k: r.get(k) for k in ("exec_frac", "cpu_wait_frac", "stolen_frac",
+                                             "blocked", "preempted", "major_faults",
+                                             "host_steal_s")},
                     "control_stack": (r.get("stacks", {}).get("sitl-control") or [""])[-1:],
                     "io_stack": (r.get("stacks", {}).get("sitl-io") or [""])[-1:]})
     return out
@@ -300,6 +307,8 @@ def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[s
         "stall_events": att["events"],
         "process_misses": att["process_misses"],
         "work_p99_us": fly["work_p99_us"], "work_max_us": fly["work_max_us"],
+        "work_cpu_p99_us": fly.get("work_cpu_p99_us"),
+        "work_cpu_max_us": fly.get("work_cpu_max_us"),
         "setpoint_to_rotor_p99_us": fly["rotor_latency_p99_us"],
         "cpu_percent": fly["cpu_percent"], "idle_cpu_percent": idle["cpu_percent"],
         "first_heartbeat_s": fly["first_heartbeat_s"], "boot_s": fly["boot_s"],

@@ -207,7 +207,7 @@ class FleetHost:
                                (k - i) % spread == 0)
                 due[i] = k + batch
             if wd is not None:
-                wd.done = deadline
+                wd.tick_done(deadline)
             k += 1
             self.sched.ticked(t0 + k * period)
 

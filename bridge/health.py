@@ -35,6 +35,8 @@ class HealthReport:
     control_period_us: float
     position_period_us: float
     cpu_percent: float
+    work_cpu_p99_us: float = math.nan   # the control thread's CPU time per wake-up
+    work_cpu_max_us: float = math.nan
 
     def to_json(self) -> dict[str, float | int]:
         return asdict(self)
@@ -75,24 +77,31 @@ class HealthMonitor:
         """Forget the samples so far (start-up is not steady state)."""
         self.lateness = array("d")
         self.work = array("d")
+        self.work_cpu = array("d")     # the control thread's CPU time in the wake-up [s]
         self.latency = array("d")
         self.rotor_latency = array("d")
         self.misses = 0
         self.miss_at = array("d")      # deadline [s, perf_counter] of each miss (attribution)
         self.miss_late = array("d")    # its lateness [s]
+        self.miss_cpu = array("d")     # CPU time of its wake-up [s] (on a CPU, or not)
         self.ticks = 0
         self.stalls = 0
         self.stall_s = 0.0
 
     def tick(self, lateness_s: float, work_s: float, missed: bool, ticks: int = 1,
-             deadline_s: float = 0.0) -> None:
-        """One wake-up of the loop that ran ``ticks`` control ticks (more when idle)."""
+             deadline_s: float = 0.0, cpu_s: float = math.nan) -> None:
+        """One wake-up of the loop that ran ``ticks`` control ticks (more when idle):
+        ``work_s`` wall time [s] from wake-up to the end, ``cpu_s`` the control thread's CPU
+        time in it (``time.thread_time``: a long wake-up with little CPU time was off its
+        CPU, blocked or taken, not working)."""
         self.lateness.append(lateness_s)
         self.work.append(work_s)
+        self.work_cpu.append(cpu_s)
         if missed:
             self.misses += 1
             self.miss_at.append(deadline_s)
             self.miss_late.append(lateness_s + work_s)
+            self.miss_cpu.append(cpu_s)
         self.ticks += ticks
 
     def stall(self, seconds: float) -> None:
@@ -108,6 +117,7 @@ class HealthMonitor:
     def report(self, wall_s: float, cpu_s: float, speed: float = 1.0) -> HealthReport:
         lat = sorted(x * 1e6 for x in self.lateness)
         work = sorted(x * 1e6 for x in self.work)
+        work_cpu = sorted(x * 1e6 for x in self.work_cpu if x == x)
         sp = sorted(x * 1e6 for x in self.latency)
         rot = sorted(x * 1e6 for x in self.rotor_latency)
         n = self.ticks
@@ -127,4 +137,6 @@ class HealthMonitor:
             control_period_us=1e6 / (self.target_hz * speed),
             position_period_us=1e6 / (self.position_hz * speed),
             cpu_percent=100.0 * cpu_s / wall_s if wall_s > 0 else math.nan,
+            work_cpu_p99_us=_pct(work_cpu, 0.99),
+            work_cpu_max_us=work_cpu[-1] if work_cpu else math.nan,
         )

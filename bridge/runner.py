@@ -219,8 +219,9 @@ class Runner:
         out["realtime"] = {"control": self.rt_control, "io": self.rt_io,
                            "left": self.rt_left}
         out["gc"] = self.gc_rec.to_json()
-        out["miss_windows"] = [(t, t + d) for t, d in zip(self.health.miss_at,
-                                                          self.health.miss_late, strict=True)]
+        h = self.health
+        out["miss_windows"] = [(t, t + d, c) for t, d, c in zip(h.miss_at, h.miss_late,
+                                                                h.miss_cpu, strict=True)]
         if self.watchdog is not None:
             out["watchdog"] = self.watchdog.to_json()
         return out
@@ -340,7 +341,7 @@ class Runner:
             batch = self.step(deadline, wake, lateness, period, True)
             k += batch
             if wd is not None:
-                wd.done = deadline
+                wd.tick_done(deadline)
             self.sched.ticked(t0 + k * period)
 
     def restart_health(self, now: float) -> None:
@@ -359,6 +360,7 @@ class Runner:
         v = self.vehicle
         perf = time.perf_counter
         health = self.health
+        cpu0 = time.thread_time()
         self.clock_ref = (deadline, v.t)      # wall <-> vehicle time, for TIMESYNC
         self._drain_inbox(v, deadline)
         batch = 1
@@ -379,7 +381,8 @@ class Runner:
             v.outbox.clear()
             with contextlib.suppress(OSError):
                 self.wake_w.send(b"x")
-        health.tick(lateness, end - wake, end > deadline + batch * period, batch, deadline)
+        health.tick(lateness, end - wake, end > deadline + batch * period, batch, deadline,
+                    time.thread_time() - cpu0)
         return batch
 
     def _drain_inbox(self, v: Vehicle, tick_wall: float) -> None:

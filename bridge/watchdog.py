@@ -4,13 +4,20 @@ A thread blocked on a one-shot kernel timer (``DeadlineTimer``, Linux timerfd) t
 control thread re-arms at each deadline for deadline + ``bound_s``: a tick finished in time
 re-arms it before it fires, so the watchdog sleeps (without the GIL) through ticks that are on
 time and wakes only for a late one. Then it records a ``Stall``: every thread's Python stack
-(``sys._current_frames``), the Linux state of the control thread (``R`` = runnable, waiting
-for a CPU: the host or another process has it; ``S`` = asleep on a futex after its deadline:
-waiting for the GIL, held by the thread whose stack is shown) and its run-queue delay over the
-stall (``/proc/self/task/TID/schedstat``), plus every cyclic-GC pass (``gc.callbacks``) that
-overlapped it. It costs the loop one system call per tick (``arm``) and one wake-up per late
-tick. (The first version slept to each deadline + bound in Python and polled: three GIL
-wake-ups per tick, which tripled a vehicle's CPU and perturbed what it watched.)
+(``sys._current_frames``), the Linux state of the control thread (``R`` = running or
+runnable; ``S`` = asleep: on a futex after its deadline, waiting for the GIL held by the
+thread whose stack is shown) and the kernel's account of it from detection to the end of the
+tick (``TaskSample``: time on a CPU, time runnable without one, voluntary and involuntary
+context switches, page faults, and the hypervisor's steal of the CPUs), plus every cyclic-GC
+pass (``gc.callbacks``) that overlapped it. It costs the loop one system call per tick
+(``arm``) and one wake-up per late tick. (The first version slept to each deadline + bound
+in Python and polled: three GIL wake-ups per tick, which tripled a vehicle's CPU and
+perturbed what it watched.)
+
+Steal: with paravirtual steal accounting (KVM, ``CONFIG_PARAVIRT_TIME_ACCOUNTING``) the
+kernel leaves the time the host ran something else on a vCPU out of the thread's on-CPU time
+and out of its run-queue wait, so a thread that neither blocked nor waited and still ran less
+than the wall time had its vCPU taken: from inside the guest that looks like a long tick.
 """
 
 from __future__ import annotations
@@ -54,27 +61,39 @@ class Stall:
     detected_s: float = float("nan")
     control_state: str = "?"               # /proc task state at detection: R, S, D, ...
     control_syscall: str = "?"             # what it is blocked in: sleep, futex (GIL), ...
-    cpu_wait_frac: float = float("nan")    # share of detection..wake spent runnable, no CPU
+    cpu_wait_frac: float = float("nan")    # share of detection..end runnable without a CPU
+    exec_frac: float = float("nan")        # share of detection..end on a CPU
+    stolen_frac: float = float("nan")      # share neither on a CPU nor waiting nor blocked
+    blocked: int = -1                      # voluntary context switches detection..end
+    preempted: int = -1                    # involuntary ones
+    major_faults: int = -1                 # page faults that waited for a disk
+    host_steal_s: float = float("nan")     # /proc/stat steal of all CPUs meanwhile (10 ms)
     watchdog_late_s: float = 0.0           # how late the watchdog itself woke [s]
     in_tick: bool = False                  # it had woken and was held up inside the tick
     overrun_s: float = float("nan")        # deadline to the end of that tick [s]
-    run_delay_at_detect_s: float = float("nan")
+    at_detect: TaskSample | None = None
     gc: list[GcPass] = field(default_factory=list)
     stacks: dict[str, list[str]] = field(default_factory=dict)
 
     @property
     def cause(self) -> str:
-        """Best attribution: ``gc`` (a collector pass overlapped), ``gil`` (blocked on a futex
-        after its deadline: waiting for the GIL another thread holds), ``cpu`` (runnable, no
-        CPU, most of the time until the tick ended: other threads, processes or the host),
-        ``timer`` (still in its sleep after the deadline: the kernel/host woke it late),
-        ``work`` (on a CPU: this tick, or the one before it still running, took longer than
-        the period), or ``unknown``. State R is running *or* runnable, so only the run-queue
-        share tells a long tick from CPU starvation (not measured: ``cpu``)."""
+        """Best attribution: ``gc`` (a collector pass overlapped), ``cpu`` (runnable, no CPU,
+        most of the time until the tick ended: other threads, processes or the host),
+        ``steal`` (most of that time neither on a CPU nor waiting for one nor blocked: the
+        hypervisor had its vCPU), ``fault`` (a page fault waited for a disk), ``gil`` (blocked
+        on a futex after its deadline: waiting for the GIL another thread holds), ``timer``
+        (still in its sleep after the deadline: the kernel/host woke it late), ``work`` (on a
+        CPU: this tick, or the one before it still running, took longer than the period), or
+        ``unknown``. State R is running *or* runnable, so only the run-queue share tells a
+        long tick from CPU starvation (not measured: ``cpu``)."""
         if any(g.dur_s > 0.25 * self.overrun_s for g in self.gc):
             return "gc"
         if self.cpu_wait_frac > 0.5:
             return "cpu"
+        if self.stolen_frac > 0.5:
+            return "steal"
+        if self.major_faults > 0:
+            return "fault"
         if self.control_syscall in ("futex", "gil"):
             return "gil"
         if self.control_syscall == "sleep":
@@ -82,6 +101,19 @@ class Stall:
         if self.control_state == "R" or self.control_syscall == "running":
             return "work" if self.cpu_wait_frac <= 0.5 else "cpu"
         return "unknown"
+
+    def account(self, before: TaskSample, after: TaskSample) -> None:
+        """Fill in the kernel's account of detection..end from two samples of the thread."""
+        window = max(after.t_s - before.t_s, 1e-6)
+        on_cpu, waited = after.exec_s - before.exec_s, after.wait_s - before.wait_s
+        self.cpu_wait_frac = waited / window
+        self.exec_frac = on_cpu / window
+        self.blocked = after.nvcsw - before.nvcsw
+        self.preempted = after.nivcsw - before.nivcsw
+        self.major_faults = after.majflt - before.majflt
+        self.host_steal_s = after.steal_s - before.steal_s
+        if self.blocked == 0:          # never asleep: the rest of the wall time was stolen
+            self.stolen_frac = max(0.0, 1.0 - self.exec_frac - self.cpu_wait_frac)
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
@@ -122,13 +154,55 @@ def task_syscall(tid: int) -> str:
         return first
 
 
-def run_delay_s(tid: int) -> float:
-    """Time thread ``tid`` has spent runnable but waiting for a CPU [s] (nan if unknown)."""
+_NAN = float("nan")
+_USER_HZ = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+@dataclass(frozen=True, slots=True)
+class TaskSample:
+    """The kernel's running account of one thread, at ``t_s`` (``time.perf_counter`` [s]).
+
+    ``exec_s`` on a CPU and ``wait_s`` runnable without one [s] (``schedstat``: ns, exact);
+    ``nvcsw`` / ``nivcsw`` voluntary (it blocked) and involuntary (preempted) context
+    switches (``status``); ``majflt`` page faults that read a disk (``stat``); ``steal_s``
+    the hypervisor's steal summed over all CPUs [s] (``/proc/stat``, in 10 ms ticks)."""
+
+    t_s: float
+    exec_s: float = _NAN
+    wait_s: float = _NAN
+    nvcsw: int = -1
+    nivcsw: int = -1
+    majflt: int = -1
+    steal_s: float = _NAN
+
+
+def _read(path: str) -> str:
     try:
-        with open(_task_path(tid, "schedstat")) as f:
-            return int(f.read().split()[1]) * 1e-9
-    except (OSError, IndexError, ValueError):
-        return float("nan")
+        with open(path) as f:
+            return f.read()
+    except OSError:
+        return ""
+
+
+def sample_task(tid: int) -> TaskSample:
+    """Sample thread ``tid`` of this process (fields it cannot read stay nan / -1)."""
+    t = time.perf_counter()
+    fields: dict[str, Any] = {}
+    sched = _read(_task_path(tid, "schedstat")).split()
+    if len(sched) >= 2:
+        fields["exec_s"], fields["wait_s"] = int(sched[0]) * 1e-9, int(sched[1]) * 1e-9
+    for line in _read(_task_path(tid, "status")).splitlines():
+        if line.startswith("voluntary_ctxt_switches:"):
+            fields["nvcsw"] = int(line.split()[1])
+        elif line.startswith("nonvoluntary_ctxt_switches:"):
+            fields["nivcsw"] = int(line.split()[1])
+    stat = _read(_task_path(tid, "stat")).rsplit(")", 1)
+    if len(stat) == 2 and len(stat[1].split()) > 10:
+        fields["majflt"] = int(stat[1].split()[9])       # field 12 of stat(5)
+    total = _read("/proc/stat").split("\n", 1)[0].split()
+    if len(total) > 8 and total[0] == "cpu":
+        fields["steal_s"] = int(total[8]) / _USER_HZ
+    return TaskSample(t, **fields)
 
 
 class GcRecorder:
@@ -246,10 +320,13 @@ class Watchdog:
         self.active = False            # recording starts at reset() (steady state)
         self.stop = threading.Event()
         self.timer: DeadlineTimer | None = None
+        self.watching = float("inf")   # the deadline of the stall being recorded
+        self._ended = -1               # eventfd: the control thread says the tick is over
         self.thread = threading.Thread(target=self._run, name="sitl-watchdog", daemon=True)
 
     def start(self) -> None:
         self.timer = DeadlineTimer()
+        self._ended = os.eventfd(0, os.EFD_CLOEXEC)
         self.thread.start()
 
     def arm(self, deadline: float) -> None:
@@ -258,13 +335,25 @@ class Watchdog:
         assert self.timer is not None, "arm() before start()"
         self.timer.arm(deadline + self.bound_s)
 
+    def tick_done(self, deadline: float) -> None:
+        """Control thread: the tick due at ``deadline`` is over (a stall being recorded is
+        told so through an eventfd: the watchdog waits for it without the GIL)."""
+        self.done = deadline
+        if deadline >= self.watching:         # (>=: a freeze moves the loop's deadlines on)
+            with contextlib.suppress(OSError):
+                os.eventfd_write(self._ended, 1)
+
     def close(self) -> None:
-        """Stop the watchdog thread (it is blocked on the timer: fire it now)."""
+        """Stop the watchdog thread (it is blocked on the timer or the eventfd: wake it)."""
         self.stop.set()
         if self.timer is not None:
             self.timer.arm(time.perf_counter())
+            with contextlib.suppress(OSError):
+                os.eventfd_write(self._ended, 1)
             self.thread.join(timeout=1.0)
             self.timer.close()
+            with contextlib.suppress(OSError):
+                os.close(self._ended)
 
     def reset(self) -> None:
         """Forget stalls so far (start-up is not steady state)."""
@@ -285,9 +374,12 @@ class Watchdog:
             now = perf()
             if self.stop.is_set() or not self.active or self.done >= due or now < t_check:
                 continue          # finished meanwhile, or re-armed for a later deadline
+            self.watching = due
             self._record(due, now - t_check)
-            while self.done < due and self.due == due and not self.stop.is_set():
-                self.stop.wait(0.0005)
+            while self.done < due and not self.stop.is_set():
+                with contextlib.suppress(OSError):      # (a stale count: the loop re-checks)
+                    os.eventfd_read(self._ended)        # blocks without the GIL
+            self.watching = float("inf")
             self._finish(due)
 
     def _record(self, due: float, own_late: float) -> None:
@@ -297,8 +389,7 @@ class Watchdog:
         call = task_syscall(tid) if tid else "?"
         stall = Stall(due, detected_s=time.perf_counter(), control_state=state,
                       control_syscall=call, in_tick=self.woke >= due,
-                      watchdog_late_s=own_late,
-                      run_delay_at_detect_s=run_delay_s(tid) if tid else float("nan"))
+                      watchdog_late_s=own_late, at_detect=sample_task(tid) if tid else None)
         if len(self.stalls) < MAX_STALLS:
             names = {t.ident: t.name for t in threading.enumerate()}
             me = threading.get_ident()
@@ -321,9 +412,8 @@ class Watchdog:
         st.overrun_s = now - deadline
         if st.lateness_s != st.lateness_s:
             st.lateness_s = 0.0 if st.in_tick else st.overrun_s
-        if self.control_tid:
-            waited = run_delay_s(self.control_tid) - st.run_delay_at_detect_s
-            st.cpu_wait_frac = waited / max(now - st.detected_s, 1e-6)
+        if self.control_tid and st.at_detect is not None:
+            st.account(st.at_detect, sample_task(self.control_tid))
         st.gc = self.gc.between(deadline, now)
 
     def to_json(self) -> dict[str, Any]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import gc
 
-from bridge.watchdog import GcPass, GcRecorder, Stall
+from bridge.watchdog import GcPass, GcRecorder, Stall, TaskSample, sample_task
 
 
 def _stall(**kw: object) -> Stall:
@@ -30,6 +30,44 @@ def test_causes() -> None:
     gc_pass = GcPass(10.001, 0.006, 2, "sitl-io", 0)
     assert _stall(control_syscall="futex", gc=[gc_pass]).cause == "gc"
     assert _stall().to_json()["cause"] == "unknown"
+
+
+def _accounted(after: TaskSample, **kw: object) -> Stall:
+    st = _stall(in_tick=True, control_state="R", control_syscall="running", **kw)
+    st.account(TaskSample(1.0, 5.0, 2.0, 10, 3, 0, 40.0), after)
+    return st
+
+
+def test_kernel_account_of_a_late_tick() -> None:
+    # 10 ms window: on a CPU all the time -> the tick's own work
+    st = _accounted(TaskSample(1.010, 5.010, 2.0, 10, 3, 0, 40.0))
+    assert abs(st.exec_frac - 1.0) < 1e-9 and st.cpu_wait_frac == 0.0
+    assert st.stolen_frac < 1e-9
+    assert st.cause == "work"
+    # 1 ms on a CPU, 1 ms runnable, never blocked: the hypervisor had the vCPU for 8 ms
+    st = _accounted(TaskSample(1.010, 5.001, 2.001, 10, 3, 0, 40.01))
+    assert abs(st.stolen_frac - 0.8) < 1e-9 and st.host_steal_s > 0 and st.cause == "steal"
+    # the same, but it blocked meanwhile: off-CPU time is not proof of steal
+    st = _accounted(TaskSample(1.010, 5.001, 2.001, 11, 3, 0, 40.0))
+    assert st.stolen_frac != st.stolen_frac and st.blocked == 1 and st.cause == "work"
+    # runnable without a CPU most of the time
+    st = _accounted(TaskSample(1.010, 5.002, 2.008, 10, 4, 0, 40.0))
+    assert st.preempted == 1 and st.cause == "cpu"
+    # a page fault that read a disk
+    assert _accounted(TaskSample(1.010, 5.002, 2.0, 11, 3, 1, 40.0)).cause == "fault"
+
+
+def test_sample_task_reads_this_thread() -> None:
+    import threading
+    import time
+
+    a = sample_task(threading.get_native_id())
+    sum(range(200_000))
+    b = sample_task(threading.get_native_id())
+    assert b.exec_s > a.exec_s and b.wait_s >= a.wait_s and b.nvcsw >= a.nvcsw >= 0
+    assert a.majflt >= 0 and b.t_s > a.t_s and b.steal_s >= a.steal_s
+    assert time.perf_counter() >= b.t_s
+    assert sample_task(0).exec_s != sample_task(0).exec_s          # no such thread: nan
 
 
 def test_gc_recorder_counts_passes_by_generation() -> None:
