@@ -87,6 +87,14 @@ class Vehicle:
         self.k = 0
         self.next_pos_k = 0
         self.last_pos_k = -1
+        # The supervisory logic of the position rate (land detector, auto-disarm, failsafe
+        # flags and decision: PX4's land_detector and commander, which run in their own
+        # modules, not in the controllers' callback) runs half a position period away from
+        # the position controller, so no attitude tick carries both (halves the worst tick).
+        pos_ticks = max(1, self.rates.position_every // self.rates.attitude_every)
+        self.supervise_split = pos_ticks >= 2
+        self.supervise_offset_k = (pos_ticks // 2) * self.rates.attitude_every
+        self.next_supervise_k = 0
         self.pos_dt = 1.0 / cfg.position_hz    # time since the previous position step [s]
         # disarmed at rest, the position-rate logic runs every this many position periods
         # (nothing moves; commands act on receipt; a fleet host lowers it, see tick_rest)
@@ -247,7 +255,8 @@ class Vehicle:
 
     # ------------------------------------------------------------------ the tick
     def tick(self, clock: Callable[[], float] | None = None) -> None:
-        """Advance one attitude period (position stage when due, attitude stage, plant).
+        """Advance one attitude period (position-rate supervision or position stage when
+        due, attitude stage, plant).
 
         ``clock`` (wall time) stamps ``actuation_time`` when a fresh setpoint first reaches
         the rotor commands (setpoint-to-actuation latency).
@@ -263,12 +272,19 @@ class Vehicle:
         # The position stage runs at its rate, and at once on a fresh offboard setpoint (then
         # rephased), so a setpoint reaches the rotors within one control period.
         fresh = self.offboard.fresh and cmdr.armed and cmdr.mode is FlightMode.OFFBOARD
-        if self.k >= self.next_pos_k or fresh:
+        position_due = self.k >= self.next_pos_k or fresh
+        if self.k >= self.next_supervise_k:
+            if position_due and self.supervise_split:     # not in the position step's tick
+                self.next_supervise_k = self.k + self.supervise_offset_k
+            else:
+                self.next_supervise_k = self.k + self.rates.position_every
+                self._supervise(est, t)
+        if position_due:
             self.pos_dt = (self.k - self.last_pos_k) * self.dt if self.last_pos_k >= 0 \
                 else 1.0 / self.config.position_hz
             self.last_pos_k = self.k
             self.next_pos_k = self.k + self.rates.position_every
-            self._position_step(est, t)
+            self._position_control(est, t)
         u = self.control.rotors(est, t, cmdr.motors_on)
         if self.offboard.used and clock is not None:
             self.actuation_time = clock()
@@ -339,6 +355,13 @@ class Vehicle:
         self._dirty = False
 
     def _position_step(self, est: Estimate, t: float) -> None:
+        """Supervision, then the position controller (in one tick: at rest)."""
+        self._supervise(est, t)
+        self._position_control(est, t)
+
+    def _supervise(self, est: Estimate, t: float) -> None:
+        """Position-rate supervision: land detector, auto-disarm, failsafe flags and
+        decision (the mode the next position step flies)."""
         cmdr = self.commander
         cmdr.detect_landing(self._land_input(est, t), self.navigator.landing)
         cmdr.auto_disarm(t)
@@ -350,6 +373,10 @@ class Vehicle:
                                   self._position_valid(), self.rotor_fd.failed,
                                   rec.axis_tilt_rad(est) if rec is not None else None)
         cmdr.failsafe(t, flags)
+
+    def _position_control(self, est: Estimate, t: float) -> None:
+        """The setpoint of the mode and the position controller."""
+        cmdr = self.commander
         target = self._mode_target(est, t)
         self.target_t = t
         self.target = target

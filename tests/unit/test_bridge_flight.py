@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -155,3 +156,34 @@ def test_offboard_loss_action_param(action: int, mode: FlightMode) -> None:
     assert v.mode is mode
     texts = [m.text for m in sim.messages("STATUSTEXT")]
     assert "Failsafe activated" in texts            # PX4 FailsafeBase::notifyUser
+
+
+def test_supervision_and_position_control_never_share_a_tick() -> None:
+    """Flying, the position-rate supervision (land detector, failsafe) and the position
+    controller each run at the position rate, never in the same attitude tick, also while
+    fresh offboard setpoints rephase the position step."""
+    sim = Lockstep()
+    v = sim.vehicle
+    assert sim.command(ARM, 1) == 0
+    assert sim.command(TAKEOFF, *[NAN] * 7) == 0
+    assert sim.run_until(lambda v: v.mode is FlightMode.HOLD, 15.0)
+    calls: list[tuple[str, int]] = []
+    sup, ctl = v._supervise, v._position_control
+    v._supervise = lambda est, t: (calls.append(("sup", v.k)), sup(est, t))[1]  # type: ignore[method-assign]
+    v._position_control = lambda est, t: (calls.append(("pos", v.k)), ctl(est, t))[1]  # type: ignore[method-assign]
+    sim.run(1.0)                                        # HOLD: the navigator's setpoints
+    sim.position_target(pos=(0.0, 0.0, -2.5))
+    assert sim.command(SET_MODE, 1, 6, 0) == 0         # OFFBOARD
+    for i in range(150):                               # setpoints at 50 Hz for 3 s
+        sim.position_target(pos=(0.01 * i, 0.0, -2.5))
+        sim.run(0.02)
+    assert v.mode is FlightMode.OFFBOARD
+    sups = [k for what, k in calls if what == "sup"]
+    poss = [k for what, k in calls if what == "pos"]
+    assert not set(sups) & set(poss)
+    seconds = 4.0
+    hz = v.config.position_hz
+    assert len(sups) >= 0.7 * hz * seconds            # deferred at most half a period
+    assert len(poss) >= hz * seconds                  # rate plus the fresh setpoints
+    gaps = [(b - a) * v.dt for a, b in itertools.pairwise(sups)]
+    assert max(gaps) <= 1.5 / hz + 1e-9
