@@ -166,6 +166,52 @@ def floor_beside(hold_s: float, realtime: bool) -> list[dict[str, float]]:
     return [json.loads(p.communicate(timeout=hold_s * 3 + 60)[0]) for p in procs]
 
 
+SCHED_FIFO, SCHED_RR = 1, 2
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def _descendants(root: int) -> list[int]:
+    """``root`` and every process below it (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            with contextlib.suppress(OSError, IndexError, ValueError):
+                with open(f"/proc/{entry}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+                children.setdefault(ppid, []).append(int(entry))
+    out, todo = [], [root]
+    while todo:
+        pid = todo.pop()
+        out.append(pid)
+        todo += children.get(pid, [])
+    return out
+
+
+def rt_cpu_s(pids: list[int]) -> dict[int, float]:
+    """CPU time [s] of every real-time (SCHED_FIFO/RR) thread of ``pids``, by thread id."""
+    out: dict[int, float] = {}
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            for tid in os.listdir(f"/proc/{pid}/task"):
+                with contextlib.suppress(OSError, IndexError, ValueError):
+                    with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                        fields = f.read().rsplit(")", 1)[1].split()
+                    if int(fields[38]) in (SCHED_FIFO, SCHED_RR):     # stat(5) field 41
+                        out[int(tid)] = (int(fields[11]) + int(fields[12])) / CLK_TCK
+    return out
+
+
+def rt_budget() -> float:
+    """The kernel's real-time budget: the share of each CPU's time real-time threads may use
+    (``sched_rt_runtime_us / sched_rt_period_us``; 1.0 when unlimited or unknown)."""
+    try:
+        runtime = int(Path("/proc/sys/kernel/sched_rt_runtime_us").read_text())
+        period = int(Path("/proc/sys/kernel/sched_rt_period_us").read_text())
+    except (OSError, ValueError):
+        return 1.0
+    return 1.0 if runtime < 0 or period <= 0 else runtime / period
+
+
 def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
              mqtt: bool = True, extra_args: tuple[str, ...] = ()) -> dict[str, Any]:
     """One N: start, settle, reset health, hold, stop; the step's numbers."""
@@ -195,7 +241,10 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
         fleet.proc.send_signal(signal.SIGUSR1)       # steady state from here
         time.sleep(0.2)
         tap.recording = True
+        pids = _descendants(fleet.proc.pid)
+        rt0, t_rt0 = rt_cpu_s(pids), time.monotonic()
         floors = floor_beside(hold_s, "--realtime" in extra)
+        rt1, t_rt1 = rt_cpu_s(pids), time.monotonic()
         tap.recording = False
         armed_now = sum(tap.armed.values())
         load = os.getloadavg()
@@ -245,6 +294,11 @@ def run_step(count: int, hold_s: float, broker_port: int, armed: bool,
         "latency_p99_ms": round(_pct(lat, 0.99) * 1e3, 2) if lat else None,
         "loadavg_1m": round(load[0], 2), "hold_s": hold_s,
         "late_tick_causes": causes,
+        # the fleet's real-time threads' share of all CPUs over the hold, against the
+        # kernel's budget per CPU (past it the kernel throttles every real-time thread)
+        "rt_cpu_share": round(sum(v - rt0.get(t, 0.0) for t, v in rt1.items())
+                              / ((t_rt1 - t_rt0) * len(os.sched_getaffinity(0))), 3),
+        "rt_budget": rt_budget(),
     }
 
 
@@ -335,6 +389,8 @@ def _line(s: dict[str, Any]) -> str:
             f"vehicle without MQTT; {s['cpu_total_pct']} % total), "
             f"MQTT latency p50 {s['latency_p50_ms']} ms p99 {s['latency_p99_ms']} ms "
             f"(n={s['latency_n']}), boot {s['boot_s']} s, load {s['loadavg_1m']}"
+            + (f", real-time CPU share {s['rt_cpu_share']:.0%} (budget {s['rt_budget']:.0%})"
+               if s["rt_cpu_share"] > 0 else "")
             + (f", late ticks by cause {s['late_tick_causes']}" if s["late_tick_causes"] else ""))
 
 

@@ -54,30 +54,43 @@ class RotorFailureMonitor:
         The vehicle's model of itself (inertia, rotor constants, motor lag).
     config : DetectorConfig or None
         Thresholds (default ``DetectorConfig()``).
+    fast : bool
+        Run the compiled step (``flightcore.fast.faultdetect``, same numbers) instead of
+        ``detect_step`` (the vehicle's fast engine).
     """
 
-    def __init__(self, model: VehicleParams, config: DetectorConfig | None = None) -> None:
+    def __init__(self, model: VehicleParams, config: DetectorConfig | None = None, *,
+                 fast: bool = False) -> None:
         self.model = model
         self.config = config or DetectorConfig()
-        self.mem = DetectorMemory()
+        self._fast = None
+        if fast:
+            from flightcore.fast.faultdetect import FastDetector
+            self._fast = FastDetector(self.config, model)
+        self._mem = DetectorMemory()
         self.air_since_s: float | None = None
+
+    @property
+    def memory(self) -> DetectorMemory:
+        """The detector's memory (``detect_step``'s)."""
+        return self._fast.memory if self._fast is not None else self._mem
 
     @property
     def failed(self) -> int:
         """The rotor declared failed (1..4), 0 for none."""
-        return self.mem.failed
+        return self._fast.failed if self._fast is not None else self._mem.failed
 
     @property
     def detected_at_s(self) -> float | None:
-        return self.mem.detected_at_s
+        return self._fast.detected_at_s if self._fast is not None else self._mem.detected_at_s
 
     def reset(self) -> None:
-        self.mem = DetectorMemory()
+        self.reset_memory()
         self.air_since_s = None
 
     def update(self, sample: ImuSample, rotor_cmd_rad_s: Rotors, in_air: bool) -> int:
         """One sample; returns the rotor newly declared failed now (0 otherwise)."""
-        if self.mem.failed:
+        if self.failed:
             return 0
         if not in_air:
             self.reset()
@@ -85,10 +98,18 @@ class RotorFailureMonitor:
         if self.air_since_s is None:
             self.air_since_s = sample.t_s
         if sample.t_s - self.air_since_s < AIRBORNE_S:
-            self.mem = DetectorMemory()
+            self.reset_memory()
             return 0
-        self.mem = detect_step(sample, rotor_cmd_rad_s, self.mem, self.config, self.model)
-        return self.mem.failed
+        if self._fast is not None:
+            return self._fast.step(sample, rotor_cmd_rad_s)
+        self._mem = detect_step(sample, rotor_cmd_rad_s, self._mem, self.config, self.model)
+        return self._mem.failed
+
+    def reset_memory(self) -> None:
+        """Forget the samples (not the time of liftoff)."""
+        self._mem = DetectorMemory()
+        if self._fast is not None:
+            self._fast.reset()
 
 
 class Touchdown(NamedTuple):

@@ -53,6 +53,7 @@ from flightcore.config import ControllerConfig
 from flightcore.frames import euler_to_quat
 from flightcore.stages import AttitudeTarget, Estimate, PositionTarget
 from sitl.plant import ExitStatus
+from sitl.runner import Engine, resolve_engine
 
 __all__ = ["ZURICH", "Out", "Snapshot", "StreamAction", "Vehicle", "VehicleSetup"]
 
@@ -120,7 +121,8 @@ class Vehicle:
                                    status=self.commander.status, estimate=self._estimate,
                                    clock=clock)
         self.offboard = OffboardInput(stats)
-        self.rotor_fd = RotorFailureMonitor(setup.airframe)
+        self.rotor_fd = RotorFailureMonitor(
+            setup.airframe, fast=resolve_engine(setup.engine) is Engine.FAST)
         self.liftoff_t: float | None = None    # first liftoff (a scenario's failures count from)
         self._scheduled = list(setup.rotor_failures)
         self.core = Core(setup, out, stats, clock, self.parameters, self.commander,

@@ -179,6 +179,30 @@ def test_detector_quiet_on_noise_and_bias() -> None:
     assert mem.failed == 0
 
 
+@pytest.mark.parametrize("failed", [0, 1, 2, 3, 4])
+def test_compiled_detector_gives_detect_steps_numbers(failed: int) -> None:
+    """The compiled step (the real-time vehicle's) against ``detect_step``: the same memory
+    after every sample, exactly, and the same rotor at the same time; commands vary and cross
+    the rotor limits, the time steps vary."""
+    from flightcore.fast.faultdetect import FastDetector
+
+    rng = np.random.default_rng(40 + failed)
+    h = P.hover_omega_rad_s
+    cfg = DetectorConfig()
+    mem, fast = DetectorMemory(), FastDetector(cfg, P)
+    t_fault = 0.4 if failed else math.inf
+    for k, s in enumerate(_samples(max(failed, 1), t_fault, 900, seed=failed)):
+        s = s._replace(t_s=s.t_s + 2e-4 * rng.random() * (k > 0))
+        cmd = tuple(h * (1.0 + 0.05 * rng.normal()) for _ in range(4))
+        if k % 97 == 5:
+            cmd = (0.0, 1e5, h, h)                      # below and above the rotor limits
+        mem = detect_step(s, cmd, mem, cfg, P)          # type: ignore[arg-type]
+        fast.step(s, cmd)                               # type: ignore[arg-type]
+        assert fast.memory == mem, k
+    assert fast.failed == mem.failed and fast.detected_at_s == mem.detected_at_s
+    assert (mem.failed == failed) if failed else mem.failed == 0
+
+
 def test_rotor_loss_scenario_files_round_trip_the_yaw_damping() -> None:
     import tomllib
 
