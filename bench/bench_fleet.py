@@ -46,7 +46,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bridge.realtime import RT_PRIORITY_CONTROL, set_fifo
+from bridge.realtime import RT_PRIORITY_FLOOR, set_fifo
 
 REPO = Path(__file__).resolve().parents[1]
 FLOOR_HZ = 500
@@ -58,12 +58,12 @@ MAX_MARGIN_US = 1000.0
 def floor_loop(seconds: float, hz: int = FLOOR_HZ, realtime: bool = False,
                cpu: int | None = None) -> dict[str, float]:
     """Wake-up lateness of a bare absolute-deadline sleep loop (the OS floor) [us]; with
-    ``realtime`` at the vehicles' SCHED_FIFO priority (as ``bench loop`` runs its floor), on
-    CPU ``cpu`` only when given."""
+    ``realtime`` at a SCHED_FIFO priority above every vehicle thread (as ``bench loop`` runs
+    its floor: the vehicles cannot delay it), on CPU ``cpu`` only when given."""
     if cpu is not None:
         os.sched_setaffinity(0, {cpu})
     if realtime:
-        set_fifo(RT_PRIORITY_CONTROL)      # the vehicles' control loops' priority
+        set_fifo(RT_PRIORITY_FLOOR)
     period = 1.0 / hz
     lat = []
     t0 = time.perf_counter()
@@ -313,8 +313,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--keep-going", action="store_true",
                     help="climb the whole staircase even after an N that does not hold")
     ap.add_argument("--realtime", action="store_true",
-                    help="vehicles with --realtime (SCHED_FIFO loops) and the floor loop at "
-                         "their priority, as bench loop measures the reliability bound")
+                    help="vehicles with --realtime (SCHED_FIFO loops) and the floor loop real "
+                         "time above them, as bench loop measures the reliability bound")
     ap.add_argument("--processes", type=int, default=None,
                     help="vehicle processes (sitl --processes; default one per CPU)")
     ap.add_argument("--watchdog-ms", type=float, default=None, metavar="MS",

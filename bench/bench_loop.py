@@ -4,9 +4,11 @@ Runs ``flightcore sitl --realtime`` at the controller's default rates (``--attit
 ``--position-hz`` to change) with two UDP clients (API and GCS links, both receiving every
 stream), the API client flying a 2 m circle in OFFBOARD with 50 Hz
 SET_POSITION_TARGET_LOCAL_NED. **Beside** the vehicle, for the same wall-clock window, a floor
-process per CPU (pinned) runs a bare absolute-deadline sleep loop at the same rate and
-priority: what the machine gives any sleeping process right now, on whichever CPU the
-vehicle's threads run (the floor figures are the worst over the CPUs). Prints the vehicle's
+process per CPU (pinned) runs a bare absolute-deadline sleep loop at the same rate, at a
+real-time priority above every vehicle thread: what the machine gives a sleeping process right
+now, on whichever CPU the vehicle's threads run, that the vehicle's own work cannot delay (at
+the control loop's priority a floor waited for a long tick on its CPU and counted it as the
+host's). The floor figures are the worst over the CPUs. Prints the vehicle's
 max lateness and the floor's, p99, deadline misses, and the misses attributable to the
 process. Misses are grouped into stall events (a stall and its catch-up ticks); an event is the
 host's when a floor wake-up was late by >= ``FLOOR_LATE_S`` within one period of it, or when
@@ -36,7 +38,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bridge.realtime import RT_PRIORITY_CONTROL, set_fifo
+from bridge.realtime import RT_PRIORITY_FLOOR, set_fifo
 
 REPO = Path(__file__).resolve().parents[1]
 FLOOR_LATE_S = 0.001          # floor wake-ups later than this are kept as "host was busy" marks
@@ -56,7 +58,7 @@ def floor_loop(rate_hz: float, out: Path, realtime: bool, cpu: int | None = None
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {cpu})
     if realtime:
-        realtime = not set_fifo(RT_PRIORITY_CONTROL)      # the vehicle loop's priority
+        realtime = not set_fifo(RT_PRIORITY_FLOOR)        # above every vehicle thread
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     period = 1.0 / rate_hz

@@ -22,6 +22,8 @@ import contextlib
 import os
 
 # The loops sleep nearly all the time; higher preempts lower.
+RT_PRIORITY_FLOOR = 40        # a bench's OS-floor sleep loop: above every vehicle thread, so
+                              # what delays it is the host's, never the vehicle's own work
 RT_PRIORITY_WATCHDOG = 30     # the stall watchdog: wakes only when the loop is already late
 RT_PRIORITY_CONTROL = 20      # the vehicle's control loop
 RT_PRIORITY_IO = 10           # the vehicle's I/O thread and the design pool's helpers

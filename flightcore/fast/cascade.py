@@ -66,6 +66,7 @@ class FastCascade:
         self._cp = pack_controller(self.gains, model)
         self._mem = new_memory()
         self._tgt = np.zeros(N_TGT)
+        self._att: AttitudeTarget | None = None    # att_target until the memory changes
         warm()
 
     @property
@@ -78,7 +79,11 @@ class FastCascade:
 
     @property
     def att_target(self) -> AttitudeTarget:
-        return memory_to_stage(self._mem)[1]
+        """The attitude target in the memory (only the position step, a bypass and a reset
+        change it: kept between them, the snapshot reads it every attitude tick)."""
+        if self._att is None:
+            self._att = memory_to_stage(self._mem)[1]
+        return self._att
 
     @property
     def rotor_cmd(self) -> tuple[float, float, float, float]:
@@ -97,6 +102,7 @@ class FastCascade:
     def reset(self) -> None:
         """Forget integrators and estimates (``Cascade.reset``)."""
         self._mem[:M_SAT + 1] = 0.0
+        self._att = None
 
     def reset_integral(self) -> None:
         """Forget the position-error integral only (``Cascade.reset_integral``)."""
@@ -108,11 +114,13 @@ class FastCascade:
         step = 1.0 / self.config.position_hz if dt is None else dt
         kernels.position_step(self._cp, self._mem, pack_target(target, self._tgt),
                               est_tuple(est), float(t), float(step))
+        self._att = None
         return self.att_target
 
     def set_attitude_target(self, att: AttitudeTarget) -> None:
         """Bypass the position loop (offboard attitude / rate setpoints)."""
         set_attitude_target(self._mem, att)
+        self._att = None
 
     def attitude_step(self, est: Estimate, t: float) -> tuple[float, float, float, float]:
         kernels.attitude_step(self._cp, self._mem, est_tuple(est), float(t))
