@@ -11,11 +11,13 @@ the control loop's priority a floor waited for a long tick on its CPU and counte
 host's). The floor figures are the worst over the CPUs. Prints the vehicle's
 max lateness and the floor's, p99, deadline misses, and the misses attributable to the
 process. Misses are grouped into stall events (a stall and its catch-up ticks); an event is the
-host's when a floor wake-up was late by >= ``FLOOR_LATE_S`` within one period of it, or when
+host's when a floor wake-up was late by >= ``FLOOR_LATE_S`` within one period of it, when
 the stall watchdog (``bridge.watchdog``) found the control thread runnable without a CPU, its
-vCPU taken by the hypervisor (steal), or still asleep past its deadline; otherwise it is the
-process's own, listed with the watchdog's record (cause, thread state, system call, the
-kernel's account of the tick, stacks).
+vCPU taken by the hypervisor (steal), or still asleep past its deadline, or when the floor on
+the CPU the late tick ran on found that CPU slow (each floor wake-up runs a fixed ~10 us unit
+of work; a VM's vCPU runs slower at times, which from inside looks like a long tick);
+otherwise it is the process's own, listed with the watchdog's record (cause, thread state,
+system call, the kernel's account of the tick, stacks) and the tick's CPU time.
 
     .venv/bin/python -m bench loop                    # 20 s flight
     .venv/bin/python -m bench loop --json             # one JSON document
@@ -42,6 +44,8 @@ from bridge.realtime import RT_PRIORITY_FLOOR, set_fifo
 
 REPO = Path(__file__).resolve().parents[1]
 FLOOR_LATE_S = 0.001          # floor wake-ups later than this are kept as "host was busy" marks
+REF_WORK_S = 10e-6            # the floor's fixed unit of work after each wake-up (calibrated)
+SLOW_FACTOR = 3.0             # a unit slower than this times its median: the CPU was slow
 WATCHDOG_MS = 1.0
 TARGET_P99_US = 1000.0
 TARGET_MAX_OVER_FLOOR_US = 1000.0
@@ -53,8 +57,35 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def ref_work(n: int) -> int:
+    """The floor's fixed unit of work: ``n`` turns of a pure-Python loop."""
+    acc = 0
+    for i in range(n):
+        acc = (acc + i * i) & 0xFFFF
+    return acc
+
+
+def ref_turns(target_s: float = REF_WORK_S) -> int:
+    """Loop turns of ``ref_work`` that take ``target_s`` here (best of a few tries)."""
+    n = 1000
+    best = min(_timed(n) for _ in range(20))
+    return max(10, int(n * target_s / best))
+
+
+def _timed(n: int) -> float:
+    t = time.perf_counter()
+    ref_work(n)
+    return time.perf_counter() - t
+
+
 def floor_loop(rate_hz: float, out: Path, realtime: bool, cpu: int | None = None) -> None:
-    """The floor process: sleep to absolute deadlines until SIGINT, then write JSON."""
+    """The floor process: sleep to absolute deadlines until SIGINT, then write JSON.
+
+    After each wake-up it runs a fixed unit of work (``ref_work``, ~``REF_WORK_S``) and keeps
+    its duration: at the top real-time priority nothing in the guest but interrupts preempts
+    it, so a unit that takes ``SLOW_FACTOR`` times its median marks a moment when this CPU ran
+    slow (the hypervisor's steal, or a host that slowed the vCPU down): a ``slow_marks``
+    entry."""
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {cpu})
     if realtime:
@@ -62,7 +93,9 @@ def floor_loop(rate_hz: float, out: Path, realtime: bool, cpu: int | None = None
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     period = 1.0 / rate_hz
+    turns = ref_turns()
     lat: list[float] = []
+    work: list[tuple[float, float]] = []
     marks: list[tuple[float, float]] = []
     perf = time.perf_counter
     t0 = perf()
@@ -73,20 +106,28 @@ def floor_loop(rate_hz: float, out: Path, realtime: bool, cpu: int | None = None
         d = dl - perf()
         if d > 0:
             time.sleep(d)
-        late = perf() - dl
+        woke = perf()
+        late = woke - dl
         lat.append(late)
+        ref_work(turns)
+        work.append((woke, perf() - woke))
         if late > FLOOR_LATE_S:
             marks.append((dl, late))
         if late > 0.5:                     # frozen: re-anchor like the vehicle does
             t0, k = perf(), 0
     lat.sort()
     n = len(lat)
+    durs = sorted(w for _, w in work)
+    median = durs[len(durs) // 2] if durs else math.nan
     out.write_text(json.dumps({
-        "realtime": realtime, "wakeups": n,
+        "realtime": realtime, "wakeups": n, "cpu": cpu,
         "p50_us": lat[n // 2] * 1e6 if n else math.nan,
         "p99_us": lat[int(0.99 * n)] * 1e6 if n else math.nan,
         "max_us": lat[-1] * 1e6 if n else math.nan,
-        "misses": sum(x > period for x in lat), "late_marks": marks}))
+        "misses": sum(x > period for x in lat), "late_marks": marks,
+        "ref_median_us": median * 1e6,
+        "ref_p99_us": durs[int(0.99 * len(durs))] * 1e6 if durs else math.nan,
+        "slow_marks": [(t, w) for t, w in work if w > SLOW_FACTOR * median]}))
 
 
 class Client:
@@ -245,35 +286,48 @@ def stop_floors(floors: list[tuple[subprocess.Popen[bytes], Path]]) -> dict[str,
             "p50_us": max(d["p50_us"] for d in docs), "p99_us": max(d["p99_us"] for d in docs),
             "max_us": max(d["max_us"] for d in docs),
             "misses": max(d["misses"] for d in docs),
-            "late_marks": sorted(m for d in docs for m in d["late_marks"])}
+            "late_marks": sorted(m for d in docs for m in d["late_marks"]),
+            "ref_median_us": {d["cpu"]: d.get("ref_median_us") for d in docs},
+            "ref_p99_us": {d["cpu"]: d.get("ref_p99_us") for d in docs},
+            "slow_marks": {d["cpu"]: d.get("slow_marks", []) for d in docs}}
 
 
 def attribute(fly: dict[str, Any]) -> dict[str, Any]:
     """Split the vehicle's deadline misses into stall events (a stall and the catch-up ticks
-    right after it) and attribute each event: seen by the floor beside it, host per the
-    watchdog (runnable without a CPU, or woken late from its sleep by the kernel), or the
-    process's own (listed with the watchdog's record when it has one)."""
+    right after it) and attribute each event, in this order: seen by the floor beside it (a
+    floor wake-up late), host per the watchdog (runnable without a CPU, its vCPU stolen, or
+    woken late from its sleep by the kernel), a slow CPU (the floor pinned to the CPU the
+    late tick ended on ran its fixed unit of work ``SLOW_FACTOR`` times slower than usual
+    within a period of the event), or the process's own (listed with the watchdog's record
+    when it has one, and the control thread's CPU time in each late wake-up)."""
     period = fly["control_period_us"] * 1e-6
     marks = sorted(fly.get("floor", {}).get("late_marks", []))
     stalls = {round(s["deadline_s"], 6): s for s in fly.get("watchdog", {}).get("stalls", [])}
     host_causes = ("cpu", "timer", "steal")
-    events: list[list[Any]] = []                 # [start, end, [deadlines], [cpu s]]
-    for t0, t1, *cpu in sorted(fly["miss_windows"]):
-        c = cpu[0] if cpu else math.nan
+    slow = {int(k): v for k, v in fly.get("floor", {}).get("slow_marks", {}).items()
+            if k is not None and k != "None"}
+    events: list[list[Any]] = []      # [start, end, [deadlines], [CPU s], {CPUs it ended on}]
+    for t0, t1, *more in sorted(fly["miss_windows"]):
+        c = more[0] if more else math.nan
+        on = more[1] if len(more) > 1 else -1
         if events and t0 <= events[-1][1] + period:
             events[-1][1] = max(events[-1][1], t1)
             events[-1][2].append(t0)
             events[-1][3].append(c)
+            events[-1][4].add(on)
         else:
-            events.append([t0, t1, [t0], [c]])
+            events.append([t0, t1, [t0], [c], {on}])
     out: dict[str, Any] = {"events": len(events), "seen_by_floor": 0, "host_by_watchdog": 0,
-                           "process": 0, "process_events": 0, "process_misses": []}
-    for t0, t1, deadlines, cpus in events:
+                           "slow_cpu": 0, "process": 0, "process_events": 0,
+                           "process_misses": []}
+    for t0, t1, deadlines, cpus, on in events:
         recs = [stalls[k] for k in (round(d, 6) for d in deadlines) if k in stalls]
         if any(m0 < t1 + period and m0 + ml > t0 - period for m0, ml in marks):
             out["seen_by_floor"] += len(deadlines)
         elif any(r["cause"] in host_causes for r in recs):
             out["host_by_watchdog"] += len(deadlines)
+        elif any(t0 - period < ts < t1 + period for cpu in on for ts, _ in slow.get(cpu, [])):
+            out["slow_cpu"] += len(deadlines)          # the floor's unit of work ran slow there
         else:
             out["process"] += len(deadlines)
             out["process_events"] += 1
@@ -304,6 +358,8 @@ def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[s
         "p99_us": fly["jitter_p99_us"], "floor_p99_us": floor["p99_us"],
         "p50_us": fly["jitter_p50_us"], "floor_p50_us": floor["p50_us"],
         "deadline_misses": fly["deadline_misses"], "floor_misses": floor["misses"],
+        "floor_ref_work_median_us": floor.get("ref_median_us"),
+        "floor_ref_work_p99_us": floor.get("ref_p99_us"),
         "misses_attributable_to_process": att["process"],
         "miss_attribution": {k: v for k, v in att.items() if k != "process_misses"},
         "stall_events": att["events"],

@@ -41,7 +41,7 @@ from typing import Any
 
 from bridge.design_pool import DesignPool, TickSchedule
 from bridge.health import HealthReport
-from bridge.realtime import RT_PRIORITY_CONTROL, RT_PRIORITY_IO, OverrunGuard
+from bridge.realtime import RT_PRIORITY_CONTROL, RT_PRIORITY_IO, OverrunGuard, lock_memory
 from bridge.runner import (
     STALL_S,
     Runner,
@@ -100,6 +100,7 @@ class FleetHost:
         self.io_tid: int | None = None
         self.overrun = OverrunGuard()       # rule 2 of bridge.realtime, as Runner
         self.rt_left = ""
+        self.memory = "not locked"
 
     @property
     def ready_lines(self) -> list[str]:
@@ -151,7 +152,7 @@ class FleetHost:
             s = r.stats()
             s["sysid"] = r.opts.setup.sysid
             s["realtime"] = {"control": self.rt_control, "io": self.rt_io,
-                             "left": self.rt_left}
+                             "left": self.rt_left, "memory": self.memory}
             s["host_vehicles"] = len(self.runners)
             out.append(s)
         return out
@@ -159,6 +160,8 @@ class FleetHost:
     # ------------------------------------------------------------------ control thread
     def _control_loop(self) -> None:
         self.rt_control = self.runners[0]._realtime(RT_PRIORITY_CONTROL)
+        if self.rt_control:
+            self.memory = lock_memory() or "locked"
         runners = self.runners
         v0 = runners[0].vehicle
         period = self.sched.period_s = 1.0 / (v0.config.attitude_hz * self.opts.speed)

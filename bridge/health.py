@@ -2,9 +2,21 @@
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import math
 from array import array
 from dataclasses import asdict, dataclass
+from typing import Any
+
+_sched_getcpu: Any = None             # glibc's getcpu (vDSO): the CPU this thread runs on
+with contextlib.suppress(AttributeError, OSError):
+    _sched_getcpu = ctypes.CDLL(None).sched_getcpu
+
+
+def current_cpu() -> int:
+    """The CPU the calling thread runs on now (-1 if unknown)."""
+    return int(_sched_getcpu()) if _sched_getcpu is not None else -1
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,6 +96,7 @@ class HealthMonitor:
         self.miss_at = array("d")      # deadline [s, perf_counter] of each miss (attribution)
         self.miss_late = array("d")    # its lateness [s]
         self.miss_cpu = array("d")     # CPU time of its wake-up [s] (on a CPU, or not)
+        self.miss_on = array("i")      # the CPU it ended on (-1: unknown)
         self.ticks = 0
         self.stalls = 0
         self.stall_s = 0.0
@@ -102,6 +115,7 @@ class HealthMonitor:
             self.miss_at.append(deadline_s)
             self.miss_late.append(lateness_s + work_s)
             self.miss_cpu.append(cpu_s)
+            self.miss_on.append(current_cpu())
         self.ticks += ticks
 
     def stall(self, seconds: float) -> None:

@@ -14,6 +14,11 @@ call that sets it, and the two rules that keep a real-time thread from starving 
    stack's matrices are at most 24 x 24, where a BLAS thread pool only costs).
 2. **A loop that cannot keep its period gives the CPU back.** ``OverrunGuard``: a SCHED_FIFO
    loop that has not slept for ``RT_OVERRUN_S`` runs at the normal policy from then on.
+
+And a real-time process keeps its memory: ``lock_memory`` (``mlockall`` on fault), so a page
+the loop uses is never paged out and read back from disk inside a tick (the kernel reclaims
+cold pages even without memory pressure, e.g. DAMON's proactive reclaim on a VM: the stall
+watchdog saw such a major fault in a 20 s flight).
 """
 
 from __future__ import annotations
@@ -58,6 +63,42 @@ def set_fifo(priority: int, tid: int = 0, *, inherit: bool = False) -> str:
         os.sched_setscheduler(tid, policy, os.sched_param(priority))
     except OSError as exc:
         return exc.strerror or str(exc)
+    return ""
+
+
+MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
+CAP_IPC_LOCK = 14
+
+
+def _may_lock_all() -> bool:
+    """Whether locking cannot later make an allocation fail: CAP_IPC_LOCK, or no limit."""
+    try:
+        import resource
+        if resource.getrlimit(resource.RLIMIT_MEMLOCK)[0] == resource.RLIM_INFINITY:
+            return True
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("CapEff:"):
+                    return bool(int(line.split()[1], 16) >> CAP_IPC_LOCK & 1)
+    except (ImportError, OSError, ValueError):
+        pass
+    return False
+
+
+def lock_memory() -> str:
+    """Keep every page of the process in memory once it has been touched (``mlockall`` with
+    ``MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT``: nothing is faulted in ahead, nothing touched
+    is paged out). Only with CAP_IPC_LOCK or an unlimited RLIMIT_MEMLOCK: under a finite
+    limit a locked process's later allocations fail once it is reached. Returns "" when
+    locked, else why not."""
+    if not hasattr(os, "sched_setscheduler"):
+        return "not Linux"
+    if not _may_lock_all():
+        return "no CAP_IPC_LOCK and a finite RLIMIT_MEMLOCK"
+    import ctypes
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) != 0:
+        return f"mlockall: {os.strerror(ctypes.get_errno())}"
     return ""
 
 

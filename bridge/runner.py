@@ -35,6 +35,7 @@ from bridge.realtime import (
     RT_PRIORITY_IO,
     RT_PRIORITY_WATCHDOG,
     OverrunGuard,
+    lock_memory,
     set_fifo,
     set_normal,
 )
@@ -134,6 +135,7 @@ class Runner:
         self.io_tid: int | None = None      # the I/O thread's native id, once it runs
         self.overrun = OverrunGuard()       # the loop gives the CPU back when it cannot keep up
         self.rt_left = ""                   # why it did ("" while it has not)
+        self.memory = "not locked"          # real time: "locked", or why not (lock_memory)
         self.cpu_s = 0.0
         self.gc_rec = GcRecorder()
         self.watchdog = (Watchdog(opts.watchdog_ms * 1e-3, self.gc_rec,
@@ -217,11 +219,11 @@ class Runner:
         out["handler_errors"] = self.errors
         out["boot_s"] = self.boot_s
         out["realtime"] = {"control": self.rt_control, "io": self.rt_io,
-                           "left": self.rt_left}
+                           "left": self.rt_left, "memory": self.memory}
         out["gc"] = self.gc_rec.to_json()
         h = self.health
-        out["miss_windows"] = [(t, t + d, c) for t, d, c in zip(h.miss_at, h.miss_late,
-                                                                h.miss_cpu, strict=True)]
+        out["miss_windows"] = [(t, t + d, c, on) for t, d, c, on in zip(
+            h.miss_at, h.miss_late, h.miss_cpu, h.miss_on, strict=True)]
         if self.watchdog is not None:
             out["watchdog"] = self.watchdog.to_json()
         return out
@@ -304,6 +306,8 @@ class Runner:
 
     def _control_loop(self) -> None:
         self.rt_control = self._realtime(RT_PRIORITY_CONTROL)
+        if self.rt_control:
+            self.memory = lock_memory() or "locked"
         v = self.vehicle
         period = self.sched.period_s = 1.0 / (v.config.attitude_hz * self.opts.speed)
         spin = self.opts.spin_us * 1e-6

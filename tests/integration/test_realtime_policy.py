@@ -82,3 +82,19 @@ def test_a_loop_that_cannot_keep_its_period_leaves_sched_fifo() -> None:
     assert v.stats is not None
     assert v.stats["realtime"]["control"] is False and v.stats["realtime"]["io"] is False
     assert "cannot keep its period" in v.stats["realtime"]["left"]
+
+
+def test_a_real_time_vehicle_keeps_its_memory_locked() -> None:
+    """``lock_memory``: with SCHED_FIFO loops (root here) the vehicle's touched pages stay in
+    memory (VmLck grows past zero), so no tick waits for a page read back from disk."""
+    with SitlVehicle(realtime=True) as v:          # (started: its ready line is out)
+        deadline = time.monotonic() + 30.0
+        locked_kb = 0
+        while locked_kb == 0 and time.monotonic() < deadline:
+            v.check_alive()
+            with open(f"/proc/{v.pid}/status") as f:
+                locked_kb = next(int(ln.split()[1]) for ln in f if ln.startswith("VmLck:"))
+            time.sleep(0.2)
+        assert locked_kb > 10_000, locked_kb          # the interpreter's pages at least
+        v.stop()
+    assert v.stats is not None and v.stats["realtime"]["memory"] == "locked", v.stats["realtime"]

@@ -50,6 +50,26 @@ def test_gaussian_blocks_stream_does_not_depend_on_the_block_size():
         assert small.next() == row and default.next() == row
 
 
+def test_imu_tap_sets_up_before_its_first_sample(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The vehicle's IMU reads its preset and draws its turn-on errors when built: its first
+    sample comes inside a real-time tick (a lazy set-up there was a 20 ms tick at liftoff)."""
+    from flightcore.params import load_vehicle
+    from sitl.sensors import imu_tap
+
+    tap = imu_tap.ImuTap(seed=3)
+
+    def no_disk(*_: object) -> None:
+        raise AssertionError("the first sample read the preset")
+    monkeypatch.setattr(imu_tap, "load_suite", no_disk)
+    monkeypatch.setattr(imu_tap, "imu_init", no_disk)
+    s = tap.sample(0.002, 500.0, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81), (400.0,) * 4,
+                   load_vehicle())
+    monkeypatch.undo()
+    again = imu_tap.ImuTap(seed=3)                        # same seed, same first sample
+    assert again.sample(0.002, 500.0, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81), (400.0,) * 4,
+                        load_vehicle()) == s
+
+
 def test_white_noise_density_recovered_by_allan_deviation():
     # Allan deviation of white rate noise N: sigma(tau) = N / sqrt(tau).
     p = ImuParams(rate_hz=1000, gyro_noise_rad_s_rthz=3.4e-4, accel_noise_m_s2_rthz=4e-3)

@@ -1,0 +1,40 @@
+"""``bench loop``'s attribution of deadline misses (pure: run records built by hand)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from bench.bench_loop import attribute
+
+PERIOD_US = 2000.0
+
+
+def _fly(windows: list[tuple[float, float, float, int]], **floor: Any) -> dict[str, Any]:
+    base: dict[str, Any] = {"late_marks": [], "slow_marks": {0: [], 1: []}}
+    base.update(floor)
+    return {"control_period_us": PERIOD_US, "miss_windows": windows, "floor": base,
+            "watchdog": {"stalls": []}}
+
+
+def test_a_miss_is_the_process_s_unless_the_host_is_seen() -> None:
+    miss = [(10.0, 10.003, 0.0025, 0)]            # 3 ms late, 2.5 ms on a CPU, ended on CPU 0
+    assert attribute(_fly(miss))["process"] == 1
+    assert attribute(_fly(miss, late_marks=[(10.001, 0.002)]))["seen_by_floor"] == 1
+    # the floor on CPU 0 ran its unit of work slow meanwhile: a slow CPU, not the process
+    att = attribute(_fly(miss, slow_marks={0: [(10.002, 5e-5)], 1: []}))
+    assert (att["slow_cpu"], att["process"]) == (1, 0)
+    # ... but only the CPU the tick ran on counts, and only around the event
+    assert attribute(_fly(miss, slow_marks={0: [], 1: [(10.002, 5e-5)]}))["process"] == 1
+    assert attribute(_fly(miss, slow_marks={0: [(10.5, 5e-5)], 1: []}))["process"] == 1
+
+
+def test_catch_up_ticks_join_their_event_and_the_watchdog_names_the_host() -> None:
+    windows = [(10.0, 10.004, 0.001, 1), (10.002, 10.0045, 0.0004, 1)]
+    fly = _fly(windows)
+    fly["watchdog"]["stalls"] = [{"deadline_s": 10.0, "cause": "steal"}]
+    att = attribute(fly)
+    assert att["events"] == 1 and att["host_by_watchdog"] == 2 and att["process"] == 0
+    fly["watchdog"]["stalls"] = [{"deadline_s": 10.0, "cause": "work", "stacks": {}}]
+    att = attribute(fly)
+    assert att["process"] == 2 and att["process_events"] == 1
+    assert att["process_misses"][0]["tick_cpu_us"] == [1000, 400]
