@@ -70,7 +70,7 @@ MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
 CAP_IPC_LOCK = 14
 
 
-def _may_lock_all() -> bool:
+def may_lock_memory() -> bool:
     """Whether locking cannot later make an allocation fail: CAP_IPC_LOCK, or no limit."""
     try:
         import resource
@@ -93,7 +93,7 @@ def lock_memory() -> str:
     locked, else why not."""
     if not hasattr(os, "sched_setscheduler"):
         return "not Linux"
-    if not _may_lock_all():
+    if not may_lock_memory():
         return "no CAP_IPC_LOCK and a finite RLIMIT_MEMLOCK"
     import ctypes
     libc = ctypes.CDLL(None, use_errno=True)

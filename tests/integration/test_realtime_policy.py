@@ -14,6 +14,7 @@ from bridge.realtime import (
     RT_PRIORITY_CONTROL,
     RT_PRIORITY_IO,
     is_realtime,
+    may_lock_memory,
     set_fifo,
     set_normal,
 )
@@ -85,16 +86,24 @@ def test_a_loop_that_cannot_keep_its_period_leaves_sched_fifo() -> None:
 
 
 def test_a_real_time_vehicle_keeps_its_memory_locked() -> None:
-    """``lock_memory``: with SCHED_FIFO loops (root here) the vehicle's touched pages stay in
-    memory (VmLck grows past zero), so no tick waits for a page read back from disk."""
+    """``lock_memory``: with SCHED_FIFO loops and CAP_IPC_LOCK (or no RLIMIT_MEMLOCK) the
+    vehicle's touched pages stay in memory (VmLck grows past zero), so no tick waits for a page
+    read back from disk; without them it does not lock (later allocations could fail under a
+    finite limit) and its stats say why."""
+    permitted = may_lock_memory()       # the vehicle inherits this process's capabilities
     with SitlVehicle(realtime=True) as v:          # (started: its ready line is out)
         deadline = time.monotonic() + 30.0
         locked_kb = 0
-        while locked_kb == 0 and time.monotonic() < deadline:
+        while permitted and locked_kb == 0 and time.monotonic() < deadline:
             v.check_alive()
             with open(f"/proc/{v.pid}/status") as f:
                 locked_kb = next(int(ln.split()[1]) for ln in f if ln.startswith("VmLck:"))
             time.sleep(0.2)
-        assert locked_kb > 10_000, locked_kb          # the interpreter's pages at least
         v.stop()
-    assert v.stats is not None and v.stats["realtime"]["memory"] == "locked", v.stats["realtime"]
+    assert v.stats is not None
+    memory = v.stats["realtime"]["memory"]
+    if permitted:
+        assert locked_kb > 10_000, locked_kb          # the interpreter's pages at least
+        assert memory == "locked", v.stats["realtime"]
+    else:
+        assert memory.startswith("no CAP_IPC_LOCK"), v.stats["realtime"]
