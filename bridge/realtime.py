@@ -16,9 +16,9 @@ call that sets it, and the two rules that keep a real-time thread from starving 
    loop that has not slept for ``RT_OVERRUN_S`` runs at the normal policy from then on.
 
 And a real-time process keeps its memory: ``lock_memory`` (``mlockall`` on fault), so a page
-the loop uses is never paged out and read back from disk inside a tick (the kernel reclaims
-cold pages even without memory pressure, e.g. DAMON's proactive reclaim on a VM: the stall
-watchdog saw such a major fault in a 20 s flight).
+the loop uses is never paged out and read back from disk inside a tick (the stall watchdog saw
+such a major fault in a 20 s flight on a VM with 23 GB free: the kernel had dropped a cold
+page of the process anyway).
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ terminate); a vehicle that cannot be held on three rotors (two lost) still termi
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from flightcore.estimator.measurements import ImuSample
 from flightcore.faultdetect import DetectorConfig, DetectorMemory, detect_step
@@ -36,6 +36,9 @@ from flightcore.rotorloss import (
     relaxed_hover,
 )
 from flightcore.stages import Estimate, PositionTarget
+
+if TYPE_CHECKING:
+    from flightcore.fast.faultdetect import FastDetector
 
 Rotors = tuple[float, float, float, float]
 AIRBORNE_S = 0.5               # the detector runs from this long after liftoff on [s]
@@ -63,7 +66,7 @@ class RotorFailureMonitor:
                  fast: bool = False) -> None:
         self.model = model
         self.config = config or DetectorConfig()
-        self._fast = None
+        self._fast: FastDetector | None = None
         if fast:
             from flightcore.fast.faultdetect import FastDetector
             self._fast = FastDetector(self.config, model)
