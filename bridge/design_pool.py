@@ -12,6 +12,8 @@ from typing import Any
 
 DESIGN_TIMEOUT_S = 120.0       # a redesign in the design process (normally ~0.1 s)
 PARENT_POLL_S = 0.5            # the design process checks this often that its vehicle lives
+IO_GUARD_S = 0.0005            # other work stops this long before a control deadline (GIL free)
+IO_WAIT_MAX_S = 0.02           # longest another thread waits for a tick that does not come
 
 
 def _exit_with_parent(parent_pid: int) -> None:
@@ -26,10 +28,12 @@ def _exit_with_parent(parent_pid: int) -> None:
 
 
 class TickSchedule:
-    """The control thread publishes its next deadline and counts finished ticks, so I/O
-    threads work only between ticks (``Runner._yield_to_tick``)."""
+    """The control thread publishes its next deadline and counts finished ticks, so the
+    threads that take the GIL for other work (I/O, MQTT) do it only between ticks
+    (``between_ticks``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, wait_max_s: float = IO_WAIT_MAX_S) -> None:
+        self.wait_max_s = wait_max_s       # longest wait for a tick that does not come [s]
         self.next_deadline = math.inf      # perf_counter of the next control deadline [s]
         self.period_s = math.inf           # control period [s] (set by the loop)
         self.tick_seq = 0
@@ -42,6 +46,23 @@ class TickSchedule:
         with self.cond:
             self.tick_seq += 1
             self.cond.notify_all()
+
+    def between_ticks(self, stop: threading.Event | None = None) -> None:
+        """Any other thread, before a bounded unit of Python work: while a tick is due within
+        ``IO_GUARD_S`` (or is running), wait for it to finish, so the control thread finds the
+        GIL free at its deadline instead of waiting up to a switch interval for that work to
+        let go. A loop more than a period behind its schedule (starved of CPU, catching up
+        tick by tick) is not waited for: that would throttle telemetry and setpoints to one
+        unit per tick just when it is late. ``stop`` set: no wait."""
+        left = self.next_deadline - time.perf_counter()
+        if left >= IO_GUARD_S or left < -self.period_s:
+            return
+        seq = self.tick_seq
+        self.io_waits += 1
+        with self.cond:
+            self.cond.wait_for(
+                lambda: self.tick_seq != seq or (stop is not None and stop.is_set()),
+                self.wait_max_s)
 
 
 class DesignPool:

@@ -235,7 +235,7 @@ class FleetHost:
                 if index < 0:
                     r.drain_wake()
                     continue
-                r._yield_to_tick()
+                r.between_ticks()
                 _guarded(r, r._receive, sock, index)
             for r in self.runners:
                 _guarded(r, r.io_service)

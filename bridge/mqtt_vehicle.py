@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import selectors
 import threading
 import uuid
+from collections.abc import Callable, Coroutine
 from dataclasses import dataclass, replace
 from typing import Any
 from urllib.parse import unquote, urlsplit
@@ -106,13 +108,19 @@ class VehicleMqtt:
         control loops in the process it should be real time too, below them: the thread takes
         the GIL, and a normal-priority thread preempted by other programs while it holds the
         GIL stalls the loop until it runs again (tens of ms on a loaded machine).
+    between_ticks : callable or None
+        Called by the MQTT thread before each round of its event loop's callbacks
+        (``TickSchedule.between_ticks``: waits while a control tick is due or running), so
+        JSON encoding and publishing hold the GIL only between control ticks. None: no wait.
     """
 
     def __init__(self, opts: BridgeOptions, inbox: Any | None = None,
-                 rt_priority: int = 0) -> None:
+                 rt_priority: int = 0,
+                 between_ticks: Callable[[], None] | None = None) -> None:
         self.opts = opts
         self.inbox = inbox
         self.rt_priority = rt_priority
+        self.between_ticks = between_ticks
         self.tap: TapReader | None = None
         self.early = 0                       # sent before the publisher was up (not queued)
         self.error: BaseException | None = None
@@ -172,7 +180,7 @@ class VehicleMqtt:
 
     def _run(self) -> None:
         _realtime(self.rt_priority)
-        asyncio.run(self.guarded())
+        run_between_ticks(self.guarded(), self.between_ticks)
 
     def request_stop(self) -> None:
         self._stopping.set()
@@ -202,9 +210,11 @@ class MqttGroup:
     vehicle, one event loop's overhead instead of K. Each publisher keeps its own broker
     connection, queues, counters and errors; ``start``/``stop`` replace theirs."""
 
-    def __init__(self, publishers: list[VehicleMqtt], rt_priority: int = 0) -> None:
+    def __init__(self, publishers: list[VehicleMqtt], rt_priority: int = 0,
+                 between_ticks: Callable[[], None] | None = None) -> None:
         self.publishers = publishers
         self.rt_priority = rt_priority
+        self.between_ticks = between_ticks        # as VehicleMqtt's (the host's schedule)
         self._thread = threading.Thread(target=self._run, name="sitl-mqtt", daemon=True)
 
     def start(self) -> None:
@@ -215,7 +225,7 @@ class MqttGroup:
 
         async def everyone() -> None:
             await asyncio.gather(*(p.guarded() for p in self.publishers))
-        asyncio.run(everyone())
+        run_between_ticks(everyone(), self.between_ticks)
 
     def stop(self, timeout_s: float = 10.0) -> None:
         """Every publisher publishes ``offline`` and stops (bounded wait)."""
@@ -223,6 +233,36 @@ class MqttGroup:
             p.request_stop()
         if self._thread.is_alive():
             self._thread.join(timeout_s)
+
+
+class BetweenTicksSelector(selectors.DefaultSelector):
+    """The event loop's selector, calling ``between_ticks`` after every wait for sockets and
+    timers, i.e. before each round of ready callbacks takes the GIL (one round: a few
+    publishes, a socket read; bounded like the I/O thread's units of work)."""
+
+    def __init__(self, between_ticks: Callable[[], None]) -> None:
+        super().__init__()
+        self._between_ticks = between_ticks
+
+    def select(self, timeout: float | None = None) -> list[tuple[Any, int]]:
+        ready = super().select(timeout)
+        self._between_ticks()
+        return ready
+
+
+def run_between_ticks(main: Coroutine[Any, Any, None],
+                      between_ticks: Callable[[], None] | None) -> None:
+    """``asyncio.run(main)``, on an event loop whose rounds start between control ticks
+    (``BetweenTicksSelector``) when ``between_ticks`` is given."""
+    if between_ticks is None:
+        asyncio.run(main)
+        return
+    guard = between_ticks
+
+    def loop_factory() -> asyncio.AbstractEventLoop:
+        return asyncio.SelectorEventLoop(BetweenTicksSelector(guard))
+    with asyncio.Runner(loop_factory=loop_factory) as runner:
+        runner.run(main)
 
 
 def _realtime(priority: int) -> None:

@@ -50,8 +50,6 @@ SETPOINT_BURST_MAX = 16        # setpoints kept between two ticks (oldest droppe
 SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET",
                             "SET_POSITION_TARGET_GLOBAL_INT"})
 SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
-IO_GUARD_S = 0.0005            # I/O work stops this long before a control deadline (GIL free)
-IO_WAIT_MAX_S = 0.02           # longest the I/O thread waits for a tick that does not come
 GC_YOUNG = 700                 # collect the young generation after this many allocations
 GC_OLDER = 10                  # (CPython's default thresholds, run by the I/O thread instead)
 STALL_S = 0.5                  # further behind than this: a freeze; vehicle time pauses
@@ -432,7 +430,7 @@ class Runner:
                 if r is self.wake_r:
                     self.drain_wake()
                     continue
-                self._yield_to_tick()
+                self.between_ticks()
                 self._receive(r, links.index(r))
             self.io_service()
             self._gc_step()
@@ -454,7 +452,7 @@ class Runner:
 
         Streams run on the vehicle clock mapped from wall time (not on snapshot times, which
         advance in steps: idle ticks come in batches) and send the latest snapshot."""
-        self._yield_to_tick()
+        self.between_ticks()
         self._flush_outq()
         snap = self.vehicle.snapshot
         now_sim = self.sim_time(time.perf_counter())
@@ -462,7 +460,7 @@ class Runner:
             for mid in link.streams.due(now_sim):
                 if mid == mav.MAVLINK_MSG_ID_HOME_POSITION and not snap.ready:
                     continue                     # no home before initialisation
-                self._yield_to_tick()
+                self.between_ticks()
                 try:
                     self._send(link, BUILDERS[mid](snap))
                 except (ValueError, OverflowError, TypeError, struct.error):
@@ -470,23 +468,11 @@ class Runner:
         if self.tlog is not None:
             self.tlog.maybe_flush()
 
-    def _yield_to_tick(self) -> None:
-        """I/O work runs between control ticks: while a tick is due within IO_GUARD_S (or is
-        running), wait for it to finish, so the control thread finds the GIL free at its
-        deadline instead of waiting up to a switch interval for Python I/O work to let go.
+    def between_ticks(self) -> None:
+        """Other work (I/O, MQTT) runs between control ticks (``TickSchedule.between_ticks``).
         Each unit of I/O work between two calls is bounded (a link's MAX_DATAGRAMS_PER_POLL
-        datagrams, one stream message, the outbox). A loop more than a period behind its
-        schedule (starved of CPU, catching up tick by tick) is not waited for: that would
-        throttle telemetry and setpoints to one unit per tick just when it is late."""
-        sched = self.sched
-        left = sched.next_deadline - time.perf_counter()
-        if left >= IO_GUARD_S or left < -sched.period_s:
-            return
-        seq = sched.tick_seq
-        sched.io_waits += 1
-        with sched.cond:
-            sched.cond.wait_for(lambda: sched.tick_seq != seq or self.stop.is_set(),
-                                IO_WAIT_MAX_S)
+        datagrams, one stream message, the outbox)."""
+        self.sched.between_ticks(self.stop)
 
     def _gc_step(self) -> None:
         """The cyclic collector, run here between ticks instead of wherever an allocation
@@ -496,7 +482,7 @@ class Runner:
         young, gen1, gen2 = gc.get_count()
         if young < GC_YOUNG:
             return
-        self._yield_to_tick()
+        self.between_ticks()
         gen = (2 if gen2 >= GC_OLDER else 1) if gen1 >= GC_OLDER else 0
         gc.collect(gen)
 

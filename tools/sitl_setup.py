@@ -134,7 +134,8 @@ def make_mqtt(runner: Any, opts: Any) -> Any:
         logging.getLogger(noisy).setLevel(logging.ERROR)
     from bridge.realtime import RT_PRIORITY_MQTT
     publisher = VehicleMqtt(opts, runner.inbox,
-                            rt_priority=RT_PRIORITY_MQTT if runner.opts.realtime else 0)
+                            rt_priority=RT_PRIORITY_MQTT if runner.opts.realtime else 0,
+                            between_ticks=runner.between_ticks)
     runner.on_send.append(publisher.on_send)
     return publisher
 

@@ -63,7 +63,8 @@ def run_host(args: argparse.Namespace) -> int:
     publishers = [make_mqtt(r, m) if m is not None else None
                   for r, (_, m) in zip(host.runners, members, strict=True)]
     live = [p for p in publishers if p is not None]
-    mqtt = MqttGroup(live, live[0].rt_priority) if live else None
+    mqtt = (MqttGroup(live, live[0].rt_priority, live[0].between_ticks)   # one schedule
+            if live else None)
     if mqtt is not None:
         mqtt.start()        # one thread, one event loop for every vehicle's publisher
 
