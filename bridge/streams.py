@@ -311,9 +311,14 @@ class StreamTable:
         self.default = {mid: rates[col] for mid, rates in DEFAULT_RATES.items()}
         self.period: dict[int, float] = {m: 1.0 / hz for m, hz in self.default.items() if hz > 0}
         self.next_t: dict[int, float] = dict.fromkeys(self.period, 0.0)
+        self._next_min = 0.0 if self.next_t else math.inf    # min(next_t.values())
 
     def set_interval(self, msgid: int, interval_us: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else the interval."""
+        self._set_interval(msgid, interval_us)
+        self._next_min = min(self.next_t.values(), default=math.inf)
+
+    def _set_interval(self, msgid: int, interval_us: float) -> None:
         if interval_us < 0:
             self.period.pop(msgid, None)
             self.next_t.pop(msgid, None)
@@ -332,8 +337,10 @@ class StreamTable:
 
     def due(self, t_s: float) -> list[int]:
         """Message ids due at ``t_s`` (advancing their next times without drift)."""
-        out = []
         t_s += TIME_EPS_S                 # 3.202 vs 3.2020000000000004 is due, not a spin
+        if t_s < self._next_min:          # the I/O thread asks far more often than anything
+            return []                     # is due (every vehicle of a host, every round)
+        out = []
         for mid, nt in self.next_t.items():
             if t_s >= nt:
                 out.append(mid)
@@ -342,6 +349,7 @@ class StreamTable:
                 if nt <= t_s:
                     nt = t_s + period
                 self.next_t[mid] = nt
+        self._next_min = min(self.next_t.values(), default=math.inf)
         return out
 
     def interval_msg(self, msgid: int) -> Any:
@@ -351,4 +359,4 @@ class StreamTable:
         return mav.MAVLink_message_interval_message(msgid, us)
 
     def next_due(self) -> float:
-        return min(self.next_t.values(), default=math.inf)
+        return self._next_min
