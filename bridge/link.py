@@ -18,6 +18,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
+from bridge.mavpack import pack_unsigned
 from bridge.streams import LinkKind, StreamTable
 
 MAX_DATAGRAMS_PER_POLL = 16        # parsed per call: the I/O thread's work between two ticks
@@ -200,7 +201,10 @@ class Link:
             m.have_prefix_error = False
 
     def pack(self, msg: Any) -> bytes:
-        buf = bytes(msg.pack(self.mav))
+        if self.mav.signing.sign_outgoing:
+            buf = bytes(msg.pack(self.mav))
+        else:
+            buf = pack_unsigned(msg, self.mav)      # the same bytes, about half the time
         self.mav.seq = (self.mav.seq + 1) % 256
         return buf
 
