@@ -29,6 +29,7 @@ import contextlib
 import logging
 import time
 import uuid
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -55,7 +56,8 @@ __all__ = ["BridgeOptions", "BridgeStats", "MqttBridge", "MqttBridgeError", "che
 log = logging.getLogger("flightcore.mqtt")
 
 WAIT_NAG_S = 5.0       # warn once when no vehicle shows up for this long
-PUBLISH_CHUNK = 8      # concurrent publishes (aiomqtt checks pending calls linearly, warns > 10)
+UNWRITTEN_MAX = 512    # QoS 0 publications handed to paho, not yet written: more waits
+UNWRITTEN_POLL_S = 0.005
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,6 +69,19 @@ class Outgoing:
     qos: int
     retain: bool
     counts: int
+
+
+class Unwritten:
+    """QoS 0 publications handed to paho-mqtt, oldest first, until paho has written them to
+    the socket (``MQTTMessageInfo.is_published``; paho writes its queue in order)."""
+
+    def __init__(self) -> None:
+        self.items: deque[tuple[Any, Outgoing]] = deque()
+
+    def settle(self, stats: BridgeStats) -> None:
+        items = self.items
+        while items and items[0][0].is_published():
+            stats.count_published(items.popleft()[1].counts)
 
 
 class Backoff:
@@ -322,39 +337,50 @@ class MqttBridge:
         self.stats.status_published += 1
 
     async def _publish_loop(self, client: Any) -> None:
-        """Publish queued samples in batches, ``PUBLISH_CHUNK`` publications handed to paho at
-        once (order kept, one socket flush for several messages) and awaited together."""
+        """Publish queued samples in order. QoS 0 telemetry goes straight to aiomqtt's paho
+        client and is counted once paho has written it (``Unwritten``); aiomqtt's awaited
+        ``publish`` (two tasks, an event and a timer per message) is kept for QoS 1 (the
+        status) and for a client without one. Drained but not written when the session ends:
+        ``unconfirmed``."""
         assert self._wake is not None
         wake = self._wake
-        while True:
-            wake.clear()
-            batch = self._events.drain() + self._telemetry.drain(256)
-            if not batch:
-                await wake.wait()
-                continue
-            out: list[Outgoing] = []
-            for sample in batch:
-                self._prepare(sample, out)
-            pending = sum(o.counts for o in out)       # drained, not yet confirmed
-            try:
-                for i in range(0, len(out), PUBLISH_CHUNK):
-                    chunk = out[i:i + PUBLISH_CHUNK]
-                    results = await asyncio.gather(
-                        *(client.publish(o.topic, o.payload, qos=o.qos, retain=o.retain)
-                          for o in chunk), return_exceptions=True)
-                    errors = [r for r in results if isinstance(r, BaseException)]
-                    for o, r in zip(chunk, results, strict=True):
-                        if isinstance(r, BaseException):
-                            continue
-                        pending -= o.counts
-                        self.stats.published += o.counts
-                        self.stats.status_published += 1 - o.counts
-                    if errors:
-                        raise errors[0]
-            finally:     # broker lost, or the session cancelled (stop, other task failed)
-                self.stats.unconfirmed += pending
-            if len(self._telemetry):
-                wake.set()      # more left than one batch: go round without sleeping
+        paho = getattr(client, "_client", None)     # aiomqtt 2.x: its paho-mqtt Client
+        unwritten = Unwritten()
+        pending = 0                                  # drained, not yet handed to paho
+        try:
+            while True:
+                unwritten.settle(self.stats)
+                wake.clear()
+                batch = self._events.drain() + self._telemetry.drain(256)
+                if not batch:
+                    if unwritten.items:
+                        await asyncio.sleep(0)       # paho writes in the next round: count it
+                        unwritten.settle(self.stats)
+                    await wake.wait()
+                    continue
+                out: list[Outgoing] = []
+                for sample in batch:
+                    self._prepare(sample, out)
+                pending = sum(o.counts for o in out)
+                for o in out:
+                    while len(unwritten.items) >= UNWRITTEN_MAX:   # the socket is behind
+                        await asyncio.sleep(UNWRITTEN_POLL_S)      # (drained samples wait)
+                        unwritten.settle(self.stats)
+                    if o.qos == 0 and paho is not None:
+                        info = paho.publish(o.topic, o.payload, 0, o.retain)
+                        if info.rc != 0:
+                            import aiomqtt
+                            raise aiomqtt.MqttCodeError(info.rc, "Could not publish message")
+                        unwritten.items.append((info, o))
+                    else:
+                        await client.publish(o.topic, o.payload, qos=o.qos, retain=o.retain)
+                        self.stats.count_published(o.counts)
+                    pending -= o.counts
+                if len(self._telemetry):
+                    wake.set()      # more left than one batch: go round without sleeping
+        finally:     # broker lost, or the session cancelled (stop, other task failed)
+            unwritten.settle(self.stats)
+            self.stats.unconfirmed += pending + sum(o.counts for _, o in unwritten.items)
 
     def _prepare(self, sample: Sample, out: list[Outgoing]) -> None:
         """Append the publications for one sample (its status first for an autopilot beat)."""

@@ -123,6 +123,11 @@ class BridgeStats:
     wall_s: float = 0.0
     vehicles: list[int] = field(default_factory=list)
 
+    def count_published(self, counts: int) -> None:
+        """One publication confirmed: a MAVLink message (``counts`` 1) or a status (0)."""
+        self.published += counts
+        self.status_published += 1 - counts
+
     def as_dict(self) -> dict[str, Any]:
         r = self.reader
         return {"received": r.received, "published": self.published,
