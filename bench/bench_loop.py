@@ -306,6 +306,8 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
     host_causes = ("cpu", "timer", "steal")
     slow = {int(k): v for k, v in fly.get("floor", {}).get("slow_marks", {}).items()
             if k is not None and k != "None"}
+    phases = {round(w[0], 6): p for w, p in zip(fly["miss_windows"],
+                                                 fly.get("miss_phases_us") or [], strict=False)}
     events: list[list[Any]] = []      # [start, end, [deadlines], [CPU s], {CPUs it ended on}]
     for t0, t1, *more in sorted(fly["miss_windows"]):
         c = more[0] if more else math.nan
@@ -336,6 +338,7 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
                 out["process_misses"].append({
                     "deadline_s": t0, "misses": len(deadlines), "late_to_end_us": (t1 - t0) * 1e6,
                     "tick_cpu_us": [round(c * 1e6) if c == c else None for c in cpus[:8]],
+                    "phases_us": [phases.get(round(d, 6)) for d in deadlines[:8]],
                     "cause": r.get("cause"), "state": r.get("control_state"),
                     "syscall": r.get("control_syscall"), "in_tick": r.get("in_tick"),
                     **{k: r.get(k) for k in ("exec_frac", "cpu_wait_frac", "stolen_frac",

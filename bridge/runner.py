@@ -41,7 +41,7 @@ from bridge.realtime import (
 )
 from bridge.streams import BUILDERS, LinkKind
 from bridge.tlog import TlogWriter
-from bridge.vehicle import Out, StreamAction, Vehicle, VehicleSetup
+from bridge.vehicle import TICK_PHASES, Out, StreamAction, Vehicle, VehicleSetup
 from bridge.watchdog import GcRecorder, Watchdog
 from flightcore.errors import FlightcoreError
 
@@ -52,6 +52,9 @@ SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGE
 SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
 GC_YOUNG = 700                 # collect the young generation after this many allocations
 GC_OLDER = 10                  # (CPython's default thresholds, run by the I/O thread instead)
+# a late wake-up's time [us] in runner.stats()["miss_phases_us"]: the inbox, the flying
+# tick's parts (Vehicle.phase_s; 0 in a rest tick), and the rest (a rest tick, bookkeeping)
+MISS_PHASES = ("inbox", *TICK_PHASES, "other")
 STALL_S = 0.5                  # further behind than this: a freeze; vehicle time pauses
 # (shorter delays are caught up tick by tick, keeping vehicle time locked to wall time so
 # TIMESYNC offsets stay valid; longer ones would otherwise look like a setpoint loss)
@@ -222,6 +225,8 @@ class Runner:
         h = self.health
         out["miss_windows"] = [(t, t + d, c, on) for t, d, c, on in zip(
             h.miss_at, h.miss_late, h.miss_cpu, h.miss_on, strict=True)]
+        out["miss_phases_us"] = [dict(zip(MISS_PHASES, (round(x * 1e6) for x in p),
+                                          strict=True)) if p else {} for p in h.miss_phases]
         if self.watchdog is not None:
             out["watchdog"] = self.watchdog.to_json()
         return out
@@ -365,6 +370,7 @@ class Runner:
         cpu0 = time.thread_time()
         self.clock_ref = (deadline, v.t)      # wall <-> vehicle time, for TIMESYNC
         self._drain_inbox(v, deadline)
+        drained = perf()
         batch = 1
         if may_batch and v.at_rest() and not self.inbox and not any(self.setpoints) \
                 and not v.outbox:
@@ -383,8 +389,13 @@ class Runner:
             v.outbox.clear()
             with contextlib.suppress(OSError):
                 self.wake_w.send(b"x")
-        health.tick(lateness, end - wake, end > deadline + batch * period, batch, deadline,
-                    time.thread_time() - cpu0)
+        missed = end > deadline + batch * period
+        phases = None
+        if missed:      # where the wake-up's time went: inbox, the tick's parts, the rest
+            ph = v.phase_s
+            phases = (drained - wake, *ph, end - drained - sum(ph))
+        health.tick(lateness, end - wake, missed, batch, deadline, time.thread_time() - cpu0,
+                    phases)
         return batch
 
     def _drain_inbox(self, v: Vehicle, tick_wall: float) -> None:

@@ -19,6 +19,7 @@ boot, so a lockstep test drives it exactly.
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -54,6 +55,10 @@ from flightcore.frames import euler_to_quat
 from flightcore.stages import AttitudeTarget, Estimate, PositionTarget
 from sitl.plant import ExitStatus
 from sitl.runner import Engine, resolve_engine
+
+# the parts of one flying tick, timed into Vehicle.phase_s (wall time [s]; 0 when not run)
+TICK_PHASES = ("supervision", "position", "attitude", "plant", "detector", "snapshot")
+REST_PHASES = (0.0,) * len(TICK_PHASES)
 
 __all__ = ["ZURICH", "Out", "Snapshot", "StreamAction", "Vehicle", "VehicleSetup"]
 
@@ -129,6 +134,7 @@ class Vehicle:
                          self.navigator, self.offboard, self.mission, self.sim, self.control)
         self._wire()
         self.snapshot = self._snapshot()
+        self.phase_s = [0.0] * len(TICK_PHASES)     # the last tick's (all 0 for a rest tick)
         self._dirty = True
 
     def _wire(self) -> None:
@@ -271,6 +277,8 @@ class Vehicle:
         est = self.sim.est                    # the state now (estimated at the last tick end)
         cmdr = self.commander
         self.offboard.used = False
+        perf = time.perf_counter
+        t0 = perf()
         # The position stage runs at its rate, and at once on a fresh offboard setpoint (then
         # rephased), so a setpoint reaches the rotors within one control period.
         fresh = self.offboard.fresh and cmdr.armed and cmdr.mode is FlightMode.OFFBOARD
@@ -281,24 +289,32 @@ class Vehicle:
             else:
                 self.next_supervise_k = self.k + self.rates.position_every
                 self._supervise(est, t)
+        t1 = perf()
         if position_due:
             self.pos_dt = (self.k - self.last_pos_k) * self.dt if self.last_pos_k >= 0 \
                 else 1.0 / self.config.position_hz
             self.last_pos_k = self.k
             self.next_pos_k = self.k + self.rates.position_every
             self._position_control(est, t)
+        t2 = perf()
         u = self.control.rotors(est, t, cmdr.motors_on)
         if self.offboard.used and clock is not None:
             self.actuation_time = clock()
+        t3 = perf()
         status = self.sim.step(u, n, self.dt, cmdr.armed)
         if status is not ExitStatus.OK and is_crash(status):
             self.outbox.statustext(mav.MAV_SEVERITY_CRITICAL,
                                    f"Crash: {status.value}, vehicle reset")
             cmdr.force_disarm("crash")
         self.k += n
+        t4 = perf()
         self._watch_rotors(u, n)
+        t5 = perf()
         self.mission.tick(self.t)
         self.snapshot = self._snapshot()      # state and time both at the end of the tick
+        ph = self.phase_s
+        ph[0], ph[1], ph[2], ph[3], ph[4], ph[5] = t1 - t0, t2 - t1, t3 - t2, t4 - t3, \
+            t5 - t4, perf() - t5
 
     def _watch_rotors(self, u: tuple[float, float, float, float], n: int) -> None:
         """In the air: the IMU sample at the end of the tick and the rotor command of the tick
@@ -340,6 +356,7 @@ class Vehicle:
         period; mission timers and the snapshot once, at the end."""
         n = self.rates.attitude_every
         dirty = self._dirty
+        self.phase_s[:] = REST_PHASES
         for _ in range(count):
             t = self.t
             self.k += n

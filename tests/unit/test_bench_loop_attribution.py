@@ -38,3 +38,14 @@ def test_catch_up_ticks_join_their_event_and_the_watchdog_names_the_host() -> No
     att = attribute(fly)
     assert att["process"] == 2 and att["process_events"] == 1
     assert att["process_misses"][0]["tick_cpu_us"] == [1000, 400]
+
+
+def test_a_process_miss_carries_where_its_time_went() -> None:
+    windows = [(10.0, 10.003, 0.0025, 0), (20.0, 20.0025, 0.002, 1)]
+    fly = _fly(windows)
+    fly["miss_phases_us"] = [{"inbox": 5, "supervision": 2100}, {"inbox": 7, "plant": 1800}]
+    att = attribute(fly)
+    assert att["process"] == 2
+    assert [m["phases_us"] for m in att["process_misses"]] == [
+        [{"inbox": 5, "supervision": 2100}], [{"inbox": 7, "plant": 1800}]]
+    assert attribute(_fly(windows))["process_misses"][0]["phases_us"] == [None]

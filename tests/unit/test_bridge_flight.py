@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import pytest
 
@@ -187,3 +188,42 @@ def test_supervision_and_position_control_never_share_a_tick() -> None:
     assert len(poss) >= hz * seconds                  # rate plus the fresh setpoints
     gaps = [(b - a) * v.dt for a, b in itertools.pairwise(sups)]
     assert max(gaps) <= 1.5 / hz + 1e-9
+
+
+def test_each_flying_tick_times_its_parts_and_a_rest_tick_none(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``Vehicle.phase_s`` (a late wake-up's record in the loop health) puts the supervision
+    and the position step in their own parts, on a fake clock that only the patched steps
+    advance (1 s a supervision, 2 s a position step); all zero at rest."""
+    import bridge.vehicle as vehicle_mod
+    from bridge.vehicle import TICK_PHASES
+    sim = Lockstep()
+    v = sim.vehicle
+    sim.run(0.1)
+    assert v.at_rest() and v.phase_s == [0.0] * len(TICK_PHASES)
+    assert sim.command(ARM, 1) == 0
+    assert sim.command(TAKEOFF, *[NAN] * 7) == 0
+    assert sim.run_until(lambda v: v.mode is FlightMode.HOLD, 15.0)
+    clock = [0.0]
+    monkeypatch.setattr(vehicle_mod.time, "perf_counter", lambda: clock[0])
+    sup, ctl = v._supervise, v._position_control
+
+    def supervise(est: Any, t: float) -> None:
+        clock[0] += 1.0
+        sup(est, t)
+
+    def position(est: Any, t: float) -> None:
+        clock[0] += 2.0
+        ctl(est, t)
+    monkeypatch.setattr(v, "_supervise", supervise)
+    monkeypatch.setattr(v, "_position_control", position)
+    phases = []
+    for _ in range(4 * v.rates.position_every // v.rates.attitude_every):
+        before = clock[0]
+        v.tick()
+        phases.append(list(v.phase_s))
+        assert sum(v.phase_s) == clock[0] - before       # every part of the tick, once
+    sups = sum(p[0] == 1.0 for p in phases)
+    poss = sum(p[1] == 2.0 for p in phases)
+    assert sups >= 3 and poss >= 4                       # both at the position rate
+    assert all(p[2:] == [0.0] * 4 for p in phases)       # nothing else moved the clock
