@@ -194,7 +194,7 @@ def test_every_miss_records_where_its_wake_up_went(tmp_path: Path) -> None:
     wake-up split (inbox, the tick's parts, the rest), aligned with its window."""
     from bridge.runner import MISS_PHASES
     s = Sitl(tmp_path, "--speed", "20", "--duration", "4")
-    out, _ = s.proc.communicate(timeout=60)
+    s.proc.communicate(timeout=60)
     s.conn.close()
     assert s.proc.returncode == 0
     stats = json.loads(s.stats.read_text())
