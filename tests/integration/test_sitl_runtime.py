@@ -190,16 +190,23 @@ def test_the_stall_watchdog_records_late_ticks_and_stops_cleanly(tmp_path: Path)
 
 
 def test_every_miss_records_where_its_wake_up_went(tmp_path: Path) -> None:
-    """At 20x real time the 100 us period is always missed: each miss in the stats has its
-    wake-up split (inbox, the tick's parts, the rest), aligned with its window."""
+    """Armed at 20x real time, no tick fits its 100 us period: each miss in the stats has
+    its wake-up split (inbox, the tick's parts, the rest), aligned with its window."""
     from bridge.runner import MISS_PHASES
-    s = Sitl(tmp_path, "--speed", "20", "--duration", "4")
-    s.proc.communicate(timeout=60)
-    s.conn.close()
+    s = Sitl(tmp_path, "--speed", "20")
+    try:
+        assert s.latest("HOME_POSITION") is not None     # design done: it records from here
+        assert s.command(400, 1) == 0                    # armed: full ticks, plant stepped
+        time.sleep(2.0)
+        s.proc.send_signal(signal.SIGTERM)
+        s.proc.communicate(timeout=30)
+    finally:
+        s.conn.close()
     assert s.proc.returncode == 0
     stats = json.loads(s.stats.read_text())
     windows, phases = stats["miss_windows"], stats["miss_phases_us"]
-    assert len(windows) > 100 and len(phases) == len(windows)
+    assert windows and len(phases) == len(windows)
     for (t0, t1, *_), p in zip(windows, phases, strict=True):
         assert tuple(p) == MISS_PHASES and min(p.values()) >= 0
         assert sum(p.values()) <= (t1 - t0) * 1e6 + 2     # within the wake-up (us rounding)
+    assert any(p["plant"] > 0 and p["attitude"] > 0 for p in phases)   # flying ticks
