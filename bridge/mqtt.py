@@ -84,6 +84,10 @@ class Unwritten:
             stats.count_published(items.popleft()[1].counts)
 
 
+def _nothing() -> None:
+    return None
+
+
 class Backoff:
     """Exponential reconnect delays: initial, 2x, 4x, ... capped at ``maximum`` [s]."""
 
@@ -112,13 +116,19 @@ class MqttBridge:
     source : callable or None
         Builds the reader from (events, telemetry, limiter) instead of opening
         ``opts.mavlink_url`` (``bridge.mqtt_tap.TapReader``: a vehicle in the same process).
+    between_units : callable or None
+        Called before each sample is encoded and each publication handed on (a vehicle in
+        the same process: ``TickSchedule.between_ticks``, so a batch of samples does not hold
+        the GIL through a control tick). None: nothing.
     """
 
     def __init__(self, opts: BridgeOptions,
                  on_ready: Callable[[str], None] | None = None,
-                 source: ReaderFactory | None = None) -> None:
+                 source: ReaderFactory | None = None,
+                 between_units: Callable[[], None] | None = None) -> None:
         check_options(opts, mavlink=source is None)
         self.opts = opts
+        self._between_units = between_units or _nothing
         self.on_ready = on_ready
         self._source = source
         self.stats = BridgeStats()
@@ -359,10 +369,13 @@ class MqttBridge:
                     await wake.wait()
                     continue
                 out: list[Outgoing] = []
+                pause = self._between_units
                 for sample in batch:
+                    pause()
                     self._prepare(sample, out)
                 pending = sum(o.counts for o in out)
                 for o in out:
+                    pause()
                     while len(unwritten.items) >= UNWRITTEN_MAX:   # the socket is behind
                         await asyncio.sleep(UNWRITTEN_POLL_S)      # (drained samples wait)
                         unwritten.settle(self.stats)

@@ -109,9 +109,10 @@ class VehicleMqtt:
         the GIL, and a normal-priority thread preempted by other programs while it holds the
         GIL stalls the loop until it runs again (tens of ms on a loaded machine).
     between_ticks : callable or None
-        Called by the MQTT thread before each round of its event loop's callbacks
-        (``TickSchedule.between_ticks``: waits while a control tick is due or running), so
-        JSON encoding and publishing hold the GIL only between control ticks. None: no wait.
+        Called by the MQTT thread before each round of its event loop's callbacks and before
+        each sample it encodes and publishes (``TickSchedule.between_ticks``: waits while a
+        control tick is due or running), so JSON encoding and publishing hold the GIL only
+        between control ticks. None: no wait.
     """
 
     def __init__(self, opts: BridgeOptions, inbox: Any | None = None,
@@ -124,7 +125,7 @@ class VehicleMqtt:
         self.tap: TapReader | None = None
         self.early = 0                       # sent before the publisher was up (not queued)
         self.error: BaseException | None = None
-        self.bridge = MqttBridge(opts, source=self._make_tap)
+        self.bridge = MqttBridge(opts, source=self._make_tap, between_units=between_ticks)
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._run, name="sitl-mqtt", daemon=True)
 
