@@ -33,15 +33,20 @@ def available() -> bool:
 
 
 def njit(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """``numba.njit(cache=True, nogil=True)`` (no fastmath: results must match the reference).
+    """``numba.njit(cache=True)`` (no fastmath: results must match the reference).
 
+    The compiled call keeps the GIL (no ``nogil``): in a real-time vehicle the control tick
+    is the GIL's owner, and a kernel that let it go gave the I/O or MQTT thread a chance to
+    take it in the middle of the tick, which then waited for it to come back (a wake-up of a
+    sleeping thread, on a VM a vCPU the host has to run again). Nothing here calls kernels
+    from several threads at once (sweeps run one thread per process).
     Without numba the plain function is returned, so the modules still import.
     """
     try:
         import numba
     except Exception:
         return fn
-    return numba.njit(cache=True, nogil=True)(fn)
+    return numba.njit(cache=True)(fn)
 
 
 def pnjit(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -50,7 +55,7 @@ def pnjit(fn: Callable[..., Any]) -> Callable[..., Any]:
         import numba
     except Exception:
         return fn
-    return numba.njit(cache=True, nogil=True, parallel=True)(fn)
+    return numba.njit(cache=True, parallel=True)(fn)
 
 
 try:

@@ -1,7 +1,7 @@
 """``FastCascade``: ``flightcore.cascade.Cascade``'s interface over the compiled kernels.
 
 Same methods and attributes (position_step, attitude_step, set_attitude_target, reset,
-redesign, memory, att_target, rotor_cmd, saturated), same numbers; each step is one nogil call
+redesign, memory, att_target, rotor_cmd, saturated), same numbers; each step is one compiled call
 into ``flightcore.fast.kernels``. For a real-time loop that wants the GIL free while the
 controller runs.
 """

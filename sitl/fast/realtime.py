@@ -3,7 +3,7 @@
 Same constructor, attributes (x, omega, landed, status, params, limits, contact_accel_ned,
 contact_rate_frd) and methods (step, specific_force_frd, accel_frd, rate_frd), same numbers
 (RK4 only), plus ``advance(cmd, w, dt, n)``: n plant steps
-with a held command in one nogil call (what a real-time loop runs between attitude ticks).
+with a held command in one compiled call (what a real-time loop runs between attitude ticks).
 """
 
 from __future__ import annotations
