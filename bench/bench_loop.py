@@ -298,8 +298,12 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
     floor wake-up late), host per the watchdog (runnable without a CPU, its vCPU stolen, or
     woken late from its sleep by the kernel), a slow CPU (the floor pinned to the CPU the
     late tick ended on ran its fixed unit of work ``SLOW_FACTOR`` times slower than usual
-    within a period of the event), or the process's own (listed with the watchdog's record
-    when it has one, and the control thread's CPU time in each late wake-up)."""
+    within a period of the event), off its CPU unswitched (the first late wake-up spent more
+    time off its CPU than it missed by, with no voluntary or involuntary context switch of
+    the control thread: neither the GIL nor I/O nor a higher priority held it, so its vCPU
+    was taken or interrupts ran), or the process's own (listed with the watchdog's record
+    when it has one, the control thread's CPU time and switches, and where each late
+    wake-up's time went)."""
     period = fly["control_period_us"] * 1e-6
     marks = sorted(fly.get("floor", {}).get("late_marks", []))
     stalls = {round(s["deadline_s"], 6): s for s in fly.get("watchdog", {}).get("stalls", [])}
@@ -308,7 +312,9 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
             if k is not None and k != "None"}
     phases = {round(w[0], 6): p for w, p in zip(fly["miss_windows"],
                                                  fly.get("miss_phases_us") or [], strict=False)}
-    events: list[list[Any]] = []      # [start, end, [deadlines], [CPU s], {CPUs it ended on}]
+    # [start, end, [deadlines], [CPU s], {CPUs it ended on}, first wake-up off its CPU
+    # without a context switch [s] (vCPU taken or interrupts), first wake-up's miss [s]]
+    events: list[list[Any]] = []
     for t0, t1, *more in sorted(fly["miss_windows"]):
         c = more[0] if more else math.nan
         on = more[1] if len(more) > 1 else -1
@@ -318,11 +324,12 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
             events[-1][3].append(c)
             events[-1][4].add(on)
         else:
-            events.append([t0, t1, [t0], [c], {on}])
+            events.append([t0, t1, [t0], [c], {on}, _unswitched_off_cpu(more),
+                           t1 - (t0 + period)])
     out: dict[str, Any] = {"events": len(events), "seen_by_floor": 0, "host_by_watchdog": 0,
-                           "slow_cpu": 0, "process": 0, "process_events": 0,
-                           "process_misses": []}
-    for t0, t1, deadlines, cpus, on in events:
+                           "slow_cpu": 0, "off_cpu_unswitched": 0, "process": 0,
+                           "process_events": 0, "process_misses": []}
+    for t0, t1, deadlines, cpus, on, unswitched, over in events:
         recs = [stalls[k] for k in (round(d, 6) for d in deadlines) if k in stalls]
         if any(m0 < t1 + period and m0 + ml > t0 - period for m0, ml in marks):
             out["seen_by_floor"] += len(deadlines)
@@ -330,6 +337,11 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
             out["host_by_watchdog"] += len(deadlines)
         elif any(t0 - period < ts < t1 + period for cpu in on for ts, _ in slow.get(cpu, [])):
             out["slow_cpu"] += len(deadlines)          # the floor's unit of work ran slow there
+        elif unswitched >= over:
+            # the first late wake-up spent longer than its miss off its CPU without blocking
+            # (no voluntary switch: not the GIL, not I/O) or being preempted (no involuntary
+            # one): the vCPU was taken or interrupts ran; without that time it was in time
+            out["off_cpu_unswitched"] += len(deadlines)
         else:
             out["process"] += len(deadlines)
             out["process_events"] += 1
@@ -338,6 +350,7 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
                 out["process_misses"].append({
                     "deadline_s": t0, "misses": len(deadlines), "late_to_end_us": (t1 - t0) * 1e6,
                     "tick_cpu_us": [round(c * 1e6) if c == c else None for c in cpus[:8]],
+                    "first_off_cpu_unswitched_us": round(unswitched * 1e6),
                     "phases_us": [phases.get(round(d, 6)) for d in deadlines[:8]],
                     "cause": r.get("cause"), "state": r.get("control_state"),
                     "syscall": r.get("control_syscall"), "in_tick": r.get("in_tick"),
@@ -347,6 +360,17 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
                     "control_stack": (r.get("stacks", {}).get("sitl-control") or [""])[-1:],
                     "io_stack": (r.get("stacks", {}).get("sitl-io") or [""])[-1:]})
     return out
+
+
+def _unswitched_off_cpu(more: list[Any]) -> float:
+    """A miss window's time off its CPU [s] if the control thread neither blocked nor was
+    preempted in that wake-up (``(cpu, on, work, blocked, preempted)``), else 0."""
+    if len(more) < 5:
+        return 0.0
+    cpu, _, work, blocked, preempted = more[:5]
+    if blocked != 0 or preempted != 0 or math.isnan(cpu):
+        return 0.0
+    return max(0.0, work - cpu)
 
 
 def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[str, Any]:

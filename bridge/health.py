@@ -98,18 +98,24 @@ class HealthMonitor:
         self.miss_cpu = array("d")     # CPU time of its wake-up [s] (on a CPU, or not)
         self.miss_on = array("i")      # the CPU it ended on (-1: unknown)
         self.miss_phases: list[tuple[float, ...]] = []   # where its time went [s], or ()
+        self.miss_work = array("d")    # wake-up to end [s] (minus miss_cpu: off its CPU)
+        self.miss_blocked = array("i")     # voluntary switches in it (GIL, I/O; -1: unknown)
+        self.miss_preempted = array("i")   # involuntary ones (a higher priority; -1 unknown)
         self.ticks = 0
         self.stalls = 0
         self.stall_s = 0.0
 
     def tick(self, lateness_s: float, work_s: float, missed: bool, ticks: int = 1,
              deadline_s: float = 0.0, cpu_s: float = math.nan,
-             phases_s: tuple[float, ...] | None = None) -> None:
+             phases_s: tuple[float, ...] | None = None,
+             switches: tuple[int, int] = (-1, -1)) -> None:
         """One wake-up of the loop that ran ``ticks`` control ticks (more when idle):
         ``work_s`` wall time [s] from wake-up to the end, ``cpu_s`` the control thread's CPU
         time in it (``time.thread_time``: a long wake-up with little CPU time was off its
         CPU, blocked or taken, not working), ``phases_s`` where a missed one's time went
-        (the runner's ``MISS_PHASES``; kept for misses only)."""
+        (the runner's ``MISS_PHASES``), ``switches`` its voluntary and involuntary context
+        switches (``getrusage(RUSAGE_THREAD)``: a wake-up off its CPU that neither blocked
+        nor was preempted had its vCPU taken by the host). Kept for misses only."""
         self.lateness.append(lateness_s)
         self.work.append(work_s)
         self.work_cpu.append(cpu_s)
@@ -120,6 +126,9 @@ class HealthMonitor:
             self.miss_cpu.append(cpu_s)
             self.miss_on.append(current_cpu())
             self.miss_phases.append(phases_s or ())
+            self.miss_work.append(work_s)
+            self.miss_blocked.append(switches[0])
+            self.miss_preempted.append(switches[1])
         self.ticks += ticks
 
     def stall(self, seconds: float) -> None:

@@ -45,6 +45,11 @@ from bridge.vehicle import TICK_PHASES, Out, StreamAction, Vehicle, VehicleSetup
 from bridge.watchdog import GcRecorder, Watchdog
 from flightcore.errors import FlightcoreError
 
+try:
+    import resource
+except ImportError:                  # not on this platform: no context-switch counts
+    resource = None  # type: ignore[assignment]
+
 INBOX_MAX = 512
 SETPOINT_BURST_MAX = 16        # setpoints kept between two ticks (oldest dropped, counted)
 SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET",
@@ -223,8 +228,9 @@ class Runner:
                            "left": self.rt_left, "memory": self.memory}
         out["gc"] = self.gc_rec.to_json()
         h = self.health
-        out["miss_windows"] = [(t, t + d, c, on) for t, d, c, on in zip(
-            h.miss_at, h.miss_late, h.miss_cpu, h.miss_on, strict=True)]
+        out["miss_windows"] = [w for w in zip(h.miss_at, (t + d for t, d in zip(
+            h.miss_at, h.miss_late, strict=True)), h.miss_cpu, h.miss_on, h.miss_work,
+            h.miss_blocked, h.miss_preempted, strict=True)]
         out["miss_phases_us"] = [dict(zip(MISS_PHASES, (round(x * 1e6) for x in p),
                                           strict=True)) if p else {} for p in h.miss_phases]
         if self.watchdog is not None:
@@ -368,6 +374,7 @@ class Runner:
         perf = time.perf_counter
         health = self.health
         cpu0 = time.thread_time()
+        ru0 = thread_rusage()
         self.clock_ref = (deadline, v.t)      # wall <-> vehicle time, for TIMESYNC
         self._drain_inbox(v, deadline)
         drained = perf()
@@ -391,11 +398,15 @@ class Runner:
                 self.wake_w.send(b"x")
         missed = end > deadline + batch * period
         phases = None
+        switches = (-1, -1)
         if missed:      # where the wake-up's time went: inbox, the tick's parts, the rest
             ph = v.phase_s
             phases = (drained - wake, *ph, end - drained - sum(ph))
+            ru1 = thread_rusage()
+            if ru0 is not None and ru1 is not None:
+                switches = (ru1.ru_nvcsw - ru0.ru_nvcsw, ru1.ru_nivcsw - ru0.ru_nivcsw)
         health.tick(lateness, end - wake, missed, batch, deadline, time.thread_time() - cpu0,
-                    phases)
+                    phases, switches)
         return batch
 
     def _drain_inbox(self, v: Vehicle, tick_wall: float) -> None:
@@ -568,6 +579,12 @@ class Runner:
                 tap(msg, link)
             except Exception:                     # a tap's bug must not stop the I/O loop
                 self.errors += 1
+
+
+def thread_rusage() -> Any:
+    """The calling thread's ``getrusage`` (context switches), None where there is none."""
+    who = getattr(resource, "RUSAGE_THREAD", None) if resource is not None else None
+    return resource.getrusage(who) if who is not None else None
 
 
 def sleep_until(deadline: float, spin_s: float = 0.0) -> bool:

@@ -206,7 +206,9 @@ def test_every_miss_records_where_its_wake_up_went(tmp_path: Path) -> None:
     stats = json.loads(s.stats.read_text())
     windows, phases = stats["miss_windows"], stats["miss_phases_us"]
     assert windows and len(phases) == len(windows)
-    for (t0, t1, *_), p in zip(windows, phases, strict=True):
+    for (t0, t1, cpu, _, work, blocked, preempted), p in zip(windows, phases, strict=True):
         assert tuple(p) == MISS_PHASES and min(p.values()) >= 0
         assert sum(p.values()) <= (t1 - t0) * 1e6 + 2     # within the wake-up (us rounding)
+        assert 0 < work <= t1 - t0 and 0 <= cpu <= work + 1e-3
+        assert blocked >= 0 and preempted >= 0            # its context switches (getrusage)
     assert any(p["plant"] > 0 and p["attitude"] > 0 for p in phases)   # flying ticks

@@ -49,3 +49,18 @@ def test_a_process_miss_carries_where_its_time_went() -> None:
     assert [m["phases_us"] for m in att["process_misses"]] == [
         [{"inbox": 5, "supervision": 2100}], [{"inbox": 7, "plant": 1800}]]
     assert attribute(_fly(windows))["process_misses"][0]["phases_us"] == [None]
+
+
+def test_a_miss_off_its_cpu_without_a_context_switch_is_not_the_process_s() -> None:
+    """(t0, t1, cpu, on, work, blocked, preempted): 2.6 ms from the deadline to the end of a
+    wake-up of 2.4 ms with 0.4 ms on a CPU; it missed by 0.6 ms."""
+    def window(blocked: int, preempted: int, cpu: float = 0.0004) -> list[Any]:
+        return [(10.0, 10.0026, cpu, 0, 0.0024, blocked, preempted)]
+    att = attribute(_fly(window(0, 0)))                 # 2 ms off it, unswitched: vCPU taken
+    assert (att["off_cpu_unswitched"], att["process"]) == (1, 0)
+    assert attribute(_fly(window(1, 0)))["process"] == 1      # it blocked (GIL, I/O): ours
+    assert attribute(_fly(window(0, 1)))["process"] == 1      # preempted: counted as ours
+    # on its CPU most of the time: the 0.2 ms off it does not explain a 0.6 ms miss
+    assert attribute(_fly(window(0, 0, cpu=0.0022)))["process"] == 1
+    # a record without switch counts (older stats) is judged without this rule
+    assert attribute(_fly([(10.0, 10.0026, 0.0004, 0)]))["process"] == 1
