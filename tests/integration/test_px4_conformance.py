@@ -331,7 +331,8 @@ def test_force_bit_with_acceleration_is_refused(px4: Client) -> None:
 def test_body_ned_velocity_is_rotated_and_position_ignored(px4: Client) -> None:
     """handle_message_set_position_target_local_ned, MAV_FRAME_BODY_NED: the velocity is
     rotated from the body by the attitude, the position fields are not used — a body-forward
-    1 m/s flies along the heading (yaw 0: north) however far the x field points."""
+    1 m/s flies along the heading (read from ATTITUDE: the vehicle holds the yaw it took off
+    with, near but not exactly north) however far the x field points."""
     px4.climb()
     vel_only = 0x0DC7 | mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE
     send = lambda: _position_target(px4, vel_only, pos=(-50.0, 0, 0), vel=(1.0, 0, 0),  # noqa: E731
@@ -341,9 +342,12 @@ def test_body_ned_velocity_is_rotated_and_position_ignored(px4: Client) -> None:
     a = px4.latest("LOCAL_POSITION_NED")
     px4.stream(send, 3.0, hz=20.0)
     b = px4.latest("LOCAL_POSITION_NED")
-    assert a is not None and b is not None
+    att = px4.latest("ATTITUDE")
+    assert a is not None and b is not None and att is not None
     dn, de = b.x - a.x, b.y - a.y
-    assert dn > 1.0 and abs(de) < 0.3 * dn, (dn, de)          # forward along the heading
+    off_heading = math.remainder(math.atan2(de, dn) - att.yaw, math.tau)
+    assert math.hypot(dn, de) > 1.0, (dn, de)
+    assert abs(off_heading) < 0.3, (dn, de, att.yaw)         # forward along the heading
 
 
 def test_body_ned_position_only_is_not_a_setpoint(px4: Client) -> None:
