@@ -19,7 +19,6 @@ boot, so a lockstep test drives it exactly.
 from __future__ import annotations
 
 import math
-import time
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -56,9 +55,14 @@ from flightcore.stages import AttitudeTarget, Estimate, PositionTarget
 from sitl.plant import ExitStatus
 from sitl.runner import Engine, resolve_engine
 
-# the parts of one flying tick, timed into Vehicle.phase_s (wall time [s]; 0 when not run)
+# the parts of one flying tick, timed into Vehicle.phase_s on the clock given to tick()
+# (wall time [s]; 0 when not run, and all 0 without a clock: lockstep)
 TICK_PHASES = ("supervision", "position", "attitude", "plant", "detector", "snapshot")
 REST_PHASES = (0.0,) * len(TICK_PHASES)
+
+
+def _no_clock() -> float:
+    return 0.0
 
 __all__ = ["ZURICH", "Out", "Snapshot", "StreamAction", "Vehicle", "VehicleSetup"]
 
@@ -267,7 +271,8 @@ class Vehicle:
         due, attitude stage, plant).
 
         ``clock`` (wall time) stamps ``actuation_time`` when a fresh setpoint first reaches
-        the rotor commands (setpoint-to-actuation latency).
+        the rotor commands (setpoint-to-actuation latency) and times the tick's parts into
+        ``phase_s`` (``TICK_PHASES``).
         """
         t = self.t
         n = self.rates.attitude_every
@@ -277,7 +282,7 @@ class Vehicle:
         est = self.sim.est                    # the state now (estimated at the last tick end)
         cmdr = self.commander
         self.offboard.used = False
-        perf = time.perf_counter
+        perf = clock or _no_clock             # the parts are timed on the runner's clock
         t0 = perf()
         # The position stage runs at its rate, and at once on a fresh offboard setpoint (then
         # rephased), so a setpoint reaches the rotors within one control period.

@@ -193,9 +193,9 @@ def test_supervision_and_position_control_never_share_a_tick() -> None:
 def test_each_flying_tick_times_its_parts_and_a_rest_tick_none(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """``Vehicle.phase_s`` (a late wake-up's record in the loop health) puts the supervision
-    and the position step in their own parts, on a fake clock that only the patched steps
-    advance (1 s a supervision, 2 s a position step); all zero at rest."""
-    import bridge.vehicle as vehicle_mod
+    and the position step in their own parts, on a fake clock given to ``tick`` that only the
+    patched steps advance (1 s a supervision, 2 s a position step); all zero at rest and
+    without a clock."""
     from bridge.vehicle import TICK_PHASES
     sim = Lockstep()
     v = sim.vehicle
@@ -205,7 +205,8 @@ def test_each_flying_tick_times_its_parts_and_a_rest_tick_none(
     assert sim.command(TAKEOFF, *[NAN] * 7) == 0
     assert sim.run_until(lambda v: v.mode is FlightMode.HOLD, 15.0)
     clock = [0.0]
-    monkeypatch.setattr(vehicle_mod.time, "perf_counter", lambda: clock[0])
+    v.tick()
+    assert v.phase_s == [0.0] * len(TICK_PHASES)          # lockstep: no clock, no timing
     sup, ctl = v._supervise, v._position_control
 
     def supervise(est: Any, t: float) -> None:
@@ -220,7 +221,7 @@ def test_each_flying_tick_times_its_parts_and_a_rest_tick_none(
     phases = []
     for _ in range(4 * v.rates.position_every // v.rates.attitude_every):
         before = clock[0]
-        v.tick()
+        v.tick(lambda: clock[0])
         phases.append(list(v.phase_s))
         assert sum(v.phase_s) == clock[0] - before       # every part of the tick, once
     sups = sum(p[0] == 1.0 for p in phases)
