@@ -228,9 +228,9 @@ class Runner:
                            "left": self.rt_left, "memory": self.memory}
         out["gc"] = self.gc_rec.to_json()
         h = self.health
-        out["miss_windows"] = [w for w in zip(h.miss_at, (t + d for t, d in zip(
-            h.miss_at, h.miss_late, strict=True)), h.miss_cpu, h.miss_on, h.miss_work,
-            h.miss_blocked, h.miss_preempted, strict=True)]
+        ends = (t + d for t, d in zip(h.miss_at, h.miss_late, strict=True))
+        out["miss_windows"] = list(zip(h.miss_at, ends, h.miss_cpu, h.miss_on, h.miss_work,
+                                       h.miss_blocked, h.miss_preempted, strict=True))
         out["miss_phases_us"] = [dict(zip(MISS_PHASES, (round(x * 1e6) for x in p),
                                           strict=True)) if p else {} for p in h.miss_phases]
         if self.watchdog is not None:
