@@ -298,10 +298,14 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
     floor wake-up late), host per the watchdog (runnable without a CPU, its vCPU stolen, or
     woken late from its sleep by the kernel), a slow CPU (the floor pinned to the CPU the
     late tick ended on ran its fixed unit of work ``SLOW_FACTOR`` times slower than usual
-    within a period of the event), off its CPU unswitched (the first late wake-up spent more
-    time off its CPU than it missed by, with no voluntary or involuntary context switch of
-    the control thread: neither the GIL nor I/O nor a higher priority held it, so its vCPU
-    was taken or interrupts ran), or the process's own (listed with the watchdog's record
+    within a period of the event), a slow CPU seen by the tick itself (the vehicle's CPU-speed
+    probe, ``bridge.cpu_probe``, at the start or end of one of the event's late wake-ups
+    ``SLOW_FACTOR`` times its median: the floor, asleep nearly all the time, misses the
+    short slow windows of a vCPU that the busy control thread runs into), off its CPU
+    unswitched (the first late wake-up spent more time off its CPU than it missed by, with no
+    voluntary or involuntary context switch of the control thread: neither the GIL nor I/O
+    nor a higher priority held it, so its vCPU was taken or interrupts ran), or the
+    process's own (listed with the watchdog's record
     when it has one, the control thread's CPU time and switches, and where each late
     wake-up's time went)."""
     period = fly["control_period_us"] * 1e-6
@@ -310,26 +314,33 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
     host_causes = ("cpu", "timer", "steal")
     slow = {int(k): v for k, v in fly.get("floor", {}).get("slow_marks", {}).items()
             if k is not None and k != "None"}
+    probe = fly.get("cpu_probe") or {}
+    probe_med = (probe.get("start_p50_us", math.nan) * 1e-6,
+                 probe.get("end_p50_us", math.nan) * 1e-6)
     phases = {round(w[0], 6): p for w, p in zip(fly["miss_windows"],
                                                  fly.get("miss_phases_us") or [], strict=False)}
     # [start, end, [deadlines], [CPU s], {CPUs it ended on}, first wake-up off its CPU
-    # without a context switch [s] (vCPU taken or interrupts), first wake-up's miss [s]]
+    # without a context switch [s] (vCPU taken or interrupts), first wake-up's miss [s],
+    # [probe times (start, end) of its wake-ups [s]]]
     events: list[list[Any]] = []
     for t0, t1, *more in sorted(fly["miss_windows"]):
         c = more[0] if more else math.nan
         on = more[1] if len(more) > 1 else -1
+        pr = (more[5], more[6]) if len(more) > 6 else (math.nan, math.nan)
         if events and t0 <= events[-1][1] + period:
             events[-1][1] = max(events[-1][1], t1)
             events[-1][2].append(t0)
             events[-1][3].append(c)
             events[-1][4].add(on)
+            events[-1][7].append(pr)
         else:
             events.append([t0, t1, [t0], [c], {on}, _unswitched_off_cpu(more),
-                           t1 - (t0 + period)])
+                           t1 - (t0 + period), [pr]])
     out: dict[str, Any] = {"events": len(events), "seen_by_floor": 0, "host_by_watchdog": 0,
-                           "slow_cpu": 0, "off_cpu_unswitched": 0, "process": 0,
-                           "process_events": 0, "process_misses": []}
-    for t0, t1, deadlines, cpus, on, unswitched, over in events:
+                           "slow_cpu": 0, "slow_cpu_probe": 0, "off_cpu_unswitched": 0,
+                           "process": 0, "process_events": 0, "process_misses": [],
+                           "probe_slow_misses": []}
+    for t0, t1, deadlines, cpus, on, unswitched, over, probes in events:
         recs = [stalls[k] for k in (round(d, 6) for d in deadlines) if k in stalls]
         if any(m0 < t1 + period and m0 + ml > t0 - period for m0, ml in marks):
             out["seen_by_floor"] += len(deadlines)
@@ -337,6 +348,15 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
             out["host_by_watchdog"] += len(deadlines)
         elif any(t0 - period < ts < t1 + period for cpu in on for ts, _ in slow.get(cpu, [])):
             out["slow_cpu"] += len(deadlines)          # the floor's unit of work ran slow there
+        elif _probe_slow(probes, probe_med):
+            out["slow_cpu_probe"] += len(deadlines)    # the tick's own probe ran slow
+            if len(out["probe_slow_misses"]) < 20:     # the evidence, listed
+                out["probe_slow_misses"].append({
+                    "deadline_s": t0, "misses": len(deadlines),
+                    "late_to_end_us": round((t1 - t0) * 1e6),
+                    "tick_cpu_us": [round(c * 1e6) if c == c else None for c in cpus[:8]],
+                    "probe_us": [[round(x * 1e6, 1) for x in p] for p in probes[:8]],
+                    "phases_us": [phases.get(round(d, 6)) for d in deadlines[:8]]})
         elif unswitched >= over:
             # the first late wake-up spent longer than its miss off its CPU without blocking
             # (no voluntary switch: not the GIL, not I/O) or being preempted (no involuntary
@@ -351,6 +371,8 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
                     "deadline_s": t0, "misses": len(deadlines), "late_to_end_us": (t1 - t0) * 1e6,
                     "tick_cpu_us": [round(c * 1e6) if c == c else None for c in cpus[:8]],
                     "first_off_cpu_unswitched_us": round(unswitched * 1e6),
+                    "probe_us": [[round(x * 1e6, 1) if x == x else None for x in p]
+                                 for p in probes[:8]],
                     "phases_us": [phases.get(round(d, 6)) for d in deadlines[:8]],
                     "cause": r.get("cause"), "state": r.get("control_state"),
                     "syscall": r.get("control_syscall"), "in_tick": r.get("in_tick"),
@@ -360,6 +382,13 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
                     "control_stack": (r.get("stacks", {}).get("sitl-control") or [""])[-1:],
                     "io_stack": (r.get("stacks", {}).get("sitl-io") or [""])[-1:]})
     return out
+
+
+def _probe_slow(probes: list[tuple[float, float]], median_s: tuple[float, float]) -> bool:
+    """Whether the probe at the start or end of any of these wake-ups took ``SLOW_FACTOR``
+    times its median (False without a probe: NaN compares false)."""
+    return any(a > SLOW_FACTOR * median_s[0] or b > SLOW_FACTOR * median_s[1]
+               for a, b in probes)
 
 
 def _unswitched_off_cpu(more: list[Any]) -> float:
@@ -388,9 +417,11 @@ def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[s
         "floor_ref_work_median_us": floor.get("ref_median_us"),
         "floor_ref_work_p99_us": floor.get("ref_p99_us"),
         "misses_attributable_to_process": att["process"],
-        "miss_attribution": {k: v for k, v in att.items() if k != "process_misses"},
+        "miss_attribution": {k: v for k, v in att.items()
+                             if k not in ("process_misses", "probe_slow_misses")},
         "stall_events": att["events"],
         "process_misses": att["process_misses"],
+        "probe_slow_misses": att["probe_slow_misses"],
         "work_p99_us": fly["work_p99_us"], "work_max_us": fly["work_max_us"],
         "work_cpu_p99_us": fly.get("work_cpu_p99_us"),
         "work_cpu_max_us": fly.get("work_cpu_max_us"),
@@ -398,7 +429,8 @@ def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[s
         "cpu_percent": fly["cpu_percent"], "idle_cpu_percent": idle["cpu_percent"],
         "first_heartbeat_s": fly["first_heartbeat_s"], "boot_s": fly["boot_s"],
         "client_rx_msgs_per_s": fly["client_rx_msgs_per_s"],
-        "gc": fly.get("gc"), "watchdog_stalls": wd.get("count", 0),
+        "gc": fly.get("gc"), "cpu_probe": fly.get("cpu_probe"),
+        "watchdog_stalls": wd.get("count", 0),
         "watchdog_causes": wd.get("causes", {}),
         "handler_errors": fly["handler_errors"], "links": fly["links"],
     }
@@ -450,6 +482,11 @@ def cli(argv: list[str]) -> None:
     print(f"  deadline misses {out['deadline_misses']} of {out['ticks']} ticks (floor "
           f"{f['misses']}); attribution {out['miss_attribution']}; watchdog stalls > "
           f"{WATCHDOG_MS:g} ms: {out['watchdog_stalls']} {out['watchdog_causes']}")
+    if out["cpu_probe"]:
+        pr = out["cpu_probe"]
+        print(f"  CPU-speed probe: p50 {pr['start_p50_us']:.1f} us at the start of a wake-up, "
+              f"{pr['end_p50_us']:.1f} us at its end; {pr['slow_wakeups']} of "
+              f"{pr['wakeups']} wake-ups had one {pr['slow_factor']:g}x slow")
     print(f"  tick work p99 {out['work_p99_us']:.0f} us, max {out['work_max_us']:.0f} us; "
           f"setpoint-to-rotor p99 {out['setpoint_to_rotor_p99_us']:.0f} us; GC {out['gc']}")
     print(f"  CPU {out['cpu_percent']:.1f} % flying, {out['idle_cpu_percent']:.1f} % idle; "

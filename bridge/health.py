@@ -101,6 +101,11 @@ class HealthMonitor:
         self.miss_work = array("d")    # wake-up to end [s] (minus miss_cpu: off its CPU)
         self.miss_blocked = array("i")     # voluntary switches in it (GIL, I/O; -1: unknown)
         self.miss_preempted = array("i")   # involuntary ones (a higher priority; -1 unknown)
+        # the CPU-speed probe (bridge.cpu_probe) at the start and end of every wake-up [s]
+        self.probe_start = array("d")
+        self.probe_end = array("d")
+        self.miss_probe_start = array("d")
+        self.miss_probe_end = array("d")
         self.ticks = 0
         self.stalls = 0
         self.stall_s = 0.0
@@ -108,14 +113,17 @@ class HealthMonitor:
     def tick(self, lateness_s: float, work_s: float, missed: bool, ticks: int = 1,
              deadline_s: float = 0.0, cpu_s: float = math.nan,
              phases_s: tuple[float, ...] | None = None,
-             switches: tuple[int, int] = (-1, -1)) -> None:
+             switches: tuple[int, int] = (-1, -1),
+             probe_s: tuple[float, float] | None = None) -> None:
         """One wake-up of the loop that ran ``ticks`` control ticks (more when idle):
         ``work_s`` wall time [s] from wake-up to the end, ``cpu_s`` the control thread's CPU
         time in it (``time.thread_time``: a long wake-up with little CPU time was off its
         CPU, blocked or taken, not working), ``phases_s`` where a missed one's time went
         (the runner's ``MISS_PHASES``), ``switches`` its voluntary and involuntary context
         switches (``getrusage(RUSAGE_THREAD)``: a wake-up off its CPU that neither blocked
-        nor was preempted had its vCPU taken by the host). Kept for misses only."""
+        nor was preempted had its vCPU taken by the host), kept for misses only;
+        ``probe_s`` the CPU-speed probe's time at its start and end (``bridge.cpu_probe``;
+        None without one), kept for every wake-up."""
         self.lateness.append(lateness_s)
         self.work.append(work_s)
         self.work_cpu.append(cpu_s)
@@ -129,6 +137,11 @@ class HealthMonitor:
             self.miss_work.append(work_s)
             self.miss_blocked.append(switches[0])
             self.miss_preempted.append(switches[1])
+            self.miss_probe_start.append(probe_s[0] if probe_s else math.nan)
+            self.miss_probe_end.append(probe_s[1] if probe_s else math.nan)
+        if probe_s is not None:
+            self.probe_start.append(probe_s[0])
+            self.probe_end.append(probe_s[1])
         self.ticks += ticks
 
     def stall(self, seconds: float) -> None:
@@ -136,6 +149,18 @@ class HealthMonitor:
         self.stalls += 1
         self.stall_s += seconds
         self.misses += 1
+
+    def probe_summary(self, slow_factor: float = 3.0) -> dict[str, float | int]:
+        """The probe's medians [us] at the start and end of a wake-up, and how many wake-ups
+        had one ``slow_factor`` times its median (empty without a probe)."""
+        if not self.probe_start:
+            return {}
+        med_a = _pct(sorted(self.probe_start), 0.5)
+        med_b = _pct(sorted(self.probe_end), 0.5)
+        slow = sum(a > slow_factor * med_a or b > slow_factor * med_b
+                   for a, b in zip(self.probe_start, self.probe_end, strict=True))
+        return {"wakeups": len(self.probe_start), "start_p50_us": med_a * 1e6,
+                "end_p50_us": med_b * 1e6, "slow_factor": slow_factor, "slow_wakeups": slow}
 
     def setpoint_latency(self, to_tick_s: float, to_rotors_s: float) -> None:
         self.latency.append(to_tick_s)

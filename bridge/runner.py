@@ -25,6 +25,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
+from bridge.cpu_probe import CpuProbe, make_probe
 from bridge.design_pool import DesignPool, TickSchedule
 from bridge.geo import Geo
 from bridge.health import HealthMonitor, HealthReport
@@ -147,6 +148,9 @@ class Runner:
         self.watchdog = (Watchdog(opts.watchdog_ms * 1e-3, self.gc_rec,
                                   RT_PRIORITY_WATCHDOG if opts.realtime else 0)
                          if opts.watchdog_ms > 0 else None)
+        # with the watchdog, every wake-up times a fixed unit of compiled work at its start
+        # and end: how fast the CPU ran around a late tick (bridge.cpu_probe)
+        self.probe: CpuProbe | None = make_probe() if self.watchdog is not None else None
         self.ready_line = (
             f"flightcore sitl: ready sysid={s.sysid} "
             f"gcs={_fmt(self.links[0].bind_addr)}->{_fmt(opts.gcs_remote)} "
@@ -230,7 +234,9 @@ class Runner:
         h = self.health
         ends = (t + d for t, d in zip(h.miss_at, h.miss_late, strict=True))
         out["miss_windows"] = list(zip(h.miss_at, ends, h.miss_cpu, h.miss_on, h.miss_work,
-                                       h.miss_blocked, h.miss_preempted, strict=True))
+                                       h.miss_blocked, h.miss_preempted, h.miss_probe_start,
+                                       h.miss_probe_end, strict=True))
+        out["cpu_probe"] = h.probe_summary()
         out["miss_phases_us"] = [dict(zip(MISS_PHASES, (round(x * 1e6) for x in p),
                                           strict=True)) if p else {} for p in h.miss_phases]
         if self.watchdog is not None:
@@ -375,6 +381,8 @@ class Runner:
         health = self.health
         cpu0 = time.thread_time()
         ru0 = thread_rusage()
+        probe = self.probe
+        probe_a = probe() if probe is not None else 0.0
         self.clock_ref = (deadline, v.t)      # wall <-> vehicle time, for TIMESYNC
         self._drain_inbox(v, deadline)
         drained = perf()
@@ -406,7 +414,7 @@ class Runner:
             if ru0 is not None and ru1 is not None:
                 switches = (ru1.ru_nvcsw - ru0.ru_nvcsw, ru1.ru_nivcsw - ru0.ru_nivcsw)
         health.tick(lateness, end - wake, missed, batch, deadline, time.thread_time() - cpu0,
-                    phases, switches)
+                    phases, switches, (probe_a, probe()) if probe is not None else None)
         return batch
 
     def _drain_inbox(self, v: Vehicle, tick_wall: float) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import signal
 import socket
 import time
@@ -184,9 +185,14 @@ def test_the_stall_watchdog_records_late_ticks_and_stops_cleanly(tmp_path: Path)
     finally:
         s.conn.close()
     assert s.proc.returncode == 0, err
-    wd = json.loads(s.stats.read_text())["watchdog"]
+    stats = json.loads(s.stats.read_text())
+    wd = stats["watchdog"]
     assert wd["bound_ms"] == 0.02 and wd["count"] > 0 and wd["stalls"], wd
     assert wd["stalls"][0]["stacks"], wd["stalls"][0]
+    # with the watchdog, every wake-up timed the CPU-speed probe at its start and end
+    probe = stats["cpu_probe"]
+    assert probe["wakeups"] > 100 and 0 < probe["end_p50_us"] < 1000, probe
+    assert 0 < probe["start_p50_us"] < 1000 and 0 <= probe["slow_wakeups"] < probe["wakeups"]
 
 
 def test_every_miss_records_where_its_wake_up_went(tmp_path: Path) -> None:
@@ -206,7 +212,10 @@ def test_every_miss_records_where_its_wake_up_went(tmp_path: Path) -> None:
     stats = json.loads(s.stats.read_text())
     windows, phases = stats["miss_windows"], stats["miss_phases_us"]
     assert windows and len(phases) == len(windows)
-    for (t0, t1, cpu, _, work, blocked, preempted), p in zip(windows, phases, strict=True):
+    assert stats["cpu_probe"] == {}                       # no watchdog, no probe
+    for (t0, t1, cpu, _, work, blocked, preempted, *probe), p in zip(windows, phases,
+                                                                      strict=True):
+        assert len(probe) == 2 and all(math.isnan(x) for x in probe)
         assert tuple(p) == MISS_PHASES and min(p.values()) >= 0
         assert sum(p.values()) <= (t1 - t0) * 1e6 + 2     # within the wake-up (us rounding)
         assert 0 < work <= t1 - t0 and 0 <= cpu <= work + 1e-3

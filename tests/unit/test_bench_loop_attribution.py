@@ -64,3 +64,35 @@ def test_a_miss_off_its_cpu_without_a_context_switch_is_not_the_process_s() -> N
     assert attribute(_fly(window(0, 0, cpu=0.0022)))["process"] == 1
     # a record without switch counts (older stats) is judged without this rule
     assert attribute(_fly([(10.0, 10.0026, 0.0004, 0)]))["process"] == 1
+
+
+def test_a_miss_whose_own_cpu_probe_ran_slow_is_the_host_s() -> None:
+    """(..., probe at the wake-up's start, at its end [s]): the probe's medians are 4 and
+    2 us; a wake-up with either 3x its median ran on a slow CPU."""
+    def window(start_s: float, end_s: float, preempted: int = 0) -> list[Any]:
+        return [(10.0, 10.003, 0.0025, 0, 0.0025, 0, preempted, start_s, end_s)]
+
+    def att(start_s: float, end_s: float) -> dict[str, Any]:
+        fly = _fly(window(start_s, end_s))
+        fly["cpu_probe"] = {"start_p50_us": 4.0, "end_p50_us": 2.0}
+        return attribute(fly)
+    slow = att(4e-6, 7e-6)                              # the end probe 3.5x its median
+    assert (slow["slow_cpu_probe"], slow["process"]) == (1, 0)
+    assert slow["probe_slow_misses"][0]["probe_us"] == [[4.0, 7.0]]
+    assert att(13e-6, 2e-6)["slow_cpu_probe"] == 1      # the start probe 3.25x
+    normal = att(11e-6, 5e-6)                           # under 3x both: the process's
+    assert (normal["slow_cpu_probe"], normal["process"]) == (0, 1)
+    assert normal["process_misses"][0]["probe_us"] == [[11.0, 5.0]]
+    # a run without a probe (no medians, NaN probe times) is judged without this rule
+    nan = float("nan")
+    assert attribute(_fly(window(nan, nan)))["process"] == 1
+    assert attribute(_fly(window(4e-6, 7e-6)))["process"] == 1
+
+
+def test_a_slow_probe_in_a_catch_up_wake_up_marks_the_whole_event() -> None:
+    windows = [(10.0, 10.004, 0.0035, 0, 0.0035, 0, 0, 4e-6, 2e-6),
+               (10.002, 10.0045, 0.0004, 0, 0.0004, 0, 0, 20e-6, 2e-6)]
+    fly = _fly(windows)
+    fly["cpu_probe"] = {"start_p50_us": 4.0, "end_p50_us": 2.0}
+    att = attribute(fly)
+    assert att["events"] == 1 and att["slow_cpu_probe"] == 2 and att["process"] == 0

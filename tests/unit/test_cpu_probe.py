@@ -1,0 +1,38 @@
+"""The control thread's CPU-speed probe and its record in the loop health (pure)."""
+
+from __future__ import annotations
+
+import math
+
+from bridge.cpu_probe import CpuProbe, make_probe
+from bridge.health import HealthMonitor
+from flightcore.fast import available
+
+
+def test_the_probe_times_one_fixed_unit_of_work() -> None:
+    probe = make_probe(200)
+    if not available():                     # no compiled unit, no probe
+        assert probe is None
+        return
+    assert isinstance(probe, CpuProbe) and probe.turns == 200
+    times = [probe() for _ in range(50)]
+    assert all(0.0 < t < 0.1 for t in times)
+
+
+def test_health_keeps_every_wake_up_s_probe_and_each_miss_s() -> None:
+    h = HealthMonitor(500.0, 100.0)
+    for _ in range(9):
+        h.tick(1e-5, 2e-4, False, probe_s=(4e-6, 2e-6))
+    h.tick(1e-5, 2.5e-3, True, deadline_s=1.0, probe_s=(4e-6, 7e-6))    # end probe 3.5x
+    summary = h.probe_summary()
+    assert summary["wakeups"] == 10 and summary["slow_wakeups"] == 1
+    assert math.isclose(summary["start_p50_us"], 4.0) and math.isclose(summary["end_p50_us"],
+                                                                         2.0)
+    assert (list(h.miss_probe_start), list(h.miss_probe_end)) == ([4e-6], [7e-6])
+
+
+def test_without_a_probe_misses_carry_nan_and_there_is_no_summary() -> None:
+    h = HealthMonitor(500.0, 100.0)
+    h.tick(1e-5, 2.5e-3, True, deadline_s=1.0)
+    assert h.probe_summary() == {} and math.isnan(h.miss_probe_start[0])
+    assert math.isnan(h.miss_probe_end[0]) and not h.probe_start
