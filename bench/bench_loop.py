@@ -46,7 +46,11 @@ REPO = Path(__file__).resolve().parents[1]
 FLOOR_LATE_S = 0.001          # floor wake-ups later than this are kept as "host was busy" marks
 REF_WORK_S = 10e-6            # the floor's fixed unit of work after each wake-up (calibrated)
 SLOW_FACTOR = 3.0             # a unit slower than this times its median: the CPU was slow
-WATCHDOG_MS = 1.0
+# The stall watchdog fires once a tick is a control period late: only for ticks that have
+# already missed. It needs the GIL to record (stacks, /proc): at 1 ms it took it from ticks
+# that would still have ended in time (0.8-3 ms each record then; 0.15-0.35 ms now), and
+# turned them into misses.
+WATCHDOG_PERIODS = 1.0
 TARGET_P99_US = 1000.0
 TARGET_MAX_OVER_FLOOR_US = 1000.0
 
@@ -208,6 +212,14 @@ def circle_streamer(api: Client, t_launch: float, stop: threading.Event) -> None
         time.sleep(max(0.0, nxt - time.monotonic()))
 
 
+def watchdog_ms(attitude_hz: int | None) -> float:
+    """The watchdog's bound [ms]: ``WATCHDOG_PERIODS`` control periods."""
+    if attitude_hz is None:
+        from flightcore.config import load_controller
+        attitude_hz = load_controller("default").attitude_hz
+    return WATCHDOG_PERIODS * 1e3 / attitude_hz
+
+
 def run_vehicle(seconds: float, fly: bool, tmp: Path, rates: tuple[int | None, int | None],
                 floor_hz: float | None) -> dict[str, Any]:
     """One vehicle run; with ``floor_hz`` a floor process runs beside it the whole time."""
@@ -217,7 +229,7 @@ def run_vehicle(seconds: float, fly: bool, tmp: Path, rates: tuple[int | None, i
     cmd = [sys.executable, "-m", "tools.cli", "sitl", "--realtime",
            "--api-port", str(_free_port()), "--api-remote", f"127.0.0.1:{api.port}",
            "--gcs-port", str(_free_port()), "--gcs-remote", f"127.0.0.1:{gcs.port}",
-           "--stats-json", str(stats), "--watchdog-ms", str(WATCHDOG_MS)]
+           "--stats-json", str(stats), "--watchdog-ms", f"{watchdog_ms(rates[0]):g}"]
     for flag, val in zip(("--attitude-hz", "--position-hz"), rates, strict=True):
         if val is not None:
             cmd += [flag, str(val)]
@@ -481,7 +493,8 @@ def cli(argv: list[str]) -> None:
           f"{out['max_lateness_us'] - f['max_us']:.0f} us")
     print(f"  deadline misses {out['deadline_misses']} of {out['ticks']} ticks (floor "
           f"{f['misses']}); attribution {out['miss_attribution']}; watchdog stalls > "
-          f"{WATCHDOG_MS:g} ms: {out['watchdog_stalls']} {out['watchdog_causes']}")
+          f"{watchdog_ms(args.attitude_hz):g} ms: {out['watchdog_stalls']} "
+          f"{out['watchdog_causes']}")
     if out["cpu_probe"]:
         pr = out["cpu_probe"]
         print(f"  CPU-speed probe: p50 {pr['start_p50_us']:.1f} us at the start of a wake-up, "

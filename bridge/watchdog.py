@@ -29,7 +29,6 @@ import os
 import sys
 import threading
 import time
-import traceback
 from collections import deque
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -73,7 +72,8 @@ class Stall:
     overrun_s: float = float("nan")        # deadline to the end of that tick [s]
     at_detect: TaskSample | None = None
     gc: list[GcPass] = field(default_factory=list)
-    stacks: dict[str, list[str]] = field(default_factory=dict)
+    # each thread's innermost frames (file, line, function), formatted by to_json
+    stacks: dict[str, list[tuple[str, int, str]]] = field(default_factory=dict)
 
     @property
     def cause(self) -> str:
@@ -119,16 +119,35 @@ class Stall:
         out = asdict(self)
         out["cause"] = self.cause
         out["gc"] = [asdict(g) for g in self.gc]
+        out["stacks"] = {name: [f'  File "{f}", line {ln}, in {fn}\n' for f, ln, fn in frames]
+                         for name, frames in self.stacks.items()}
         return out
+
+
+STACK_DEPTH = 6                # innermost frames kept per thread
+
+
+def stack_of(frame: Any, depth: int = STACK_DEPTH) -> list[tuple[str, int, str]]:
+    """A thread's innermost ``depth`` frames, outermost first (no source lines read: the
+    stall is still going on and this holds the GIL)."""
+    out: list[tuple[str, int, str]] = []
+    while frame is not None and len(out) < depth:
+        code = frame.f_code
+        out.append((code.co_filename, frame.f_lineno, code.co_name))
+        frame = frame.f_back
+    out.reverse()
+    return out
 
 
 def _task_path(tid: int, name: str) -> str:
     return f"/proc/self/task/{tid}/{name}"
 
 
-def task_state(tid: int) -> str:
+def task_state(tid: int, files: TaskFiles | None = None) -> str:
     """Linux scheduler state letter of thread ``tid`` ('?' if unreadable)."""
     try:
+        if files is not None and files.tid == tid:
+            return files.read("stat").rsplit(")", 1)[1].split()[0]
         with open(_task_path(tid, "stat")) as f:
             return f.read().rsplit(")", 1)[1].split()[0]
     except (OSError, IndexError):
@@ -139,11 +158,14 @@ def task_state(tid: int) -> str:
 _SYSCALLS = {202: "futex", 98: "futex", 230: "sleep", 115: "sleep", 35: "sleep", 101: "sleep"}
 
 
-def task_syscall(tid: int) -> str:
+def task_syscall(tid: int, files: TaskFiles | None = None) -> str:
     """The system call thread ``tid`` is blocked in (``sleep``, ``futex``, ``running``, ...)."""
     try:
-        with open(_task_path(tid, "syscall")) as f:
-            first = f.read().split()[0]
+        if files is not None and files.tid == tid:
+            first = files.read("syscall").split()[0]
+        else:
+            with open(_task_path(tid, "syscall")) as f:
+                first = f.read().split()[0]
     except (OSError, IndexError):
         return "?"
     if first == "running":
@@ -176,33 +198,81 @@ class TaskSample:
     steal_s: float = _NAN
 
 
-def _read(path: str) -> str:
+class TaskFiles:
+    """The /proc files of one thread (``stat``, ``status``, ``schedstat``, ``syscall``) and
+    ``/proc/stat``, opened once and re-read with one ``pread`` each.
+
+    The watchdog samples them while the control thread is late, holding the GIL the late
+    tick needs: opening, reading and closing each file through Python's file objects, parsing
+    ``status`` line by line, took 0.3 ms a sample (two per stall), and formatting the stacks
+    (source lines read through ``linecache``) another 0.4 ms."""
+
+    NAMES = ("stat", "status", "schedstat", "syscall")
+
+    def __init__(self, tid: int) -> None:
+        self.tid = tid
+        self.fds: dict[str, int] = {}
+        for name, path in [(n, _task_path(tid, n)) for n in self.NAMES] + [
+                ("cpu", "/proc/stat")]:
+            with contextlib.suppress(OSError):
+                self.fds[name] = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
+
+    def read(self, name: str) -> str:
+        """The file's text now ("" if it cannot be read)."""
+        fd = self.fds.get(name)
+        if fd is None:
+            return ""
+        try:
+            return os.pread(fd, 4096, 0).decode("ascii", "replace")
+        except OSError:
+            return ""
+
+    def close(self) -> None:
+        for fd in self.fds.values():
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self.fds.clear()
+
+
+def _counter(text: str, key: str) -> int:
+    """The integer after ``key`` in a ``status`` text (-1 if absent)."""
+    i = text.find(key)
+    if i < 0:
+        return -1
     try:
-        with open(path) as f:
-            return f.read()
-    except OSError:
-        return ""
+        start = i + len(key)
+        end = text.find("\n", start)
+        return int(text[start:end if end >= 0 else None].strip())
+    except ValueError:
+        return -1
 
 
-def sample_task(tid: int) -> TaskSample:
-    """Sample thread ``tid`` of this process (fields it cannot read stay nan / -1)."""
-    t = time.perf_counter()
-    fields: dict[str, Any] = {}
-    sched = _read(_task_path(tid, "schedstat")).split()
-    if len(sched) >= 2:
-        fields["exec_s"], fields["wait_s"] = int(sched[0]) * 1e-9, int(sched[1]) * 1e-9
-    for line in _read(_task_path(tid, "status")).splitlines():
-        if line.startswith("voluntary_ctxt_switches:"):
-            fields["nvcsw"] = int(line.split()[1])
-        elif line.startswith("nonvoluntary_ctxt_switches:"):
-            fields["nivcsw"] = int(line.split()[1])
-    stat = _read(_task_path(tid, "stat")).rsplit(")", 1)
-    if len(stat) == 2 and len(stat[1].split()) > 10:
-        fields["majflt"] = int(stat[1].split()[9])       # field 12 of stat(5)
-    total = _read("/proc/stat").split("\n", 1)[0].split()
-    if len(total) > 8 and total[0] == "cpu":
-        fields["steal_s"] = int(total[8]) / _USER_HZ
-    return TaskSample(t, **fields)
+def sample_task(tid: int, files: TaskFiles | None = None) -> TaskSample:
+    """Sample thread ``tid`` of this process (fields it cannot read stay nan / -1); with
+    ``files`` (that thread's, kept open) one ``pread`` per file."""
+    own = files is None or files.tid != tid
+    tf = TaskFiles(tid) if own else files
+    assert tf is not None
+    try:
+        t = time.perf_counter()
+        fields: dict[str, Any] = {}
+        sched = tf.read("schedstat").split()
+        if len(sched) >= 2:
+            fields["exec_s"], fields["wait_s"] = int(sched[0]) * 1e-9, int(sched[1]) * 1e-9
+        status = tf.read("status")
+        if status:
+            fields["nvcsw"] = _counter(status, "\nvoluntary_ctxt_switches:")
+            fields["nivcsw"] = _counter(status, "nonvoluntary_ctxt_switches:")
+        stat = tf.read("stat").rsplit(")", 1)
+        if len(stat) == 2 and len(stat[1].split()) > 10:
+            fields["majflt"] = int(stat[1].split()[9])       # field 12 of stat(5)
+        total = tf.read("cpu").split("\n", 1)[0].split()
+        if len(total) > 8 and total[0] == "cpu":
+            fields["steal_s"] = int(total[8]) / _USER_HZ
+        return TaskSample(t, **fields)
+    finally:
+        if own:
+            tf.close()
 
 
 class GcRecorder:
@@ -322,6 +392,7 @@ class Watchdog:
         self.timer: DeadlineTimer | None = None
         self.watching = float("inf")   # the deadline of the stall being recorded
         self._ended = -1               # eventfd: the control thread says the tick is over
+        self.files: TaskFiles | None = None    # the control thread's /proc files, kept open
         self.thread = threading.Thread(target=self._run, name="sitl-watchdog", daemon=True)
 
     def start(self) -> None:
@@ -352,6 +423,8 @@ class Watchdog:
                 os.eventfd_write(self._ended, 1)
             self.thread.join(timeout=1.0)
             self.timer.close()
+            if self.files is not None and not self.thread.is_alive():
+                self.files.close()
             with contextlib.suppress(OSError):
                 os.close(self._ended)
 
@@ -382,18 +455,31 @@ class Watchdog:
             self.watching = float("inf")
             self._finish(due)
 
+    def _files(self) -> TaskFiles | None:
+        """The control thread's /proc files, open (reopened if the thread changed)."""
+        tid = self.control_tid
+        if not tid:
+            return None
+        if self.files is None or self.files.tid != tid:
+            if self.files is not None:
+                self.files.close()
+            self.files = TaskFiles(tid)
+        return self.files
+
     def _record(self, due: float, own_late: float) -> None:
         self.count += 1
         tid = self.control_tid
-        state = task_state(tid) if tid else "?"
-        call = task_syscall(tid) if tid else "?"
+        files = self._files()
+        state = task_state(tid, files) if tid else "?"
+        call = task_syscall(tid, files) if tid else "?"
         stall = Stall(due, detected_s=time.perf_counter(), control_state=state,
                       control_syscall=call, in_tick=self.woke >= due,
-                      watchdog_late_s=own_late, at_detect=sample_task(tid) if tid else None)
+                      watchdog_late_s=own_late,
+                      at_detect=sample_task(tid, files) if tid else None)
         if len(self.stalls) < MAX_STALLS:
             names = {t.ident: t.name for t in threading.enumerate()}
             me = threading.get_ident()
-            stall.stacks = {names.get(ident, str(ident)): traceback.format_stack(frame)[-6:]
+            stall.stacks = {names.get(ident, str(ident)): stack_of(frame)
                             for ident, frame in sys._current_frames().items() if ident != me}
         if len(self.stalls) < MAX_KEPT:
             self.stalls.append(stall)
@@ -413,7 +499,7 @@ class Watchdog:
         if st.lateness_s != st.lateness_s:
             st.lateness_s = 0.0 if st.in_tick else st.overrun_s
         if self.control_tid and st.at_detect is not None:
-            st.account(st.at_detect, sample_task(self.control_tid))
+            st.account(st.at_detect, sample_task(self.control_tid, self._files()))
         st.gc = self.gc.between(deadline, now)
 
     def to_json(self) -> dict[str, Any]:

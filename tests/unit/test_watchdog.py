@@ -4,7 +4,18 @@ from __future__ import annotations
 
 import gc
 
-from bridge.watchdog import GcPass, GcRecorder, Stall, TaskSample, sample_task
+from bridge.watchdog import (
+    GcPass,
+    GcRecorder,
+    Stall,
+    TaskFiles,
+    TaskSample,
+    _counter,
+    sample_task,
+    stack_of,
+    task_state,
+    task_syscall,
+)
 
 
 def _stall(**kw: object) -> Stall:
@@ -68,6 +79,48 @@ def test_sample_task_reads_this_thread() -> None:
     assert a.majflt >= 0 and b.t_s > a.t_s and b.steal_s >= a.steal_s
     assert time.perf_counter() >= b.t_s
     assert sample_task(0).exec_s != sample_task(0).exec_s          # no such thread: nan
+
+
+def test_kept_open_files_read_the_same_as_fresh_ones() -> None:
+    import threading
+
+    tid = threading.get_native_id()
+    files = TaskFiles(tid)
+    try:
+        a = sample_task(tid, files)
+        sum(range(200_000))
+        b = sample_task(tid, files)                 # re-read at offset 0: the new values
+        fresh = sample_task(tid)
+        assert b.exec_s > a.exec_s and fresh.exec_s >= b.exec_s
+        assert b.nvcsw >= 0 and b.nivcsw >= 0 and fresh.nvcsw >= b.nvcsw
+        assert (b.majflt, b.steal_s) <= (fresh.majflt, fresh.steal_s)
+        assert task_state(tid, files) == task_state(tid) == "R"
+        # (a thread reading its own: the read itself, a different call each way)
+        assert task_syscall(tid, files).startswith("syscall ")
+    finally:
+        files.close()
+    assert files.read("stat") == ""                 # closed: nothing to read
+
+
+def test_status_counters_are_told_apart() -> None:
+    text = "Name:\tx\nvoluntary_ctxt_switches:\t12\nnonvoluntary_ctxt_switches:\t3\n"
+    assert _counter(text, "\nvoluntary_ctxt_switches:") == 12
+    assert _counter(text, "nonvoluntary_ctxt_switches:") == 3
+    assert _counter("nonvoluntary_ctxt_switches:\t7", "nonvoluntary_ctxt_switches:") == 7
+    assert _counter(text, "missing:") == -1
+
+
+def test_stacks_are_kept_raw_and_formatted_in_the_record() -> None:
+    import sys
+
+    def inner() -> list[tuple[str, int, str]]:
+        return stack_of(sys._getframe(), depth=2)
+    frames = inner()
+    assert [f[2] for f in frames] == ["test_stacks_are_kept_raw_and_formatted_in_the_record",
+                                      "inner"]
+    st = _stall(stacks={"sitl-control": frames})
+    lines = st.to_json()["stacks"]["sitl-control"]
+    assert lines[-1].startswith('  File "') and lines[-1].endswith(", in inner\n")
 
 
 def test_gc_recorder_counts_passes_by_generation() -> None:
