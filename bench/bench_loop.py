@@ -333,26 +333,33 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
                                                  fly.get("miss_phases_us") or [], strict=False)}
     # [start, end, [deadlines], [CPU s], {CPUs it ended on}, first wake-up off its CPU
     # without a context switch [s] (vCPU taken or interrupts), first wake-up's miss [s],
-    # [probe times (start, end) of its wake-ups [s]]]
+    # [probe times (start, end) of its wake-ups [s]], latest wake-up [s], [page faults],
+    # [(voluntary, involuntary) switches]]
     events: list[list[Any]] = []
     for t0, t1, *more in sorted(fly["miss_windows"]):
         c = more[0] if more else math.nan
         on = more[1] if len(more) > 1 else -1
         pr = (more[5], more[6]) if len(more) > 6 else (math.nan, math.nan)
+        late = (t1 - t0) - more[2] if len(more) > 2 else t1 - t0    # its wake-up's lateness
+        fault = more[7] if len(more) > 7 else -1                     # its page faults
+        sw = (more[3], more[4]) if len(more) > 4 else (-1, -1)       # blocked, preempted
         if events and t0 <= events[-1][1] + period:
             events[-1][1] = max(events[-1][1], t1)
             events[-1][2].append(t0)
             events[-1][3].append(c)
             events[-1][4].add(on)
             events[-1][7].append(pr)
+            events[-1][8] = max(events[-1][8], late)
+            events[-1][9].append(fault)
+            events[-1][10].append(sw)
         else:
             events.append([t0, t1, [t0], [c], {on}, _unswitched_off_cpu(more),
-                           t1 - (t0 + period), [pr]])
+                           t1 - (t0 + period), [pr], late, [fault], [sw]])
     out: dict[str, Any] = {"events": len(events), "seen_by_floor": 0, "host_by_watchdog": 0,
                            "slow_cpu": 0, "slow_cpu_probe": 0, "off_cpu_unswitched": 0,
                            "process": 0, "process_events": 0, "process_misses": [],
-                           "probe_slow_misses": []}
-    for t0, t1, deadlines, cpus, on, unswitched, over, probes in events:
+                           "probe_slow_misses": [], "process_max_lateness_us": 0.0}
+    for t0, t1, deadlines, cpus, on, unswitched, over, probes, late, faults, sws in events:
         recs = [stalls[k] for k in (round(d, 6) for d in deadlines) if k in stalls]
         if any(m0 < t1 + period and m0 + ml > t0 - period for m0, ml in marks):
             out["seen_by_floor"] += len(deadlines)
@@ -368,6 +375,7 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
                     "late_to_end_us": round((t1 - t0) * 1e6),
                     "tick_cpu_us": [round(c * 1e6) if c == c else None for c in cpus[:8]],
                     "probe_us": [[round(x * 1e6, 1) for x in p] for p in probes[:8]],
+                    "page_faults": faults[:8],
                     "phases_us": [phases.get(round(d, 6)) for d in deadlines[:8]]})
         elif unswitched >= over:
             # the first late wake-up spent longer than its miss off its CPU without blocking
@@ -377,6 +385,7 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
         else:
             out["process"] += len(deadlines)
             out["process_events"] += 1
+            out["process_max_lateness_us"] = max(out["process_max_lateness_us"], late * 1e6)
             if len(out["process_misses"]) < 20:
                 r = recs[0] if recs else {}
                 out["process_misses"].append({
@@ -385,6 +394,8 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
                     "first_off_cpu_unswitched_us": round(unswitched * 1e6),
                     "probe_us": [[round(x * 1e6, 1) if x == x else None for x in p]
                                  for p in probes[:8]],
+                    "page_faults": faults[:8],
+                    "switches_blocked_preempted": sws[:8],
                     "phases_us": [phases.get(round(d, 6)) for d in deadlines[:8]],
                     "cause": r.get("cause"), "state": r.get("control_state"),
                     "syscall": r.get("control_syscall"), "in_tick": r.get("in_tick"),
@@ -423,6 +434,10 @@ def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[s
         "cpus": os.cpu_count(), "flight_s": seconds, "realtime": fly["realtime"],
         "rate_hz": fly["rate_hz"], "target_hz": fly["target_hz"], "ticks": fly["ticks"],
         "max_lateness_us": fly["jitter_max_us"], "floor_max_us": floor["max_us"],
+        # the latest wake-up outside the events attributed to the host: the wake-ups that
+        # ended in time, and those of the process's own events
+        "max_lateness_outside_host_events_us": max(
+            fly.get("jitter_max_unmissed_us", math.nan), att["process_max_lateness_us"]),
         "p99_us": fly["jitter_p99_us"], "floor_p99_us": floor["p99_us"],
         "p50_us": fly["jitter_p50_us"], "floor_p50_us": floor["p50_us"],
         "deadline_misses": fly["deadline_misses"], "floor_misses": floor["misses"],
@@ -449,6 +464,9 @@ def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[s
     out["pass"] = {
         "max_within_floor_plus_1ms":
             out["max_lateness_us"] <= out["floor_max_us"] + TARGET_MAX_OVER_FLOOR_US,
+        "max_outside_host_events_within_floor_plus_1ms":
+            out["max_lateness_outside_host_events_us"]
+            <= out["floor_max_us"] + TARGET_MAX_OVER_FLOOR_US,
         "p99_le_1ms": out["p99_us"] <= TARGET_P99_US,
         "no_process_misses": att["process"] == 0}
     out["stalls"] = wd.get("stalls", [])[:10]
@@ -490,7 +508,8 @@ def cli(argv: list[str]) -> None:
     print(f"  lateness p50 {out['p50_us']:.0f} us, p99 {out['p99_us']:.0f} us, max "
           f"{out['max_lateness_us']:.0f} us | floor beside: p50 {f['p50_us']:.0f}, p99 "
           f"{f['p99_us']:.0f}, max {f['max_us']:.0f} us; max - floor max = "
-          f"{out['max_lateness_us'] - f['max_us']:.0f} us")
+          f"{out['max_lateness_us'] - f['max_us']:.0f} us; outside the host's events max "
+          f"{out['max_lateness_outside_host_events_us']:.0f} us")
     print(f"  deadline misses {out['deadline_misses']} of {out['ticks']} ticks (floor "
           f"{f['misses']}); attribution {out['miss_attribution']}; watchdog stalls > "
           f"{watchdog_ms(args.attitude_hz):g} ms: {out['watchdog_stalls']} "

@@ -49,6 +49,7 @@ class HealthReport:
     cpu_percent: float
     work_cpu_p99_us: float = math.nan   # the control thread's CPU time per wake-up
     work_cpu_max_us: float = math.nan
+    jitter_max_unmissed_us: float = math.nan   # the latest wake-up that still ended in time
 
     def to_json(self) -> dict[str, float | int]:
         return asdict(self)
@@ -101,11 +102,13 @@ class HealthMonitor:
         self.miss_work = array("d")    # wake-up to end [s] (minus miss_cpu: off its CPU)
         self.miss_blocked = array("i")     # voluntary switches in it (GIL, I/O; -1: unknown)
         self.miss_preempted = array("i")   # involuntary ones (a higher priority; -1 unknown)
+        self.miss_faults = array("i")      # page faults in it (minor + major; -1: unknown)
         # the CPU-speed probe (bridge.cpu_probe) at the start and end of every wake-up [s]
         self.probe_start = array("d")
         self.probe_end = array("d")
         self.miss_probe_start = array("d")
         self.miss_probe_end = array("d")
+        self.late_max_unmissed = 0.0
         self.ticks = 0
         self.stalls = 0
         self.stall_s = 0.0
@@ -113,21 +116,25 @@ class HealthMonitor:
     def tick(self, lateness_s: float, work_s: float, missed: bool, ticks: int = 1,
              deadline_s: float = 0.0, cpu_s: float = math.nan,
              phases_s: tuple[float, ...] | None = None,
-             switches: tuple[int, int] = (-1, -1),
+             switches: tuple[int, int, int] = (-1, -1, -1),
              probe_s: tuple[float, float] | None = None) -> None:
         """One wake-up of the loop that ran ``ticks`` control ticks (more when idle):
         ``work_s`` wall time [s] from wake-up to the end, ``cpu_s`` the control thread's CPU
         time in it (``time.thread_time``: a long wake-up with little CPU time was off its
         CPU, blocked or taken, not working), ``phases_s`` where a missed one's time went
         (the runner's ``MISS_PHASES``), ``switches`` its voluntary and involuntary context
-        switches (``getrusage(RUSAGE_THREAD)``: a wake-up off its CPU that neither blocked
-        nor was preempted had its vCPU taken by the host), kept for misses only;
+        switches and its page faults (``getrusage(RUSAGE_THREAD)``: a wake-up off its CPU
+        that neither blocked nor was preempted had its vCPU taken by the host; a fault is
+        the kernel's work inside the wake-up, on its CPU), kept for misses only;
         ``probe_s`` the CPU-speed probe's time at its start and end (``bridge.cpu_probe``;
         None without one), kept for every wake-up."""
         self.lateness.append(lateness_s)
         self.work.append(work_s)
         self.work_cpu.append(cpu_s)
-        if missed:
+        if not missed:
+            if lateness_s > self.late_max_unmissed:
+                self.late_max_unmissed = lateness_s
+        else:
             self.misses += 1
             self.miss_at.append(deadline_s)
             self.miss_late.append(lateness_s + work_s)
@@ -137,6 +144,7 @@ class HealthMonitor:
             self.miss_work.append(work_s)
             self.miss_blocked.append(switches[0])
             self.miss_preempted.append(switches[1])
+            self.miss_faults.append(switches[2])
             self.miss_probe_start.append(probe_s[0] if probe_s else math.nan)
             self.miss_probe_end.append(probe_s[1] if probe_s else math.nan)
         if probe_s is not None:
@@ -191,4 +199,5 @@ class HealthMonitor:
             cpu_percent=100.0 * cpu_s / wall_s if wall_s > 0 else math.nan,
             work_cpu_p99_us=_pct(work_cpu, 0.99),
             work_cpu_max_us=work_cpu[-1] if work_cpu else math.nan,
+            jitter_max_unmissed_us=self.late_max_unmissed * 1e6 if lat else math.nan,
         )

@@ -235,7 +235,7 @@ class Runner:
         ends = (t + d for t, d in zip(h.miss_at, h.miss_late, strict=True))
         out["miss_windows"] = list(zip(h.miss_at, ends, h.miss_cpu, h.miss_on, h.miss_work,
                                        h.miss_blocked, h.miss_preempted, h.miss_probe_start,
-                                       h.miss_probe_end, strict=True))
+                                       h.miss_probe_end, h.miss_faults, strict=True))
         out["cpu_probe"] = h.probe_summary()
         out["miss_phases_us"] = [dict(zip(MISS_PHASES, (round(x * 1e6) for x in p),
                                           strict=True)) if p else {} for p in h.miss_phases]
@@ -406,13 +406,14 @@ class Runner:
                 self.wake_w.send(b"x")
         missed = end > deadline + batch * period
         phases = None
-        switches = (-1, -1)
+        switches = (-1, -1, -1)
         if missed:      # where the wake-up's time went: inbox, the tick's parts, the rest
             ph = v.phase_s
             phases = (drained - wake, *ph, end - drained - sum(ph))
             ru1 = thread_rusage()
             if ru0 is not None and ru1 is not None:
-                switches = (ru1.ru_nvcsw - ru0.ru_nvcsw, ru1.ru_nivcsw - ru0.ru_nivcsw)
+                switches = (ru1.ru_nvcsw - ru0.ru_nvcsw, ru1.ru_nivcsw - ru0.ru_nivcsw,
+                            ru1.ru_minflt + ru1.ru_majflt - ru0.ru_minflt - ru0.ru_majflt)
         health.tick(lateness, end - wake, missed, batch, deadline, time.thread_time() - cpu0,
                     phases, switches, (probe_a, probe()) if probe is not None else None)
         return batch
@@ -590,7 +591,8 @@ class Runner:
 
 
 def thread_rusage() -> Any:
-    """The calling thread's ``getrusage`` (context switches), None where there is none."""
+    """The calling thread's ``getrusage`` (context switches, page faults), None where there
+    is none."""
     who = getattr(resource, "RUSAGE_THREAD", None) if resource is not None else None
     return resource.getrusage(who) if who is not None else None
 

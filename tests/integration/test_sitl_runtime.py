@@ -213,9 +213,9 @@ def test_every_miss_records_where_its_wake_up_went(tmp_path: Path) -> None:
     windows, phases = stats["miss_windows"], stats["miss_phases_us"]
     assert windows and len(phases) == len(windows)
     assert stats["cpu_probe"] == {}                       # no watchdog, no probe
-    for (t0, t1, cpu, _, work, blocked, preempted, *probe), p in zip(windows, phases,
-                                                                      strict=True):
-        assert len(probe) == 2 and all(math.isnan(x) for x in probe)
+    for (t0, t1, cpu, _, work, blocked, preempted, *probe, faults), p in zip(
+            windows, phases, strict=True):
+        assert len(probe) == 2 and all(math.isnan(x) for x in probe) and faults >= 0
         assert tuple(p) == MISS_PHASES and min(p.values()) >= 0
         assert sum(p.values()) <= (t1 - t0) * 1e6 + 2     # within the wake-up (us rounding)
         assert 0 < work <= t1 - t0 and 0 <= cpu <= work + 1e-3

@@ -96,3 +96,23 @@ def test_a_slow_probe_in_a_catch_up_wake_up_marks_the_whole_event() -> None:
     fly["cpu_probe"] = {"start_p50_us": 4.0, "end_p50_us": 2.0}
     att = attribute(fly)
     assert att["events"] == 1 and att["slow_cpu_probe"] == 2 and att["process"] == 0
+
+
+def test_the_latest_wake_up_of_the_process_s_own_events_is_kept() -> None:
+    """(t0, t1, cpu, on, work, ...): a wake-up's lateness is its deadline-to-end less its
+    work; only events left to the process count."""
+    windows = [(10.0, 10.003, 0.0025, 0, 0.0025, 0, 0),        # woke 0.5 ms late
+               (10.002, 10.0045, 0.0004, 0, 0.0005, 0, 0),     # catch-up: woke 2 ms late
+               (20.0, 20.009, 0.0, 1, 0.001, 0, 0)]            # 8 ms late: the floor saw it
+    att = attribute(_fly(windows, late_marks=[(20.0, 0.007)]))
+    assert att["seen_by_floor"] == 1 and att["process_events"] == 1
+    assert abs(att["process_max_lateness_us"] - 2000.0) < 1e-6
+
+
+def test_a_process_miss_lists_its_page_faults() -> None:
+    windows = [(10.0, 10.003, 0.0025, 0, 0.0025, 0, 0, 4e-6, 2e-6, 3)]
+    fly = _fly(windows)
+    fly["cpu_probe"] = {"start_p50_us": 4.0, "end_p50_us": 2.0}
+    assert attribute(fly)["process_misses"][0]["page_faults"] == [3]
+    assert attribute(_fly([(10.0, 10.003, 0.0025, 0)]))["process_misses"][0]["page_faults"] \
+        == [-1]                                       # older records: unknown

@@ -1,4 +1,4 @@
-"""The control thread's CPU-speed probe and its record in the loop health (pure)."""
+"""The loop health record and the control thread's CPU-speed probe (pure)."""
 
 from __future__ import annotations
 
@@ -36,3 +36,13 @@ def test_without_a_probe_misses_carry_nan_and_there_is_no_summary() -> None:
     h.tick(1e-5, 2.5e-3, True, deadline_s=1.0)
     assert h.probe_summary() == {} and math.isnan(h.miss_probe_start[0])
     assert math.isnan(h.miss_probe_end[0]) and not h.probe_start
+
+
+def test_the_latest_wake_up_that_ended_in_time_is_kept_apart() -> None:
+    h = HealthMonitor(500.0, 100.0)
+    h.tick(3e-4, 2e-4, False)
+    h.tick(5e-3, 2e-4, True, deadline_s=1.0)       # a miss: not among those in time
+    h.tick(1e-4, 2e-4, False)
+    report = h.report(1.0, 0.1)
+    assert math.isclose(report.jitter_max_unmissed_us, 300.0)
+    assert math.isclose(report.jitter_max_us, 5000.0)
