@@ -457,6 +457,8 @@ def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[s
         "first_heartbeat_s": fly["first_heartbeat_s"], "boot_s": fly["boot_s"],
         "client_rx_msgs_per_s": fly["client_rx_msgs_per_s"],
         "gc": fly.get("gc"), "cpu_probe": fly.get("cpu_probe"),
+        "wakeups": fly.get("wakeups"),
+        **{k: fly.get(k) for k in ("blocked_wakeups", "preempted_wakeups", "faulted_wakeups")},
         "watchdog_stalls": wd.get("count", 0),
         "watchdog_causes": wd.get("causes", {}),
         "handler_errors": fly["handler_errors"], "links": fly["links"],
@@ -519,6 +521,9 @@ def cli(argv: list[str]) -> None:
         print(f"  CPU-speed probe: p50 {pr['start_p50_us']:.1f} us at the start of a wake-up, "
               f"{pr['end_p50_us']:.1f} us at its end; {pr['slow_wakeups']} of "
               f"{pr['wakeups']} wake-ups had one {pr['slow_factor']:g}x slow")
+    print(f"  of {out['wakeups']} wake-ups the loop thread blocked (the GIL) in "
+          f"{out['blocked_wakeups']}, was preempted in {out['preempted_wakeups']}, took a "
+          f"page fault in {out['faulted_wakeups']}")
     print(f"  tick work p99 {out['work_p99_us']:.0f} us, max {out['work_max_us']:.0f} us; "
           f"setpoint-to-rotor p99 {out['setpoint_to_rotor_p99_us']:.0f} us; GC {out['gc']}")
     print(f"  CPU {out['cpu_percent']:.1f} % flying, {out['idle_cpu_percent']:.1f} % idle; "

@@ -50,6 +50,11 @@ class HealthReport:
     work_cpu_p99_us: float = math.nan   # the control thread's CPU time per wake-up
     work_cpu_max_us: float = math.nan
     jitter_max_unmissed_us: float = math.nan   # the latest wake-up that still ended in time
+    # wake-ups in which the loop thread blocked (the GIL: another thread asked for it, it was
+    # made to drop it and waited to get it back), was preempted, or took a page fault
+    blocked_wakeups: int = -1
+    preempted_wakeups: int = -1
+    faulted_wakeups: int = -1
 
     def to_json(self) -> dict[str, float | int]:
         return asdict(self)
@@ -109,6 +114,8 @@ class HealthMonitor:
         self.miss_probe_start = array("d")
         self.miss_probe_end = array("d")
         self.late_max_unmissed = 0.0
+        self.blocked_wakeups = self.preempted_wakeups = self.faulted_wakeups = 0
+        self.counted_switches = False
         self.ticks = 0
         self.stalls = 0
         self.stall_s = 0.0
@@ -125,12 +132,17 @@ class HealthMonitor:
         (the runner's ``MISS_PHASES``), ``switches`` its voluntary and involuntary context
         switches and its page faults (``getrusage(RUSAGE_THREAD)``: a wake-up off its CPU
         that neither blocked nor was preempted had its vCPU taken by the host; a fault is
-        the kernel's work inside the wake-up, on its CPU), kept for misses only;
+        the kernel's work inside the wake-up, on its CPU), counted for all, kept for misses;
         ``probe_s`` the CPU-speed probe's time at its start and end (``bridge.cpu_probe``;
         None without one), kept for every wake-up."""
         self.lateness.append(lateness_s)
         self.work.append(work_s)
         self.work_cpu.append(cpu_s)
+        if switches[0] >= 0:
+            self.counted_switches = True
+            self.blocked_wakeups += switches[0] > 0
+            self.preempted_wakeups += switches[1] > 0
+            self.faulted_wakeups += switches[2] > 0
         if not missed:
             if lateness_s > self.late_max_unmissed:
                 self.late_max_unmissed = lateness_s
@@ -200,4 +212,7 @@ class HealthMonitor:
             work_cpu_p99_us=_pct(work_cpu, 0.99),
             work_cpu_max_us=work_cpu[-1] if work_cpu else math.nan,
             jitter_max_unmissed_us=self.late_max_unmissed * 1e6 if lat else math.nan,
+            **({"blocked_wakeups": self.blocked_wakeups,
+                "preempted_wakeups": self.preempted_wakeups,
+                "faulted_wakeups": self.faulted_wakeups} if self.counted_switches else {}),
         )

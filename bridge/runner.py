@@ -395,6 +395,7 @@ class Runner:
         else:
             self._guard(v.tick, perf)
         end = perf()
+        ru1 = thread_rusage() if ru0 is not None else None
         if v.sp_used and self.pending_latency is not None:
             health.setpoint_latency(wake - self.pending_latency,
                                     v.actuation_time - self.pending_latency)
@@ -406,14 +407,13 @@ class Runner:
                 self.wake_w.send(b"x")
         missed = end > deadline + batch * period
         phases = None
-        switches = (-1, -1, -1)
+        switches = (-1, -1, -1)        # in the wake-up up to its end: blocked, preempted, faults
+        if ru0 is not None and ru1 is not None:
+            switches = (ru1.ru_nvcsw - ru0.ru_nvcsw, ru1.ru_nivcsw - ru0.ru_nivcsw,
+                        ru1.ru_minflt + ru1.ru_majflt - ru0.ru_minflt - ru0.ru_majflt)
         if missed:      # where the wake-up's time went: inbox, the tick's parts, the rest
             ph = v.phase_s
             phases = (drained - wake, *ph, end - drained - sum(ph))
-            ru1 = thread_rusage()
-            if ru0 is not None and ru1 is not None:
-                switches = (ru1.ru_nvcsw - ru0.ru_nvcsw, ru1.ru_nivcsw - ru0.ru_nivcsw,
-                            ru1.ru_minflt + ru1.ru_majflt - ru0.ru_minflt - ru0.ru_majflt)
         health.tick(lateness, end - wake, missed, batch, deadline, time.thread_time() - cpu0,
                     phases, switches, (probe_a, probe()) if probe is not None else None)
         return batch
