@@ -55,7 +55,15 @@ INBOX_MAX = 512
 SETPOINT_BURST_MAX = 16        # setpoints kept between two ticks (oldest dropped, counted)
 SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET",
                             "SET_POSITION_TARGET_GLOBAL_INT"})
-SWITCH_INTERVAL_S = 0.0005    # GIL switch interval once flying (default 5 ms)
+# Once flying, a thread waiting for the GIL makes its holder drop it after one control period
+# (CPython's switch interval; default 5 ms). At 0.5 ms the I/O thread, woken by a datagram
+# in the middle of a tick that ran long, made the tick drop the GIL and wait to get it back
+# (a wake-up of a sleeping thread; on a VM a vCPU the host must run again): 850 and 46 of 60000
+# wake-ups blocked in two 2-minute bench loops, 14 and 24 with one period. The other threads
+# do not hold the GIL at a deadline (TickSchedule.between_ticks), so the loop does not wait
+# for this interval either.
+SWITCH_INTERVAL_PERIODS = 1.0
+SWITCH_INTERVAL_MAX_S = 0.005  # CPython's default
 GC_YOUNG = 700                 # collect the young generation after this many allocations
 GC_OLDER = 10                  # (CPython's default thresholds, run by the I/O thread instead)
 # a late wake-up's time [us] in runner.stats()["miss_phases_us"]: the inbox, the flying
@@ -268,7 +276,7 @@ class Runner:
     def _attach(self, cascade: Any) -> None:
         """Control thread: the vehicle gets its cascade; loop health is measured from here."""
         self.vehicle.attach_cascade(cascade)
-        sys.setswitchinterval(SWITCH_INTERVAL_S)     # hand the GIL to the loop promptly
+        sys.setswitchinterval(switch_interval_s(self.sched.period_s))
         gc.collect()
         gc.freeze()            # start-up objects (numpy, scipy, control) leave the GC's scans
         gc.disable()           # from now on the I/O thread collects, between ticks (_gc_step)
@@ -588,6 +596,13 @@ class Runner:
                 tap(msg, link)
             except Exception:                     # a tap's bug must not stop the I/O loop
                 self.errors += 1
+
+
+def switch_interval_s(period_s: float) -> float:
+    """The GIL switch interval for a control period [s] (``SWITCH_INTERVAL_PERIODS``)."""
+    if not period_s > 0 or math.isinf(period_s):
+        return SWITCH_INTERVAL_MAX_S
+    return min(SWITCH_INTERVAL_MAX_S, SWITCH_INTERVAL_PERIODS * period_s)
 
 
 def thread_rusage() -> Any:

@@ -57,3 +57,11 @@ def test_wake_ups_that_blocked_were_preempted_or_faulted_are_counted() -> None:
     unknown = HealthMonitor(500.0, 100.0)
     unknown.tick(1e-5, 2e-4, False)                 # no getrusage here: not counted
     assert unknown.report(1.0, 0.1).blocked_wakeups == -1
+
+
+def test_the_gil_switch_interval_is_one_control_period() -> None:
+    from bridge.runner import SWITCH_INTERVAL_MAX_S, switch_interval_s
+    assert math.isclose(switch_interval_s(0.002), 0.002)          # 500 Hz
+    assert math.isclose(switch_interval_s(1.0 / 20000), 5e-5)     # 500 Hz at 40x real time
+    assert switch_interval_s(0.01) == SWITCH_INTERVAL_MAX_S       # 100 Hz: CPython's default
+    assert switch_interval_s(math.inf) == SWITCH_INTERVAL_MAX_S   # no loop yet
