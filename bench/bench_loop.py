@@ -40,7 +40,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bridge.realtime import RT_PRIORITY_FLOOR, set_fifo
+from bridge.realtime import RT_PRIORITY_FLOOR, next_on_grid, set_fifo
 
 REPO = Path(__file__).resolve().parents[1]
 FLOOR_LATE_S = 0.001          # floor wake-ups later than this are kept as "host was busy" marks
@@ -102,7 +102,7 @@ def floor_loop(rate_hz: float, out: Path, realtime: bool, cpu: int | None = None
     work: list[tuple[float, float]] = []
     marks: list[tuple[float, float]] = []
     perf = time.perf_counter
-    t0 = perf()
+    t0 = off_grid(perf(), period)
     k = 0
     while not stop.is_set():
         k += 1
@@ -118,7 +118,7 @@ def floor_loop(rate_hz: float, out: Path, realtime: bool, cpu: int | None = None
         if late > FLOOR_LATE_S:
             marks.append((dl, late))
         if late > 0.5:                     # frozen: re-anchor like the vehicle does
-            t0, k = perf(), 0
+            t0, k = off_grid(perf(), period), 0
     lat.sort()
     n = len(lat)
     durs = sorted(w for _, w in work)
@@ -132,6 +132,15 @@ def floor_loop(rate_hz: float, out: Path, realtime: bool, cpu: int | None = None
         "ref_median_us": median * 1e6,
         "ref_p99_us": durs[int(0.99 * len(durs))] * 1e6 if durs else math.nan,
         "slow_marks": [(t, w) for t, w in work if w > SLOW_FACTOR * median]}))
+
+
+def off_grid(t_s: float, period_s: float) -> float:
+    """The first time after ``t_s`` half a period after a multiple of ``period_s``: the
+    vehicle's deadlines are on that grid (``bridge.runner.next_on_grid``), so a floor at the
+    same rate wakes between its ticks. At a random phase a floor on the control thread's CPU
+    preempted every tick in some runs (64 % of the wake-ups of one 10-minute run, CPU 37 %
+    against 25-29 %) and almost none in others."""
+    return next_on_grid(t_s - 0.5 * period_s, period_s) + 0.5 * period_s
 
 
 class Client:

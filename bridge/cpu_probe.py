@@ -5,11 +5,14 @@ Why: on a VM the vCPU itself runs slower at times. Measured here (a 2-core KVM g
 fixed compiled loop, alone on its CPU with nothing else in the guest, took up to 30x its
 median for 0.5-24 ms at a time, on one vCPU at a time (two probes pinned to the two vCPUs
 were slow together only as often as chance makes them); a single-threaded lockstep vehicle
-with the collector off had 28 ticks 4-10x their median in 90 s, 21 of them with this probe
-3x slow right before or after the tick (0.4 % of all probes are). The bench's floor process,
-asleep 99 % of the time, sees such a window only when one of its wake-ups falls in it; the
-control thread, on its CPU a quarter of the time, is in far more of them. The probe is the
-floor's unit of work inside the wake-up itself.
+with the collector off had 28 ticks 4-11x their median in 90 s, 21 of them with this probe
+(2000 turns) 3x slow right before or after the tick (0.4 % of all probes were). In the
+real-time vehicle 1.8 % of all wake-ups have a probe 3x slow (the one right after the sleep
+varies more), and 14 of the 20 misses that no other rule of ``bench loop`` explained in a
+10-minute run (70 %, 40x that rate). The bench's floor process, asleep 99 % of the time,
+sees such a window only when one of its wake-ups falls in it; the control thread, on its
+CPU a quarter of the time, is in far more of them. The probe is the floor's unit of work
+inside the wake-up itself.
 
 What can make it slow: only the CPU. It touches no memory (a dependent multiply-add chain in
 registers: no cache misses, no page faults), makes no system call, holds the GIL (compiled,

@@ -24,6 +24,7 @@ page of the process anyway).
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 
 # The loops sleep nearly all the time; higher preempts lower.
@@ -100,6 +101,14 @@ def lock_memory() -> str:
     if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) != 0:
         return f"mlockall: {os.strerror(ctypes.get_errno())}"
     return ""
+
+
+def next_on_grid(t_s: float, period_s: float) -> float:
+    """The first multiple of ``period_s`` after ``t_s`` [s] (``time.perf_counter``, the
+    system's monotonic clock, the same in every process). A real-time loop's deadlines sit
+    on this grid, so another process can keep clear of them (``bench loop``'s floor wakes
+    half a period after each)."""
+    return (math.floor(t_s / period_s) + 1) * period_s
 
 
 def set_normal(tid: int = 0) -> None:

@@ -37,6 +37,7 @@ from bridge.realtime import (
     RT_PRIORITY_WATCHDOG,
     OverrunGuard,
     lock_memory,
+    next_on_grid,
     set_fifo,
     set_normal,
 )
@@ -347,10 +348,11 @@ class Runner:
                 wd.arm(deadline)
             slept = sleep_until(deadline, spin)
             wake = perf()
-            if self.reanchor:      # steady state starts now (after design and GC freeze)
-                self.reanchor = False
-                t0, k, deadline = wake, 0, wake
-                self.restart_health(wake)
+            if self.reanchor:      # steady state starts now (after design and GC freeze),
+                self.reanchor = False      # its deadlines on the period's grid of the clock
+                t0, k = next_on_grid(wake, period), 0
+                self.restart_health(t0)
+                continue
             lateness = wake - deadline
             if self.overrun.overran(slept, wake) and self.rt_control:
                 self.leave_realtime(lateness)
@@ -363,8 +365,9 @@ class Runner:
                 # Vehicle time pauses with it instead of jumping ahead, so a host freeze does
                 # not look like a setpoint loss to the offboard failsafe. Counted, not hidden.
                 health.stall(lateness)
-                t0 += lateness
-                deadline += lateness       # (the jitter record keeps the true lateness)
+                shift = math.ceil(lateness / period) * period   # (whole periods: on the grid)
+                t0 += shift
+                deadline += shift          # (the jitter record keeps the true lateness)
             batch = self.step(deadline, wake, lateness, period, True)
             k += batch
             if wd is not None:

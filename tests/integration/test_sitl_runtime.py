@@ -216,6 +216,8 @@ def test_every_miss_records_where_its_wake_up_went(tmp_path: Path) -> None:
     for (t0, t1, cpu, _, work, blocked, preempted, *probe, faults), p in zip(
             windows, phases, strict=True):
         assert len(probe) == 2 and all(math.isnan(x) for x in probe) and faults >= 0
+        period = 1.0 / (500 * 20)                    # deadlines on the clock's period grid
+        assert abs(t0 / period - round(t0 / period)) < 1e-3
         assert tuple(p) == MISS_PHASES and min(p.values()) >= 0
         assert sum(p.values()) <= (t1 - t0) * 1e6 + 2     # within the wake-up (us rounding)
         assert 0 < work <= t1 - t0 and 0 <= cpu <= work + 1e-3

@@ -65,3 +65,15 @@ def test_the_gil_switch_interval_is_one_control_period() -> None:
     assert math.isclose(switch_interval_s(1.0 / 20000), 5e-5)     # 500 Hz at 40x real time
     assert switch_interval_s(0.01) == SWITCH_INTERVAL_MAX_S       # 100 Hz: CPython's default
     assert switch_interval_s(math.inf) == SWITCH_INTERVAL_MAX_S   # no loop yet
+
+
+def test_the_loop_s_deadlines_and_the_floor_s_keep_half_a_period_apart() -> None:
+    from bench.bench_loop import off_grid
+    from bridge.realtime import next_on_grid
+    assert math.isclose(next_on_grid(10.0031, 0.002), 10.004)
+    assert math.isclose(next_on_grid(10.004, 0.002), 10.006)          # strictly after
+    assert math.isclose(off_grid(10.0031, 0.002), 10.005)
+    assert math.isclose(off_grid(10.0051, 0.002), 10.007)
+    for t in (0.0, 1.23456, 31234.5678):
+        on, off = next_on_grid(t, 0.002), off_grid(t, 0.002)
+        assert on > t and off > t and math.isclose((off - on) % 0.002, 0.001, abs_tol=1e-9)
