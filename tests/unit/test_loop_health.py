@@ -77,3 +77,19 @@ def test_the_loop_s_deadlines_and_the_floor_s_keep_half_a_period_apart() -> None
     for t in (0.0, 1.23456, 31234.5678):
         on, off = next_on_grid(t, 0.002), off_grid(t, 0.002)
         assert on > t and off > t and math.isclose((off - on) % 0.002, 0.001, abs_tol=1e-9)
+
+
+def test_the_cpu_bench_finds_slow_stretches_and_their_coincidence() -> None:
+    from bench.bench_cpu import summarize
+    rows0 = [(i * 1e-3, 50e-6) for i in range(1000)]
+    rows0[100] = (0.1, 1e-3)                         # a stretch of three slow units ...
+    rows0[101] = (0.101, 400e-6)
+    rows0[102] = (0.102, 300e-6)
+    rows0[700] = (0.7, 200e-6)                       # ... and one alone
+    rows1 = [(i * 1e-3 + 2e-4, 50e-6) for i in range(1000)]
+    rows1[100] = (0.1002, 600e-6)                    # CPU 1 slow at the same moment
+    out = summarize([{"cpu": 0, "rows": rows0}, {"cpu": 1, "rows": rows1}], 1.0)
+    c0 = out["cpus"]["0"]
+    assert (c0["slow_units"], c0["stretches"], c0["max_over_median"]) == (4, 2, 20.0)
+    assert c0["stretch_ms_max"] == 2.0
+    assert out["coincident"]["with_other_near"] == 1 and out["coincident"]["slow_units"] == 4
