@@ -44,7 +44,6 @@ from bridge.health import HealthReport
 from bridge.realtime import RT_PRIORITY_CONTROL, RT_PRIORITY_IO, OverrunGuard, lock_memory
 from bridge.runner import (
     STALL_S,
-    GilIntervals,
     Runner,
     RunnerOptions,
     leave_realtime,
@@ -174,16 +173,13 @@ class FleetHost:
         if wd is not None:
             wd.control_tid = threading.get_native_id()
         perf = time.perf_counter
-        gil = GilIntervals(period)
         t0 = perf()
         k = 0
         while not self.stop.is_set():
             deadline = t0 + k * period
             if wd is not None:
                 wd.arm(deadline)
-            gil.asleep()
             slept = sleep_until(deadline, spin)
-            gil.ticking()
             wake = perf()
             if self.reanchor:
                 self.reanchor = False

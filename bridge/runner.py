@@ -56,17 +56,15 @@ INBOX_MAX = 512
 SETPOINT_BURST_MAX = 16        # setpoints kept between two ticks (oldest dropped, counted)
 SETPOINT_TYPES = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET",
                             "SET_POSITION_TARGET_GLOBAL_INT"})
-# CPython's switch interval: how long a thread waiting for the GIL waits before it makes the
-# holder drop it (default 5 ms). The loop sets it by what it is doing (``GilIntervals``):
-# - while it ticks, one control period: at 0.5 ms the I/O thread, woken by a datagram in the
-#   middle of a tick that ran long, made the tick drop the GIL and wait to get it back (a
-#   wake-up of a sleeping thread; on a VM a vCPU the host must run again): 850 and 46 of
-#   60000 wake-ups blocked in two 2-minute bench loops, 14 and 24 with one period;
-# - while it sleeps toward its deadline, 0.5 ms: that is how long it then waits at most for
-#   the GIL if another thread's unit of work runs past the deadline.
+# Once flying, a thread waiting for the GIL makes its holder drop it after one control period
+# (CPython's switch interval; default 5 ms). At 0.5 ms the I/O thread, woken by a datagram
+# in the middle of a tick that ran long, made the tick drop the GIL and wait to get it back
+# (a wake-up of a sleeping thread; on a VM a vCPU the host must run again): 850 and 46 of 60000
+# wake-ups blocked in two 2-minute bench loops, 14 and 24 with one period. The other threads
+# do not hold the GIL at a deadline (TickSchedule.between_ticks), so the loop does not wait
+# for this interval either.
 SWITCH_INTERVAL_PERIODS = 1.0
 SWITCH_INTERVAL_MAX_S = 0.005  # CPython's default
-SWITCH_INTERVAL_WAKE_S = 0.0005
 GC_YOUNG = 700                 # collect the young generation after this many allocations
 GC_OLDER = 10                  # (CPython's default thresholds, run by the I/O thread instead)
 # a late wake-up's time [us] in runner.stats()["miss_phases_us"]: the inbox, the flying
@@ -279,6 +277,7 @@ class Runner:
     def _attach(self, cascade: Any) -> None:
         """Control thread: the vehicle gets its cascade; loop health is measured from here."""
         self.vehicle.attach_cascade(cascade)
+        sys.setswitchinterval(switch_interval_s(self.sched.period_s))
         gc.collect()
         gc.freeze()            # start-up objects (numpy, scipy, control) leave the GC's scans
         gc.disable()           # from now on the I/O thread collects, between ticks (_gc_step)
@@ -340,7 +339,6 @@ class Runner:
         wd = self.watchdog
         if wd is not None:
             wd.control_tid = threading.get_native_id()
-        gil = GilIntervals(period)
         t0 = time.perf_counter()
         k = 0
         perf = time.perf_counter
@@ -348,9 +346,7 @@ class Runner:
             deadline = t0 + k * period
             if wd is not None:
                 wd.arm(deadline)
-            gil.asleep()
             slept = sleep_until(deadline, spin)
-            gil.ticking()
             wake = perf()
             if self.reanchor:      # steady state starts now (after design and GC freeze),
                 self.reanchor = False      # its deadlines on the period's grid of the clock
@@ -603,26 +599,6 @@ class Runner:
                 tap(msg, link)
             except Exception:                     # a tap's bug must not stop the I/O loop
                 self.errors += 1
-
-
-class GilIntervals:
-    """The switch interval of a loop with period ``period_s`` [s]: short while it sleeps
-    (``asleep``: it takes the GIL back within ``SWITCH_INTERVAL_WAKE_S`` of its deadline),
-    one period while it ticks (``ticking``: a thread that asks for the GIL waits for the
-    tick to end instead of making it drop the GIL). Two ``sys.setswitchinterval`` calls a
-    wake-up (a store each)."""
-
-    __slots__ = ("tick_s", "wake_s")
-
-    def __init__(self, period_s: float) -> None:
-        self.wake_s = min(SWITCH_INTERVAL_WAKE_S, switch_interval_s(period_s))
-        self.tick_s = switch_interval_s(period_s)
-
-    def asleep(self) -> None:
-        sys.setswitchinterval(self.wake_s)
-
-    def ticking(self) -> None:
-        sys.setswitchinterval(self.tick_s)
 
 
 def switch_interval_s(period_s: float) -> float:

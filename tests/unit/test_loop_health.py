@@ -67,23 +67,6 @@ def test_the_gil_switch_interval_is_one_control_period() -> None:
     assert switch_interval_s(math.inf) == SWITCH_INTERVAL_MAX_S   # no loop yet
 
 
-def test_the_loop_takes_the_gil_back_quickly_and_keeps_it_while_it_ticks() -> None:
-    import sys
-
-    from bridge.runner import GilIntervals
-    before = sys.getswitchinterval()
-    try:
-        gil = GilIntervals(0.002)
-        gil.asleep()
-        assert math.isclose(sys.getswitchinterval(), 0.0005)
-        gil.ticking()
-        assert math.isclose(sys.getswitchinterval(), 0.002)
-        fast = GilIntervals(1.0 / 20000)                # 40x real time: never above a period
-        assert math.isclose(fast.wake_s, 5e-5) and math.isclose(fast.tick_s, 5e-5)
-    finally:
-        sys.setswitchinterval(before)
-
-
 def test_the_loop_s_deadlines_and_the_floor_s_keep_half_a_period_apart() -> None:
     from bench.bench_loop import off_grid
     from bridge.realtime import next_on_grid
