@@ -2,9 +2,10 @@
 timed at the start and the end of every wake-up while the stall watchdog is on.
 
 Why: on a VM the vCPU itself runs slower at times. Measured here (a 2-core KVM guest): a
-fixed compiled loop, alone on its CPU with nothing else in the guest, took up to 30x its
-median for 0.5-24 ms at a time, on one vCPU at a time (two probes pinned to the two vCPUs
-were slow together only as often as chance makes them); a single-threaded lockstep vehicle
+fixed compiled loop, alone on its CPU with nothing else in the guest, took up to 30-57x its
+median, slow for up to 5-24 ms at a time, mostly on one vCPU at a time (two probes pinned
+to the two vCPUs were slow together at 1-2.4x the rate chance gives: ``python -m bench
+cpu``); a single-threaded lockstep vehicle
 with the collector off had 28 ticks 4-11x their median in 90 s, 21 of them with this probe
 (2000 turns) 3x slow right before or after the tick (0.4 % of all probes were). In the
 real-time vehicle 1.8 % of all wake-ups have a probe 3x slow (the one right after the sleep
