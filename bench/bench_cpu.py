@@ -111,6 +111,10 @@ def main(argv: list[str] | None = None) -> None:
     if args.probe_out is not None:
         _probe_run(args.probe_cpu or 0, args.seconds, args.probe_out)
         return
+    from flightcore.fast import available
+    if not available():
+        print("bench cpu needs numba (the unit must be compiled: a Python loop allocates)")
+        return
     cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [0]
     with tempfile.TemporaryDirectory() as tmp:
         paths = [Path(tmp) / f"cpu{c}.json" for c in cpus]

@@ -37,6 +37,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -340,72 +341,46 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
                  probe.get("end_p50_us", math.nan) * 1e-6)
     phases = {round(w[0], 6): p for w, p in zip(fly["miss_windows"],
                                                  fly.get("miss_phases_us") or [], strict=False)}
-    # [start, end, [deadlines], [CPU s], {CPUs it ended on}, first wake-up off its CPU
-    # without a context switch [s] (vCPU taken or interrupts), first wake-up's miss [s],
-    # [probe times (start, end) of its wake-ups [s]], latest wake-up [s], [page faults],
-    # [(voluntary, involuntary) switches]]
-    events: list[list[Any]] = []
+    events: list[StallEvent] = []
     for t0, t1, *more in sorted(fly["miss_windows"]):
-        c = more[0] if more else math.nan
-        on = more[1] if len(more) > 1 else -1
-        pr = (more[5], more[6]) if len(more) > 6 else (math.nan, math.nan)
-        late = (t1 - t0) - more[2] if len(more) > 2 else t1 - t0    # its wake-up's lateness
-        fault = more[7] if len(more) > 7 else -1                     # its page faults
-        sw = (more[3], more[4]) if len(more) > 4 else (-1, -1)       # blocked, preempted
-        if events and t0 <= events[-1][1] + period:
-            events[-1][1] = max(events[-1][1], t1)
-            events[-1][2].append(t0)
-            events[-1][3].append(c)
-            events[-1][4].add(on)
-            events[-1][7].append(pr)
-            events[-1][8] = max(events[-1][8], late)
-            events[-1][9].append(fault)
-            events[-1][10].append(sw)
+        if events and t0 <= events[-1].end_s + period:
+            events[-1].add(t0, t1, more)
         else:
-            events.append([t0, t1, [t0], [c], {on}, _unswitched_off_cpu(more),
-                           t1 - (t0 + period), [pr], late, [fault], [sw]])
+            events.append(StallEvent.first(t0, t1, more, period))
     out: dict[str, Any] = {"events": len(events), "seen_by_floor": 0, "host_by_watchdog": 0,
                            "slow_cpu": 0, "slow_cpu_probe": 0, "off_cpu_unswitched": 0,
                            "process": 0, "process_events": 0, "process_misses": [],
                            "probe_slow_misses": [], "process_max_lateness_us": 0.0}
-    for t0, t1, deadlines, cpus, on, unswitched, over, probes, late, faults, sws in events:
-        recs = [stalls[k] for k in (round(d, 6) for d in deadlines) if k in stalls]
+    for ev in events:
+        t0, t1, n = ev.start_s, ev.end_s, len(ev.deadlines)
+        recs = [stalls[k] for k in (round(d, 6) for d in ev.deadlines) if k in stalls]
         if any(m0 < t1 + period and m0 + ml > t0 - period for m0, ml in marks):
-            out["seen_by_floor"] += len(deadlines)
+            out["seen_by_floor"] += n
         elif any(r["cause"] in host_causes for r in recs):
-            out["host_by_watchdog"] += len(deadlines)
-        elif any(t0 - period < ts < t1 + period for cpu in on for ts, _ in slow.get(cpu, [])):
-            out["slow_cpu"] += len(deadlines)          # the floor's unit of work ran slow there
-        elif _probe_slow(probes, probe_med):
-            out["slow_cpu_probe"] += len(deadlines)    # the tick's own probe ran slow
+            out["host_by_watchdog"] += n
+        elif any(t0 - period < ts < t1 + period for cpu in ev.cpus_on
+                 for ts, _ in slow.get(cpu, [])):
+            out["slow_cpu"] += n                       # the floor's unit of work ran slow there
+        elif _probe_slow(ev.probes, probe_med):
+            out["slow_cpu_probe"] += n                 # the tick's own probe ran slow
             if len(out["probe_slow_misses"]) < 20:     # the evidence, listed
-                out["probe_slow_misses"].append({
-                    "deadline_s": t0, "misses": len(deadlines),
-                    "late_to_end_us": round((t1 - t0) * 1e6),
-                    "tick_cpu_us": [round(c * 1e6) if c == c else None for c in cpus[:8]],
-                    "probe_us": [[round(x * 1e6, 1) for x in p] for p in probes[:8]],
-                    "page_faults": faults[:8],
-                    "phases_us": [phases.get(round(d, 6)) for d in deadlines[:8]]})
-        elif unswitched >= over:
+                out["probe_slow_misses"].append(ev.evidence(phases))
+        elif ev.unswitched_s >= ev.first_over_s:
             # the first late wake-up spent longer than its miss off its CPU without blocking
             # (no voluntary switch: not the GIL, not I/O) or being preempted (no involuntary
             # one): the vCPU was taken or interrupts ran; without that time it was in time
-            out["off_cpu_unswitched"] += len(deadlines)
+            out["off_cpu_unswitched"] += n
         else:
-            out["process"] += len(deadlines)
+            out["process"] += n
             out["process_events"] += 1
-            out["process_max_lateness_us"] = max(out["process_max_lateness_us"], late * 1e6)
+            out["process_max_lateness_us"] = max(out["process_max_lateness_us"],
+                                                 ev.latest_s * 1e6)
             if len(out["process_misses"]) < 20:
                 r = recs[0] if recs else {}
                 out["process_misses"].append({
-                    "deadline_s": t0, "misses": len(deadlines), "late_to_end_us": (t1 - t0) * 1e6,
-                    "tick_cpu_us": [round(c * 1e6) if c == c else None for c in cpus[:8]],
-                    "first_off_cpu_unswitched_us": round(unswitched * 1e6),
-                    "probe_us": [[round(x * 1e6, 1) if x == x else None for x in p]
-                                 for p in probes[:8]],
-                    "page_faults": faults[:8],
-                    "switches_blocked_preempted": sws[:8],
-                    "phases_us": [phases.get(round(d, 6)) for d in deadlines[:8]],
+                    **ev.evidence(phases),
+                    "first_off_cpu_unswitched_us": round(ev.unswitched_s * 1e6),
+                    "switches_blocked_preempted": ev.switches[:8],
                     "cause": r.get("cause"), "state": r.get("control_state"),
                     "syscall": r.get("control_syscall"), "in_tick": r.get("in_tick"),
                     **{k: r.get(k) for k in ("exec_frac", "cpu_wait_frac", "stolen_frac",
@@ -414,6 +389,53 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
                     "control_stack": (r.get("stacks", {}).get("sitl-control") or [""])[-1:],
                     "io_stack": (r.get("stacks", {}).get("sitl-io") or [""])[-1:]})
     return out
+
+
+@dataclass
+class StallEvent:
+    """A stall and the catch-up misses right after it, from the runner's ``miss_windows``
+    (``(deadline, end, cpu, on, work, blocked, preempted, probe start, probe end, faults)``
+    [s]; older records carry fewer fields)."""
+
+    start_s: float
+    end_s: float
+    first_over_s: float             # how far the first late wake-up ran past its period
+    unswitched_s: float             # its time off its CPU without a context switch
+    deadlines: list[float] = field(default_factory=list)
+    cpu_s: list[float] = field(default_factory=list)            # CPU time of each wake-up
+    cpus_on: set[int] = field(default_factory=set)              # the CPUs they ended on
+    probes: list[tuple[float, float]] = field(default_factory=list)
+    faults: list[int] = field(default_factory=list)
+    switches: list[tuple[int, int]] = field(default_factory=list)   # blocked, preempted
+    latest_s: float = 0.0           # the latest wake-up's lateness
+
+    @classmethod
+    def first(cls, t0: float, t1: float, more: list[Any], period: float) -> StallEvent:
+        ev = cls(t0, t1, t1 - (t0 + period), _unswitched_off_cpu(more))
+        ev.add(t0, t1, more)
+        return ev
+
+    def add(self, t0: float, t1: float, more: list[Any]) -> None:
+        """One more miss window of this event."""
+        self.end_s = max(self.end_s, t1)
+        self.deadlines.append(t0)
+        self.cpu_s.append(more[0] if more else math.nan)
+        self.cpus_on.add(more[1] if len(more) > 1 else -1)
+        self.probes.append((more[5], more[6]) if len(more) > 6 else (math.nan, math.nan))
+        self.faults.append(more[7] if len(more) > 7 else -1)
+        self.switches.append((more[3], more[4]) if len(more) > 4 else (-1, -1))
+        late = (t1 - t0) - more[2] if len(more) > 2 else t1 - t0   # the wake-up's lateness
+        self.latest_s = max(self.latest_s, late)
+
+    def evidence(self, phases: dict[float, Any]) -> dict[str, Any]:
+        """What the event's late wake-ups record (the first 8)."""
+        return {"deadline_s": self.start_s, "misses": len(self.deadlines),
+                "late_to_end_us": round((self.end_s - self.start_s) * 1e6),
+                "tick_cpu_us": [round(c * 1e6) if c == c else None for c in self.cpu_s[:8]],
+                "probe_us": [[round(x * 1e6, 1) if x == x else None for x in p]
+                             for p in self.probes[:8]],
+                "page_faults": self.faults[:8],
+                "phases_us": [phases.get(round(d, 6)) for d in self.deadlines[:8]]}
 
 
 def _probe_slow(probes: list[tuple[float, float]], median_s: tuple[float, float]) -> bool:

@@ -18,6 +18,16 @@ from bridge.watchdog import (
 )
 
 
+def _busy(cpu_s: float = 0.02) -> None:
+    """Compute for ``cpu_s`` of this thread's CPU time: the kernel adds a running thread's
+    time to ``schedstat`` at scheduler ticks (4 ms here), so a fixed short loop may not
+    cross one on a fast machine."""
+    import time
+    t = time.thread_time()
+    while time.thread_time() - t < cpu_s:
+        sum(range(1000))
+
+
 def _stall(**kw: object) -> Stall:
     base: dict[str, object] = {"deadline_s": 10.0, "lateness_s": 0.008, "overrun_s": 0.0085}
     base.update(kw)
@@ -73,7 +83,7 @@ def test_sample_task_reads_this_thread() -> None:
     import time
 
     a = sample_task(threading.get_native_id())
-    sum(range(200_000))
+    _busy()
     b = sample_task(threading.get_native_id())
     assert b.exec_s > a.exec_s and b.wait_s >= a.wait_s and b.nvcsw >= a.nvcsw >= 0
     assert a.majflt >= 0 and b.t_s > a.t_s and b.steal_s >= a.steal_s
@@ -88,7 +98,7 @@ def test_kept_open_files_read_the_same_as_fresh_ones() -> None:
     files = TaskFiles(tid)
     try:
         a = sample_task(tid, files)
-        sum(range(200_000))
+        _busy()
         b = sample_task(tid, files)                 # re-read at offset 0: the new values
         fresh = sample_task(tid)
         assert b.exec_s > a.exec_s and fresh.exec_s >= b.exec_s
