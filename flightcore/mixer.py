@@ -1,7 +1,11 @@
 """Mixer: invert eq. (4) from (thrust, roll/pitch/yaw torque) to rotor speeds, with saturation.
 
-Priority when the rotors cannot deliver the wrench: give up yaw torque first, then collective
-thrust (shifted to keep roll/pitch), and only then roll/pitch (scaled down together).
+Priority when the rotors cannot deliver the wrench, as PX4's allocator with air mode off
+(MC_AIRMODE 0, ``ControlAllocationSequentialDesaturation::mixAirmodeDisabled``): roll/pitch
+torque first, for which the collective thrust may be lowered but never raised; roll/pitch
+scaled down together when lowering it is not enough; yaw torque in the room that is left.
+Raising the collective to make room for a torque (air mode) turns every saturated tilt into a
+climb: at T/W 4.9 the middle of the rotors' range is 2.4 g.
 """
 
 from __future__ import annotations
@@ -42,7 +46,17 @@ def mix(thrust_n: float, torque_frd_nm: tuple[float, float, float], params: Vehi
         return (math.sqrt(s1), math.sqrt(s2), math.sqrt(s3), math.sqrt(s4)), False
     diff = [cx * X + cy * Y for cx, cy in zip(_CX, _CY, strict=True)]
 
-    # 1. Yaw: shrink Z towards 0 (never past it) until every rotor fits, if that is possible.
+    # 1. Roll/pitch: the largest share k <= 1 of the differential that fits between the limits
+    #    with a collective no higher than commanded (the differential sums to zero: dmin <= 0).
+    dmin, dmax = min(diff), max(diff)
+    k = 1.0
+    if dmax - dmin > hi - lo:
+        k = (hi - lo) / (dmax - dmin)
+    if dmin < 0.0 and a4 + k * dmin < lo:
+        k = min(k, max(0.0, (a4 - lo) / -dmin))
+    a4 = min(a4, hi - k * dmax)                     # 2. lower the collective to fit the top
+    diff = [k * di for di in diff]
+    # 3. Yaw: shrink Z towards 0 (never past it) until every rotor fits, if that is possible.
     z_lo, z_hi = -math.inf, math.inf
     for di, cz in zip(diff, _CZ, strict=True):
         base = a4 + di
@@ -50,16 +64,6 @@ def mix(thrust_n: float, torque_frd_nm: tuple[float, float, float], params: Vehi
         z_lo, z_hi = max(z_lo, bounds[0]), min(z_hi, bounds[1])
     Z = min(max(Z, z_lo), z_hi) if z_lo <= 0.0 <= z_hi else 0.0
     diff = [di + cz * Z for di, cz in zip(diff, _CZ, strict=True)]
-    # 2. Collective: shift it to keep the differential inside the limits.
-    span_lo, span_hi = lo - min(diff), hi - max(diff)
-    if span_lo <= span_hi:
-        a4 = min(max(a4, span_lo), span_hi)
-    else:
-        # 3. Roll/pitch: scale the differential to the available span around its middle.
-        width = max(diff) - min(diff)
-        k = (hi - lo) / width if width > 0 else 0.0
-        diff = [k * di for di in diff]
-        a4 = (lo + hi) / 2.0 - (max(diff) + min(diff)) / 2.0
     s = [min(max(a4 + di, lo), hi) for di in diff]
     return _sqrt4(s), True
 

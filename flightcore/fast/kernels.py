@@ -467,6 +467,14 @@ def mix(cp, thrust_n: float, tx: float, ty: float, tz: float):
     d1 = -0.5 * X + 0.0 * Y
     d2 = 0.0 * X + 0.5 * Y
     d3 = 0.5 * X + 0.0 * Y
+    dmin, dmax = _min4(d0, d1, d2, d3), _max4(d0, d1, d2, d3)
+    k = 1.0
+    if dmax - dmin > hi - lo:
+        k = (hi - lo) / (dmax - dmin)
+    if dmin < 0.0 and a4 + k * dmin < lo:
+        k = pymin(k, pymax(0.0, (a4 - lo) / -dmin))
+    a4 = pymin(a4, hi - k * dmax)
+    d0, d1, d2, d3 = k * d0, k * d1, k * d2, k * d3
     z_lo, z_hi = -math.inf, math.inf
     for i in range(4):
         di = d0 if i == 0 else d1 if i == 1 else d2 if i == 2 else d3
@@ -476,14 +484,6 @@ def mix(cp, thrust_n: float, tx: float, ty: float, tz: float):
         z_lo, z_hi = pymax(z_lo, b0), pymin(z_hi, b1)
     Z = pymin(pymax(Z, z_lo), z_hi) if z_lo <= 0.0 <= z_hi else 0.0
     d0, d1, d2, d3 = d0 + -0.25 * Z, d1 + 0.25 * Z, d2 + -0.25 * Z, d3 + 0.25 * Z
-    span_lo, span_hi = lo - _min4(d0, d1, d2, d3), hi - _max4(d0, d1, d2, d3)
-    if span_lo <= span_hi:
-        a4 = pymin(pymax(a4, span_lo), span_hi)
-    else:
-        width = _max4(d0, d1, d2, d3) - _min4(d0, d1, d2, d3)
-        k = (hi - lo) / width if width > 0 else 0.0
-        d0, d1, d2, d3 = k * d0, k * d1, k * d2, k * d3
-        a4 = (lo + hi) / 2.0 - (_max4(d0, d1, d2, d3) + _min4(d0, d1, d2, d3)) / 2.0
     s1 = pymin(pymax(a4 + d0, lo), hi)
     s2 = pymin(pymax(a4 + d1, lo), hi)
     s3 = pymin(pymax(a4 + d2, lo), hi)

@@ -16,6 +16,7 @@ from flightcore.stages import Estimate
 NAN, INF = math.nan, math.inf
 POS_YAW = 0x09F8           # MAVSDK position + yaw
 VEL = 0x0DC7               # velocity only, no yaw
+YAW_IGNORE = mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 POS_VEL_ACC = 0x0C00       # position + velocity + acceleration, yaw ignored, yaw rate ignored
 LEVEL = (0.0, 0.0, 0.0)
 EST = Estimate((1.0, 2.0, -3.0), (0.5, 0.0, 0.0), (0.0, 0.0, math.pi / 2), (0.0, 0.0, 0.0))
@@ -97,6 +98,33 @@ def test_velocity_setpoints_fly_at_that_velocity() -> None:
         sim.run(0.05)
     assert v.est.vel_ned_m_s[0] == pytest.approx(1.0, abs=0.05)
     assert abs(v.est.pos_ned_m[2] + 2.0) < 0.1
+
+
+@pytest.mark.parametrize("frame", [mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED])
+def test_velocity_step_neither_climbs_nor_rocks(frame: int) -> None:
+    """A 1 m/s forward step from hover, yaw ignored, as the PX4 conformance test sends it:
+    the vehicle does not climb, roll or turn, and settles. (With a mixer that raised the
+    collective to make room for the pitch torque, it climbed at 0.8 m/s, rolled and turned
+    0.3 rad, and in BODY_NED, whose velocity is rotated by the pitch too, rocked +-40 deg for
+    as long as the stream lasted.) In BODY_NED a nose-down pitch points the body-forward
+    velocity down (and nose-up, up), so there it sinks and climbs while the pitch lasts, as
+    PX4's rotation has it."""
+    sim = Lockstep()
+    _offboard_hover(sim)
+    v = sim.vehicle
+    vz, roll_yaw, tilt = [], [], []
+    for k in range(60):
+        sim.position_target(vel=(1.0, 0.0, 0.0), type_mask=VEL | YAW_IGNORE, frame=frame)
+        sim.run(0.05)
+        vz.append(v.est.vel_ned_m_s[2])
+        roll_yaw.append(max(abs(v.est.euler_rad[0]), abs(v.est.euler_rad[2])))
+        if k >= 30:
+            tilt.append(max(abs(a) for a in v.est.euler_rad[:2]))
+    if frame == mav.MAV_FRAME_LOCAL_NED:
+        assert max(abs(x) for x in vz) < 0.2                  # no climb, no sink
+    assert max(roll_yaw) < 0.05
+    assert max(tilt) < 0.1                                    # settled: no rocking
+    assert v.est.vel_ned_m_s[0] == pytest.approx(1.0, abs=0.05)
 
 
 def test_yaw_rate_setpoint() -> None:

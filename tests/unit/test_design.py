@@ -118,3 +118,19 @@ def test_mixer_gives_up_yaw_first_then_collective() -> None:
     assert sat and tx == pytest.approx(0.5) and tz == pytest.approx(0.0, abs=1e-9)
     assert u1 < 20.0
     assert all(P.omega_min_rad_s <= wi <= P.omega_max_rad_s for wi in w)
+
+
+@pytest.mark.parametrize("torque", [(0.0, 2.0, 0.0), (1.5, -1.5, 0.1), (-0.4, 0.9, -0.05)])
+@pytest.mark.parametrize("thrust", [2.0, 4.905, 15.0])
+def test_mixer_never_raises_the_collective(thrust: float, torque: tuple[float, float, float]
+                                           ) -> None:
+    """PX4 with air mode off (MC_AIRMODE 0): a roll/pitch demand the rotors cannot give at
+    this thrust lowers the collective or scales roll and pitch down together, in the demanded
+    direction; it never raises the thrust (with air mode a saturated tilt is a climb)."""
+    w, sat = mix(thrust, torque, P)
+    u1, tx, ty, _ = rotor_wrench(w, P)
+    assert sat
+    assert u1 <= thrust * (1 + 1e-9)
+    assert tx * torque[1] == pytest.approx(ty * torque[0], abs=1e-9)       # same direction
+    assert 0.0 <= tx / torque[0] <= 1.0 + 1e-9 if torque[0] else tx == pytest.approx(0.0)
+    assert all(P.omega_min_rad_s - 1e-9 <= wi <= P.omega_max_rad_s + 1e-9 for wi in w)
