@@ -14,6 +14,7 @@ import struct
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
@@ -21,7 +22,7 @@ from pymavlink.dialects.v20 import common as mav
 from bridge.mavpack import pack_unsigned
 from bridge.streams import LinkKind, StreamTable
 
-MAX_DATAGRAMS_PER_POLL = 16        # parsed per call: the I/O thread's work between two ticks
+MAX_DATAGRAMS_PER_POLL = 16        # parsed per call (each one a unit between two ticks)
 RX_RATE_HZ = 2000.0                # datagrams parsed per second per link (a GCS sends < 300)
 RX_BURST = 200                     # token-bucket depth [datagrams]
 DISCARD_PER_POLL = 32              # over the limit: read and drop (unparsed) at most this many
@@ -138,15 +139,20 @@ class Link:
                 continue
             self.stats["rx_rate_limited"] += 1
 
-    def recv(self, budget: int = MAX_DATAGRAMS_PER_POLL) -> list[Any]:
+    def recv(self, budget: int = MAX_DATAGRAMS_PER_POLL,
+             before_each: Callable[[], None] | None = None) -> list[Any]:
         """Parse up to ``budget`` waiting datagrams within the link's rate limit; returns the
         messages (bad data included). Datagrams over the limit are dropped and counted.
 
         Each message gets ``fc_arrival``: its datagram's arrival on the ``time.perf_counter``
         clock [s] (the kernel's receive stamp when available, else the time it was read).
+        ``before_each`` is called before each datagram is read and parsed (the vehicle's
+        ``between_ticks``: one datagram is the unit of work that may run up to a deadline).
         """
         out: list[Any] = []
         for _ in range(budget):
+            if before_each is not None:
+                before_each()
             if not self._take_token():
                 self._discard()
                 break

@@ -472,7 +472,6 @@ class Runner:
                 if r is self.wake_r:
                     self.drain_wake()
                     continue
-                self.between_ticks()
                 self._receive(r, links.index(r))
             self.io_service()
             self._gc_step()
@@ -512,8 +511,8 @@ class Runner:
 
     def between_ticks(self) -> None:
         """Other work (I/O, MQTT) runs between control ticks (``TickSchedule.between_ticks``).
-        Each unit of I/O work between two calls is bounded (a link's MAX_DATAGRAMS_PER_POLL
-        datagrams, one stream message, the outbox)."""
+        Each unit of I/O work between two calls is bounded (one datagram read and parsed,
+        one stream message, the outbox)."""
         self.sched.between_ticks(self.stop)
 
     def _gc_step(self) -> None:
@@ -530,7 +529,7 @@ class Runner:
 
     def _receive(self, link: Link, index: int) -> None:
         try:
-            msgs = link.recv()
+            msgs = link.recv(before_each=self.between_ticks)
         except OSError:
             link.stats["rx_error"] += 1
             return

@@ -82,3 +82,34 @@ def test_without_a_schedule_it_is_plain_asyncio_run() -> None:
 
     run_between_ticks(main(), None)
     assert done == [True]
+
+
+def test_link_asks_before_every_datagram() -> None:
+    """The I/O thread's unit of receive work is one datagram (read and parsed), not a poll's
+    batch of up to MAX_DATAGRAMS_PER_POLL: ``before_each`` (the vehicle's ``between_ticks``)
+    runs before each one, so a burst cannot run past a deadline by more than one parse."""
+    import socket
+
+    from pymavlink.dialects.v20 import common as mav
+
+    from bridge.link import Link
+    from bridge.streams import LinkKind
+
+    link = Link("api", LinkKind.API, ("127.0.0.1", 0), ("127.0.0.1", 9), 1, 1)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        m = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+        for _ in range(5):
+            tx.sendto(bytes(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(m)),
+                      link.bind_addr)
+        calls: list[int] = []
+        got: list = []
+        deadline = time.monotonic() + 10.0
+        while len(got) < 5 and time.monotonic() < deadline:
+            time.sleep(0.01)
+            got += link.recv(before_each=lambda: calls.append(1))
+        assert len(got) == 5
+        assert len(calls) >= 5 + 1        # one per datagram, one for the read that found none
+    finally:
+        tx.close()
+        link.close()
