@@ -394,8 +394,8 @@ def attribute(fly: dict[str, Any]) -> dict[str, Any]:
 @dataclass
 class StallEvent:
     """A stall and the catch-up misses right after it, from the runner's ``miss_windows``
-    (``(deadline, end, cpu, on, work, blocked, preempted, probe start, probe end, faults)``
-    [s]; older records carry fewer fields)."""
+    (``(deadline, end, cpu, on, work, blocked, preempted, probe start, probe end, faults,
+    waits before)`` [s]; older records carry fewer fields)."""
 
     start_s: float
     end_s: float
@@ -407,6 +407,7 @@ class StallEvent:
     probes: list[tuple[float, float]] = field(default_factory=list)
     faults: list[int] = field(default_factory=list)
     switches: list[tuple[int, int]] = field(default_factory=list)   # blocked, preempted
+    waits_before: list[int] = field(default_factory=list)   # voluntary switches since the last
     latest_s: float = 0.0           # the latest wake-up's lateness
 
     @classmethod
@@ -424,6 +425,7 @@ class StallEvent:
         self.probes.append((more[5], more[6]) if len(more) > 6 else (math.nan, math.nan))
         self.faults.append(more[7] if len(more) > 7 else -1)
         self.switches.append((more[3], more[4]) if len(more) > 4 else (-1, -1))
+        self.waits_before.append(more[8] if len(more) > 8 else -1)
         late = (t1 - t0) - more[2] if len(more) > 2 else t1 - t0   # the wake-up's lateness
         self.latest_s = max(self.latest_s, late)
 
@@ -435,6 +437,7 @@ class StallEvent:
                 "probe_us": [[round(x * 1e6, 1) if x == x else None for x in p]
                              for p in self.probes[:8]],
                 "page_faults": self.faults[:8],
+                "waits_before": self.waits_before[:8],
                 "phases_us": [phases.get(round(d, 6)) for d in self.deadlines[:8]]}
 
 
@@ -489,7 +492,8 @@ def summary(fly: dict[str, Any], idle: dict[str, Any], seconds: float) -> dict[s
         "client_rx_msgs_per_s": fly["client_rx_msgs_per_s"],
         "gc": fly.get("gc"), "cpu_probe": fly.get("cpu_probe"),
         "wakeups": fly.get("wakeups"),
-        **{k: fly.get(k) for k in ("blocked_wakeups", "preempted_wakeups", "faulted_wakeups")},
+        **{k: fly.get(k) for k in ("blocked_wakeups", "preempted_wakeups", "faulted_wakeups",
+                                   "rewaited_wakeups")},
         "watchdog_stalls": wd.get("count", 0),
         "watchdog_causes": wd.get("causes", {}),
         "handler_errors": fly["handler_errors"], "links": fly["links"],
@@ -554,7 +558,8 @@ def cli(argv: list[str]) -> None:
               f"{pr['wakeups']} wake-ups had one {pr['slow_factor']:g}x slow")
     print(f"  of {out['wakeups']} wake-ups the loop thread blocked (the GIL) in "
           f"{out['blocked_wakeups']}, was preempted in {out['preempted_wakeups']}, took a "
-          f"page fault in {out['faulted_wakeups']}")
+          f"page fault in {out['faulted_wakeups']}, waited again after its sleep (the GIL "
+          f"as it woke) before {out['rewaited_wakeups']}")
     print(f"  tick work p99 {out['work_p99_us']:.0f} us, max {out['work_max_us']:.0f} us; "
           f"setpoint-to-rotor p99 {out['setpoint_to_rotor_p99_us']:.0f} us; GC {out['gc']}")
     print(f"  CPU {out['cpu_percent']:.1f} % flying, {out['idle_cpu_percent']:.1f} % idle; "

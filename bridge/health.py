@@ -55,6 +55,9 @@ class HealthReport:
     blocked_wakeups: int = -1
     preempted_wakeups: int = -1
     faulted_wakeups: int = -1
+    # wake-ups the loop thread reached only after waiting again once its sleep ended (more
+    # than one voluntary switch since the last wake-up: the GIL as it woke)
+    rewaited_wakeups: int = -1
 
     def to_json(self) -> dict[str, float | int]:
         return asdict(self)
@@ -108,6 +111,7 @@ class HealthMonitor:
         self.miss_blocked = array("i")     # voluntary switches in it (GIL, I/O; -1: unknown)
         self.miss_preempted = array("i")   # involuntary ones (a higher priority; -1 unknown)
         self.miss_faults = array("i")      # page faults in it (minor + major; -1: unknown)
+        self.miss_waits_before = array("i")    # voluntary switches since the last wake-up
         # the CPU-speed probe (bridge.cpu_probe) at the start and end of every wake-up [s]
         self.probe_start = array("d")
         self.probe_end = array("d")
@@ -115,6 +119,7 @@ class HealthMonitor:
         self.miss_probe_end = array("d")
         self.late_max_unmissed = 0.0
         self.blocked_wakeups = self.preempted_wakeups = self.faulted_wakeups = 0
+        self.rewaited_wakeups = 0
         self.counted_switches = False
         self.ticks = 0
         self.stalls = 0
@@ -123,7 +128,7 @@ class HealthMonitor:
     def tick(self, lateness_s: float, work_s: float, missed: bool, ticks: int = 1,
              deadline_s: float = 0.0, cpu_s: float = math.nan,
              phases_s: tuple[float, ...] | None = None,
-             switches: tuple[int, int, int] = (-1, -1, -1),
+             switches: tuple[int, int, int, int] = (-1, -1, -1, -1),
              probe_s: tuple[float, float] | None = None) -> None:
         """One wake-up of the loop that ran ``ticks`` control ticks (more when idle):
         ``work_s`` wall time [s] from wake-up to the end, ``cpu_s`` the control thread's CPU
@@ -132,7 +137,10 @@ class HealthMonitor:
         (the runner's ``MISS_PHASES``), ``switches`` its voluntary and involuntary context
         switches and its page faults (``getrusage(RUSAGE_THREAD)``: a wake-up off its CPU
         that neither blocked nor was preempted had its vCPU taken by the host; a fault is
-        the kernel's work inside the wake-up, on its CPU), counted for all, kept for misses;
+        the kernel's work inside the wake-up, on its CPU), and the voluntary switches since
+        the last wake-up ended (the sleep is one: more is a wait after it, for the GIL as the
+        thread woke, which the wake-up's own count cannot see), counted for all, kept for
+        misses;
         ``probe_s`` the CPU-speed probe's time at its start and end (``bridge.cpu_probe``;
         None without one), kept for every wake-up."""
         self.lateness.append(lateness_s)
@@ -143,6 +151,8 @@ class HealthMonitor:
             self.blocked_wakeups += switches[0] > 0
             self.preempted_wakeups += switches[1] > 0
             self.faulted_wakeups += switches[2] > 0
+        if switches[3] > 1:
+            self.rewaited_wakeups += 1
         if not missed:
             if lateness_s > self.late_max_unmissed:
                 self.late_max_unmissed = lateness_s
@@ -157,6 +167,7 @@ class HealthMonitor:
             self.miss_blocked.append(switches[0])
             self.miss_preempted.append(switches[1])
             self.miss_faults.append(switches[2])
+            self.miss_waits_before.append(switches[3])
             self.miss_probe_start.append(probe_s[0] if probe_s else math.nan)
             self.miss_probe_end.append(probe_s[1] if probe_s else math.nan)
         if probe_s is not None:
@@ -214,5 +225,6 @@ class HealthMonitor:
             jitter_max_unmissed_us=self.late_max_unmissed * 1e6 if lat else math.nan,
             **({"blocked_wakeups": self.blocked_wakeups,
                 "preempted_wakeups": self.preempted_wakeups,
-                "faulted_wakeups": self.faulted_wakeups} if self.counted_switches else {}),
+                "faulted_wakeups": self.faulted_wakeups,
+                "rewaited_wakeups": self.rewaited_wakeups} if self.counted_switches else {}),
         )

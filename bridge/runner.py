@@ -133,6 +133,7 @@ class Runner:
         self.wake_w.setblocking(False)
         cfg = s.controller
         self.health = HealthMonitor(cfg.attitude_hz, cfg.position_hz)
+        self.nvcsw_end = -1            # the control thread's voluntary switches at its last end
         self.dropped = 0
         self.errors = 0                     # handler exceptions survived (bugs; should be 0)
         self.pending_latency: float | None = None
@@ -244,7 +245,8 @@ class Runner:
         ends = (t + d for t, d in zip(h.miss_at, h.miss_late, strict=True))
         out["miss_windows"] = list(zip(h.miss_at, ends, h.miss_cpu, h.miss_on, h.miss_work,
                                        h.miss_blocked, h.miss_preempted, h.miss_probe_start,
-                                       h.miss_probe_end, h.miss_faults, strict=True))
+                                       h.miss_probe_end, h.miss_faults, h.miss_waits_before,
+                                       strict=True))
         out["cpu_probe"] = h.probe_summary()
         out["miss_phases_us"] = [dict(zip(MISS_PHASES, (round(x * 1e6) for x in p),
                                           strict=True)) if p else {} for p in h.miss_phases]
@@ -392,6 +394,10 @@ class Runner:
         health = self.health
         cpu0 = time.thread_time()
         ru0 = thread_rusage()
+        # voluntary switches since the last wake-up ended: the sleep is one; more means the
+        # thread waited again after it (for the GIL as it woke, or a lock after the tick)
+        waits = (ru0.ru_nvcsw - self.nvcsw_end) if ru0 is not None and self.nvcsw_end >= 0 \
+            else -1
         probe = self.probe
         probe_a = probe() if probe is not None else 0.0
         self.clock_ref = (deadline, v.t)      # wall <-> vehicle time, for TIMESYNC
@@ -407,6 +413,7 @@ class Runner:
             self._guard(v.tick, perf)
         end = perf()
         ru1 = thread_rusage() if ru0 is not None else None
+        self.nvcsw_end = ru1.ru_nvcsw if ru1 is not None else -1
         if v.sp_used and self.pending_latency is not None:
             health.setpoint_latency(wake - self.pending_latency,
                                     v.actuation_time - self.pending_latency)
@@ -418,10 +425,11 @@ class Runner:
                 self.wake_w.send(b"x")
         missed = end > deadline + batch * period
         phases = None
-        switches = (-1, -1, -1)        # in the wake-up up to its end: blocked, preempted, faults
+        # in the wake-up up to its end: blocked, preempted, faults; and the waits before it
+        switches = (-1, -1, -1, waits)
         if ru0 is not None and ru1 is not None:
             switches = (ru1.ru_nvcsw - ru0.ru_nvcsw, ru1.ru_nivcsw - ru0.ru_nivcsw,
-                        ru1.ru_minflt + ru1.ru_majflt - ru0.ru_minflt - ru0.ru_majflt)
+                        ru1.ru_minflt + ru1.ru_majflt - ru0.ru_minflt - ru0.ru_majflt, waits)
         if missed:      # where the wake-up's time went: inbox, the tick's parts, the rest
             ph = v.phase_s
             phases = (drained - wake, *ph, end - drained - sum(ph))

@@ -213,9 +213,10 @@ def test_every_miss_records_where_its_wake_up_went(tmp_path: Path) -> None:
     windows, phases = stats["miss_windows"], stats["miss_phases_us"]
     assert windows and len(phases) == len(windows)
     assert stats["cpu_probe"] == {}                       # no watchdog, no probe
-    for (t0, t1, cpu, _, work, blocked, preempted, *probe, faults), p in zip(
+    for (t0, t1, cpu, _, work, blocked, preempted, *probe, faults, waits), p in zip(
             windows, phases, strict=True):
         assert len(probe) == 2 and all(math.isnan(x) for x in probe) and faults >= 0
+        assert waits >= 0                  # voluntary switches since the last wake-up ended
         period = 1.0 / (500 * 20)                    # deadlines on the clock's period grid
         assert abs(t0 / period - round(t0 / period)) < 1e-3
         assert tuple(p) == MISS_PHASES and min(p.values()) >= 0

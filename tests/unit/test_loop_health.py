@@ -50,10 +50,13 @@ def test_the_latest_wake_up_that_ended_in_time_is_kept_apart() -> None:
 
 def test_wake_ups_that_blocked_were_preempted_or_faulted_are_counted() -> None:
     h = HealthMonitor(500.0, 100.0)
-    for sw in ((0, 0, 0), (2, 0, 0), (0, 1, 3), (1, 1, 0)):
+    for sw in ((0, 0, 0, 1), (2, 0, 0, 2), (0, 1, 3, 0), (1, 1, 0, 3)):
         h.tick(1e-5, 2e-4, False, switches=sw)
     r = h.report(1.0, 0.1)
     assert (r.blocked_wakeups, r.preempted_wakeups, r.faulted_wakeups) == (2, 2, 1)
+    assert r.rewaited_wakeups == 2              # more than the sleep's one switch before it
+    h.tick(1e-5, 5e-3, True, deadline_s=2.0, switches=(0, 0, 0, 4))
+    assert list(h.miss_waits_before) == [4]
     unknown = HealthMonitor(500.0, 100.0)
     unknown.tick(1e-5, 2e-4, False)                 # no getrusage here: not counted
     assert unknown.report(1.0, 0.1).blocked_wakeups == -1
