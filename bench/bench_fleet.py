@@ -46,6 +46,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bench.bench_loop import off_grid
 from bridge.realtime import RT_PRIORITY_FLOOR, set_fifo
 
 REPO = Path(__file__).resolve().parents[1]
@@ -66,7 +67,7 @@ def floor_loop(seconds: float, hz: int = FLOOR_HZ, realtime: bool = False,
         set_fifo(RT_PRIORITY_FLOOR)
     period = 1.0 / hz
     lat = []
-    t0 = time.perf_counter()
+    t0 = off_grid(time.perf_counter(), period)   # between the hosts' ticks, as bench loop's
     for k in range(1, int(seconds * hz) + 1):
         dl = t0 + k * period
         d = dl - time.perf_counter()

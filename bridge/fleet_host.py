@@ -33,6 +33,7 @@ only (the supervisor reports and restarts it).
 
 from __future__ import annotations
 
+import math
 import select
 import sys
 import threading
@@ -41,7 +42,13 @@ from typing import Any
 
 from bridge.design_pool import DesignPool, TickSchedule
 from bridge.health import HealthReport
-from bridge.realtime import RT_PRIORITY_CONTROL, RT_PRIORITY_IO, OverrunGuard, lock_memory
+from bridge.realtime import (
+    RT_PRIORITY_CONTROL,
+    RT_PRIORITY_IO,
+    OverrunGuard,
+    lock_memory,
+    next_on_grid,
+)
 from bridge.runner import (
     STALL_S,
     Runner,
@@ -173,7 +180,7 @@ class FleetHost:
         if wd is not None:
             wd.control_tid = threading.get_native_id()
         perf = time.perf_counter
-        t0 = perf()
+        t0 = next_on_grid(perf(), period)    # deadlines on the clock's period grid (Runner's)
         k = 0
         while not self.stop.is_set():
             deadline = t0 + k * period
@@ -197,8 +204,9 @@ class FleetHost:
             if lateness > STALL_S:         # frozen: vehicle time pauses (as Runner does)
                 for r in runners:
                     r.health.stall(lateness)
-                t0 += lateness
-                deadline += lateness
+                shift = math.ceil(lateness / period) * period    # (whole periods: on the grid)
+                t0 += shift
+                deadline += shift
             for i, r in enumerate(runners):
                 if due[i] > k:
                     continue
@@ -235,7 +243,6 @@ class FleetHost:
                 if index < 0:
                     r.drain_wake()
                     continue
-                r.between_ticks()
                 _guarded(r, r._receive, sock, index)
             for r in self.runners:
                 _guarded(r, r.io_service)
