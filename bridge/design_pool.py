@@ -4,8 +4,10 @@ design process and one control loop's schedule."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import signal
 import threading
 import time
 from typing import Any
@@ -73,6 +75,7 @@ class DesignPool:
     def __init__(self) -> None:
         self._pool: Any = None
         self._failed = False
+        self._stopped = False
         self._lock = threading.Lock()
 
     def design(self, config: Any, model: Any) -> Any:
@@ -99,11 +102,24 @@ class DesignPool:
             try:
                 return pool.submit(design, config, model).result(DESIGN_TIMEOUT_S)
             except (BrokenProcessPool, OSError, RuntimeError):
-                pass                              # (also: shutting down) design here
+                pass                              # the process is gone: design here
+        if self._stopped:
+            raise RuntimeError("the design process was stopped with its vehicle")
         return design(config, model)
 
     def shutdown(self) -> None:
+        """Stop the design process now, a design running in it included: it is for a vehicle
+        that is stopping, and the interpreter's exit waits for it (``concurrent.futures``
+        joins its worker processes at exit, however long the running item takes: a redesign
+        that imports python-control on a loaded machine, or a forked worker that never
+        finishes). A design asked for from now on, or waiting on it, raises RuntimeError."""
         with self._lock:
-            if self._pool is not None:
-                self._pool.shutdown(wait=False, cancel_futures=True)
-            self._failed = True
+            pool, self._pool = self._pool, None
+            self._failed = self._stopped = True
+        if pool is None:
+            return
+        workers = list(getattr(pool, "_processes", None) or {})   # pids (no public API < 3.14)
+        pool.shutdown(wait=False, cancel_futures=True)
+        for pid in workers:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)

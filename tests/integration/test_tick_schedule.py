@@ -113,3 +113,41 @@ def test_link_asks_before_every_datagram() -> None:
     finally:
         tx.close()
         link.close()
+
+
+def test_a_design_in_flight_does_not_hold_the_vehicle_s_exit() -> None:
+    """concurrent.futures joins its worker processes at interpreter exit, however long the
+    running item takes: a vehicle stopped while a design ran in its design process waited
+    for it (a loaded suite saw a vehicle take more than 20 s to exit on SIGINT).
+    ``DesignPool.shutdown`` kills the worker; the design waiting on it raises."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent("""
+        import threading, time
+        import flightcore.design as fd
+        def endless(config, model):              # a design that does not end
+            time.sleep(120)
+        fd.design = endless
+        from bridge.design_pool import DesignPool
+        pool = DesignPool()
+        err = []
+        def ask():
+            try:
+                pool.design(None, None)
+            except RuntimeError as exc:
+                err.append(exc)
+        th = threading.Thread(target=ask, daemon=True)
+        th.start()
+        time.sleep(1.0)                      # the worker is forked and running the design
+        pool.shutdown()
+        th.join(30)
+        print("raised" if err else "no error")
+    """)
+    t0 = time.monotonic()
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=100)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "raised"
+    assert time.monotonic() - t0 < 60.0            # not the design's 120 s
