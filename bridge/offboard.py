@@ -315,9 +315,13 @@ def axis_kind(ax: Axis) -> AxisKind:
 class VelocityShaper:
     """Reference for axes without a position: a slew-limited velocity and its integral.
 
-    A velocity step goes through an acceleration limit (MPC_ACC_HOR), and the integrated
-    position becomes the position reference, so velocity setpoints are flown with the full
-    position/velocity loop instead of a bare velocity loop that saturates the tilt on a step.
+    A velocity step becomes an S-curve: its acceleration limited (MPC_ACC_HOR) and changed at a
+    limited jerk (MPC_JERK_MAX), and the integrated position becomes the position reference,
+    so velocity setpoints are flown with the full position/velocity loop instead of a bare
+    velocity loop that saturates the tilt on a step. Without the jerk limit the reference's
+    acceleration stepped, the attitude had to jump with it, and a body-frame (BODY_NED)
+    stream, whose velocity is rotated by the pitch, fed the pitch back into the setpoint: +-50
+    deg in lockstep, a flip under load.
     Axes with nothing commanded hold the position where they were released.
     """
 
@@ -325,17 +329,37 @@ class VelocityShaper:
         self.kinds: tuple[AxisKind, ...] = ()
         self.p = [0.0, 0.0, 0.0]
         self.v = [0.0, 0.0, 0.0]
+        self.a = [0.0, 0.0, 0.0]
 
     def reset(self) -> None:
         self.kinds = ()
 
+    def _accelerate(self, i: int, want: float, dt: float, acc_max: float, jerk_max: float
+                    ) -> float:
+        """Axis ``i``'s reference acceleration [m/s^2] for the next ``dt`` towards velocity
+        ``want``: at most ``acc_max``, changed by at most ``jerk_max`` [m/s^3] a second, and
+        never more than a ramp down in steps of ``jerk_max dt`` can still bring to zero on
+        ``want`` (after this step at ``a``, such a ramp covers a^2/(2j) - a dt/2)."""
+        err = want - self.v[i]
+        step = jerk_max * dt
+        if abs(err) <= step * dt:                   # within one jerk step: land on it
+            a = err / dt
+        else:
+            a_stop = jerk_max * (math.sqrt(0.25 * dt * dt + 2.0 * abs(err) / jerk_max)
+                                 - 0.5 * dt)
+            a_stop = math.copysign(min(acc_max, a_stop), err)
+            a = self.a[i] + max(-step, min(step, a_stop - self.a[i]))
+        self.a[i] = a
+        return a
+
     def shape(self, sp: PositionSetpoint, target: PositionTarget, est: Estimate, dt: float,
-              acc_max: float) -> PositionTarget:
+              acc_max: float, jerk_max: float) -> PositionTarget:
         kinds = tuple(axis_kind(ax) for ax in sp.axes)
         for i, kind in enumerate(kinds):
             if not self.kinds or self.kinds[i] is not kind:
                 self.p[i] = est.pos_ned_m[i]
                 self.v[i] = est.vel_ned_m_s[i] if kind is AxisKind.VELOCITY else 0.0
+                self.a[i] = 0.0
         self.kinds = kinds
         if all(k in (AxisKind.POSITION, AxisKind.ACCELERATION) for k in kinds):
             return target
@@ -344,12 +368,11 @@ class VelocityShaper:
         acc = list(target.acc_ned_m_s2 or (0.0, 0.0, 0.0))
         for i, kind in enumerate(kinds):
             if kind is AxisKind.VELOCITY:
-                want = vel[i]
-                dv = max(-acc_max * dt, min(acc_max * dt, want - self.v[i]))
-                self.p[i] += (self.v[i] + 0.5 * dv) * dt
-                self.v[i] += dv
+                a = self._accelerate(i, vel[i], dt, acc_max, jerk_max)
+                self.p[i] += (self.v[i] + 0.5 * a * dt) * dt
+                self.v[i] += a * dt
                 pos[i], vel[i] = self.p[i], self.v[i]
-                acc[i] += dv / dt
+                acc[i] += a
             elif kind is AxisKind.NONE:
                 pos[i], vel[i] = self.p[i], 0.0
             if kind in (AxisKind.VELOCITY, AxisKind.NONE):
@@ -458,7 +481,7 @@ class OffboardInput:
         return OffboardStatus(self.live(now_s, timeout_s), self.sp_t)
 
     def target(self, est: Estimate, t: float, *, held_yaw: float, timeout_s: float, dt: float,
-               acc_max: float, on_ground: bool, max_thrust_n: float
+               acc_max: float, jerk_max: float, on_ground: bool, max_thrust_n: float
                ) -> PositionTarget | AttitudeTarget | None:
         """The setpoint to fly now (None = idle: nothing yet, or a setpoint on the ground)."""
         sp = self.sp
@@ -467,7 +490,7 @@ class OffboardInput:
         if isinstance(sp, AttitudeSetpoint):
             return sp.target(t, max_thrust_n)
         target = sp.target(t, est, held_yaw, timeout_s)
-        target = self.shaper.shape(sp, target, est, dt, acc_max)
+        target = self.shaper.shape(sp, target, est, dt, acc_max, jerk_max)
         if on_ground and target.pos_ned_m is not None \
                 and target.pos_ned_m[2] > -0.3 and (target.vel_ned_m_s or (0, 0, 0))[2] >= -0.1:
             return None                      # setpoint on the ground: stay at idle

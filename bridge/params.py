@@ -71,6 +71,8 @@ VEHICLE_PARAMS: tuple[ParamDef, ...] = (
              description="auto horizontal speed [m/s]"),
     ParamDef("MPC_ACC_HOR", ParamType.REAL32, 3.0, 0.5, 15.0,
              description="auto horizontal acceleration [m/s^2]"),
+    ParamDef("MPC_JERK_MAX", ParamType.REAL32, 8.0, 0.5, 500.0,
+             description="jerk limit of velocity setpoints (offboard velocity shaping) [m/s^3]"),
     ParamDef("NAV_ACC_RAD", ParamType.REAL32, 2.0, 0.05, 200.0,
              description="mission acceptance radius when the item gives none [m]"),
     ParamDef("MAV_SYS_ID", ParamType.INT32, 1, 1, 250, description="system id (read-only)"),

@@ -446,6 +446,7 @@ class Vehicle:
         return self.offboard.target(
             est, t, held_yaw=self.navigator.held_yaw, timeout_s=self.param("COM_OF_LOSS_T"),
             dt=max(self.pos_dt, self.dt), acc_max=self.param("MPC_ACC_HOR"),
+            jerk_max=self.param("MPC_JERK_MAX"),
             on_ground=self.commander.landed is LandedState.ON_GROUND,
             max_thrust_n=self.setup.airframe.max_thrust_n)
 

@@ -112,19 +112,50 @@ def test_velocity_step_neither_climbs_nor_rocks(frame: int) -> None:
     sim = Lockstep()
     _offboard_hover(sim)
     v = sim.vehicle
-    vz, roll_yaw, tilt = [], [], []
+    vz, roll_yaw, pitch, tilt = [], [], [], []
     for k in range(60):
         sim.position_target(vel=(1.0, 0.0, 0.0), type_mask=VEL | YAW_IGNORE, frame=frame)
-        sim.run(0.05)
-        vz.append(v.est.vel_ned_m_s[2])
-        roll_yaw.append(max(abs(v.est.euler_rad[0]), abs(v.est.euler_rad[2])))
-        if k >= 30:
-            tilt.append(max(abs(a) for a in v.est.euler_rad[:2]))
+        for _ in range(5):
+            sim.run(0.01)
+            vz.append(v.est.vel_ned_m_s[2])
+            roll_yaw.append(max(abs(v.est.euler_rad[0]), abs(v.est.euler_rad[2])))
+            pitch.append(abs(v.est.euler_rad[1]))
+            if k >= 30:
+                tilt.append(max(abs(a) for a in v.est.euler_rad[:2]))
     if frame == mav.MAV_FRAME_LOCAL_NED:
         assert max(abs(x) for x in vz) < 0.2                  # no climb, no sink
     assert max(roll_yaw) < 0.05
+    # an S-curve at MPC_ACC_HOR 3 m/s^2 needs 17 deg; an acceleration step took 32 deg in
+    # LOCAL_NED and 50 deg in BODY_NED (and flipped the vehicle under load)
+    assert max(pitch) < 0.45
     assert max(tilt) < 0.1                                    # settled: no rocking
     assert v.est.vel_ned_m_s[0] == pytest.approx(1.0, abs=0.05)
+
+
+def test_velocity_shaper_is_an_s_curve() -> None:
+    """A velocity step: the reference's acceleration is limited (3 m/s^2) and changes at a
+    limited jerk (8 m/s^3), and it lands on the velocity without overshoot; a velocity that
+    ramps slower than the limits is followed with the lag the jerk limit leaves, a^2/(2j)."""
+    from bridge.offboard import VelocityShaper
+    sh, dt, acc_max, jerk = VelocityShaper(), 0.01, 3.0, 8.0
+    vs, accs = [], []
+    for _ in range(200):
+        a = sh._accelerate(0, 2.0, dt, acc_max, jerk)
+        sh.v[0] += a * dt
+        vs.append(sh.v[0])
+        accs.append(a)
+    assert max(accs) == pytest.approx(acc_max)
+    jumps = [abs(b - a) for a, b in zip([0.0, *accs], accs, strict=False)]
+    assert len([x for x in jumps if x > jerk * dt + 1e-12]) <= 1   # but the step that lands
+    assert max(jumps) <= 1.1 * jerk * dt
+    assert max(vs) <= 2.0 + 1e-9 and vs[-1] == pytest.approx(2.0, abs=1e-9)
+    sh = VelocityShaper()
+    ramp = 1.0                                   # the wanted velocity grows at 1 m/s^2
+    for k in range(300):
+        a = sh._accelerate(0, ramp * k * dt, dt, acc_max, jerk)
+        sh.v[0] += a * dt
+    lag = ramp * 299 * dt - sh.v[0]
+    assert 0.0 < lag < ramp ** 2 / (2 * jerk) + 0.02
 
 
 def test_yaw_rate_setpoint() -> None:
