@@ -94,7 +94,9 @@ def test_a_real_time_vehicle_keeps_its_memory_locked() -> None:
     with SitlVehicle(realtime=True) as v:          # (started: its ready line is out)
         deadline = time.monotonic() + 30.0
         locked_kb = 0
-        while permitted and locked_kb == 0 and time.monotonic() < deadline:
+        # (polled until mlockall, called as the control thread starts, has counted the
+        # interpreter's pages, not until the first page is counted: 4 kB once, loaded)
+        while permitted and locked_kb <= 10_000 and time.monotonic() < deadline:
             v.check_alive()
             with open(f"/proc/{v.pid}/status") as f:
                 locked_kb = next(int(ln.split()[1]) for ln in f if ln.startswith("VmLck:"))
