@@ -13,13 +13,14 @@ import gc
 import math
 import os
 import select
+import signal
 import socket
 import struct
 import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -620,6 +621,30 @@ def thread_rusage() -> Any:
     is none."""
     who = getattr(resource, "RUSAGE_THREAD", None) if resource is not None else None
     return resource.getrusage(who) if who is not None else None
+
+
+# the signals ``flightcore sitl`` handles (stop, stop, restart the loop-health record)
+HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)
+
+
+@contextlib.contextmanager
+def signals_to_main_thread() -> Iterator[None]:
+    """Threads started inside this block never take ``HANDLED_SIGNALS``: the calling (main)
+    thread blocks them while the block starts its threads (a new thread inherits its
+    creator's mask, and those threads' own threads theirs) and unblocks them afterwards, so
+    the kernel hands a SIGINT sent to the process to the main thread, the only one that runs
+    Python's handlers. The main thread waits without periodic wake-ups (``Runner.wait``); a
+    signal the kernel gave another thread only tripped the handler's flag and left it asleep:
+    right after start-up, beside a loaded suite, 7 of 60 vehicles did not stop on SIGINT.
+    A signal sent while they are blocked waits and is handled as the block ends."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, HANDLED_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def sleep_until(deadline: float, spin_s: float = 0.0) -> bool:

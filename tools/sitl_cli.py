@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     if args.members is not None:
         from tools.fleet.host import run_host
         return run_host(args)
-    from bridge.runner import Runner
+    from bridge.runner import Runner, signals_to_main_thread
     from tools.fleet.group import die_with_supervisor
     die_with_supervisor()
     opts = build_options(args)
@@ -120,7 +120,8 @@ def run(args: argparse.Namespace) -> int:
         runner = Runner(opts)
     except OSError as exc:
         raise FlightcoreError(f"cannot bind the links: {exc.strerror or exc}") from None
-    publisher = _start_mqtt(runner, mqtt_opts) if mqtt_opts is not None else None
+    with signals_to_main_thread():
+        publisher = _start_mqtt(runner, mqtt_opts) if mqtt_opts is not None else None
 
     def on_signal(signum: int, frame: Any) -> None:
         runner.request_stop()
@@ -131,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, on_usr1)
     try:
-        runner.start()
+        with signals_to_main_thread():
+            runner.start()
         print(runner.ready_line, flush=True)
         runner.wait()
     finally:

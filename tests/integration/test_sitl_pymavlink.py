@@ -86,8 +86,14 @@ class Sitl:
     def close(self) -> tuple[str, str]:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
-        out, err = self.proc.communicate(timeout=20)
-        self.conn.close()
+        try:
+            out, err = self.proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()                 # fail, but leave no vehicle running behind
+            self.proc.communicate()
+            raise
+        finally:
+            self.conn.close()
         return out, err
 
 

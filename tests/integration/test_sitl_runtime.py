@@ -55,6 +55,36 @@ def test_sigterm_is_a_clean_shutdown(tmp_path: Path) -> None:
     s.conn.close()
 
 
+def test_only_the_main_thread_takes_the_stop_signals(tmp_path: Path) -> None:
+    """The kernel hands a process-directed signal to any thread that does not block it, and
+    only the main thread runs Python's handlers: a SIGINT given to the I/O or control thread
+    left the main thread asleep in its wait and the vehicle running (7 of 60 stops right
+    after start-up, loaded). Every thread but the main one blocks SIGINT, SIGTERM and
+    SIGUSR1 (``bridge.runner.signals_to_main_thread``)."""
+    s = Sitl(tmp_path)
+    try:
+        assert s.latest("HOME_POSITION") is not None       # every thread is up by now
+        masks = {}
+        for task in Path(f"/proc/{s.proc.pid}/task").iterdir():
+            status = (task / "status").read_text()
+            name = (task / "comm").read_text().strip()
+            blk = int(next(ln.split()[1] for ln in status.splitlines()
+                           if ln.startswith("SigBlk:")), 16)
+            masks[int(task.name), name] = blk
+        stop_bits = (1 << (signal.SIGINT - 1)) | (1 << (signal.SIGTERM - 1)) \
+            | (1 << (signal.SIGUSR1 - 1))
+        main = masks.pop(next(k for k in masks if k[0] == s.proc.pid))
+        assert main & stop_bits == 0
+        assert len(masks) >= 2 and all(m & stop_bits == stop_bits for m in masks.values()), \
+            {k: hex(m) for k, m in masks.items()}
+        t0 = time.monotonic()
+        s.proc.send_signal(signal.SIGINT)
+        s.proc.communicate(timeout=30)
+        assert s.proc.returncode == 0 and time.monotonic() - t0 < 30
+    finally:
+        s.conn.close()
+
+
 def test_gcs_link_answers_whoever_talks_to_it(tmp_path: Path) -> None:
     from pymavlink.dialects.v20 import common as mav
     s = Sitl(tmp_path)

@@ -51,6 +51,7 @@ def member_options(args: argparse.Namespace) -> list[tuple[Any, Any]]:
 def run_host(args: argparse.Namespace) -> int:
     from bridge.fleet_host import FleetHost
     from bridge.mqtt_vehicle import MqttGroup
+    from bridge.runner import signals_to_main_thread
     from tools.fleet.group import die_with_supervisor
     from tools.sitl_setup import make_mqtt
 
@@ -66,7 +67,8 @@ def run_host(args: argparse.Namespace) -> int:
     mqtt = (MqttGroup(live, live[0].rt_priority, live[0].between_ticks)   # one schedule
             if live else None)
     if mqtt is not None:
-        mqtt.start()        # one thread, one event loop for every vehicle's publisher
+        with signals_to_main_thread():
+            mqtt.start()    # one thread, one event loop for every vehicle's publisher
 
     def on_signal(signum: int, frame: Any) -> None:
         host.request_stop()
@@ -77,7 +79,8 @@ def run_host(args: argparse.Namespace) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, on_usr1)
     try:
-        host.start()
+        with signals_to_main_thread():
+            host.start()
         with contextlib.suppress(BrokenPipeError):
             print("\n".join(host.ready_lines), flush=True)
         host.wait()
