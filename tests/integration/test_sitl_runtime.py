@@ -77,11 +77,13 @@ def test_only_the_main_thread_takes_the_stop_signals(tmp_path: Path) -> None:
         assert main & stop_bits == 0
         assert len(masks) >= 2 and all(m & stop_bits == stop_bits for m in masks.values()), \
             {k: hex(m) for k, m in masks.items()}
-        t0 = time.monotonic()
         s.proc.send_signal(signal.SIGINT)
         s.proc.communicate(timeout=30)
-        assert s.proc.returncode == 0 and time.monotonic() - t0 < 30
+        assert s.proc.returncode == 0
     finally:
+        if s.proc.poll() is None:            # a failed check: leave no vehicle behind
+            s.proc.kill()
+            s.proc.communicate()
         s.conn.close()
 
 
