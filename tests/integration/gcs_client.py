@@ -55,6 +55,7 @@ class GcsClient:
         self.setpoint: tuple[float, float, float] | None = None
         self.att_ms = 0                               # last ATTITUDE time_boot_ms
         self._next_hb = self._next_sp = 0.0
+        self.last_hb_sent = -math.inf                 # time.monotonic of the last HEARTBEAT
 
     # ------------------------------------------------------------ receive and keep sending
     def pump(self, timeout_s: float = 0.02) -> None:
@@ -63,6 +64,7 @@ class GcsClient:
             self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
                                          0, 0, mavlink.MAV_STATE_ACTIVE)
             self._next_hb = now + 1.0
+            self.last_hb_sent = now
         if self.setpoint is not None and now >= self._next_sp:
             n, e, d = self.setpoint
             self.conn.mav.set_position_target_local_ned_send(

@@ -148,7 +148,7 @@ def test_gcs_heartbeat_loss_holds_then_returns_and_lands(fly):
              *ned_offset_to_latlon(*ZURICH, 6.0, 0.0), math.nan)
     g.wait(lambda: g.pos()[0] > 5.0, 20.0, "reposition 6 m north")
     g.heartbeats = False
-    t0 = time.monotonic()
+    t0 = g.last_hb_sent             # (a loaded client may have sent its last one > 1 s ago)
     g.wait_text("Connection to ground station lost", 20.0)
     assert time.monotonic() - t0 > 4.0                      # COM_DL_LOSS_T = 5 s
     g.wait_text("Failsafe activated: entering Hold for 2 seconds", 5.0)
