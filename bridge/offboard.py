@@ -313,7 +313,7 @@ def axis_kind(ax: Axis) -> AxisKind:
 
 
 class VelocityShaper:
-    """Reference for axes without a position: a slew-limited velocity and its integral.
+    """Reference for axes without a position: a jerk-limited velocity and its integral.
 
     A velocity step becomes an S-curve: its acceleration limited (MPC_ACC_HOR) and changed at a
     limited jerk (MPC_JERK_MAX), and the integrated position becomes the position reference,
